@@ -1,0 +1,422 @@
+"""Closed tensor-product B-spline surfaces: sphere and cylinder topology.
+
+The surface is ``S(u, v) = sum_ij N_i(u) M_j(v) C_ij`` with cubic B-splines in both
+directions. ``u`` in [0, 1) runs around the organ on a uniform *periodic* knot
+vector, so the seam is C2 (Splipy's ``periodic=2``). ``v`` in [0, 1] runs along the
+organ on a uniform *clamped* knot vector.
+
+* ``topology="cylinder"``: the rows ``v = 0`` and ``v = 1`` are the two open rims
+  of a gut segment cut at both ends.
+* ``topology="sphere"``: the first and last control rows are collapsed onto one
+  pole point each, and the second (and last but one) row lies on a planar ellipse
+  about its pole, ``C_i1 = P + a cos(2 pi xi_i) + b sin(2 pi xi_i)`` at the Greville
+  abscissae ``xi_i``. Then every tangent ``S_v(u, 0)`` lies in the plane spanned by
+  ``a`` and ``b``: the surface has a tangent plane and a well-defined normal at the
+  pole (G1), the condition FITPACK's sphere splines satisfy. :mod:`thickwall.fit`
+  keeps these constraints; :func:`pole_constraint_matrix` expresses them.
+
+Orientation: ``S_u x S_v`` points out of the organ (the fit guarantees it).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import InputError
+
+__all__ = [
+    "BSplineSurface",
+    "basis",
+    "periodic_knots",
+    "clamped_knots",
+    "greville_periodic",
+    "pole_constraint_matrix",
+    "load",
+]
+
+DEGREE = 3
+
+
+def periodic_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
+    """Uniform periodic knot vector on [0, 1] for ``n_ctrl`` wrapped control points.
+
+    Returns
+    -------
+    knots : (n_ctrl + 2 degree + 1,) float array
+        ``t_k = (k - degree) / n_ctrl``.
+    """
+    return (np.arange(n_ctrl + 2 * degree + 1) - degree) / n_ctrl
+
+
+def clamped_knots(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
+    """Uniform clamped (open) knot vector on [0, 1] for ``n_ctrl`` control points."""
+    if n_ctrl < degree + 1:
+        raise InputError(f"a clamped spline of degree {degree} needs >= {degree + 1} control points")
+    interior = np.linspace(0.0, 1.0, n_ctrl - degree + 1)
+    return np.concatenate([np.zeros(degree), interior, np.ones(degree)])
+
+
+def greville_periodic(n_ctrl: int, degree: int = DEGREE) -> np.ndarray:
+    """Greville abscissae of the periodic basis: (n_ctrl,) floats in [0, 1)."""
+    return ((np.arange(n_ctrl) - (degree - 1) / 2.0) / n_ctrl) % 1.0
+
+
+def basis(knots: np.ndarray, x: np.ndarray, n_derivatives: int, periodic_ctrl: int | None = None,
+          degree: int = DEGREE) -> tuple[np.ndarray, np.ndarray]:
+    """Non-zero B-spline basis functions and their derivatives at ``x``.
+
+    Parameters
+    ----------
+    knots : (k,) float array
+    x : (n,) float array
+        Parameters; wrapped into [0, 1) when ``periodic_ctrl`` is given, else clipped to [0, 1].
+    n_derivatives : int
+        Highest derivative order wanted.
+    periodic_ctrl : int or None
+        Number of distinct control points of a periodic basis (indices wrap).
+
+    Returns
+    -------
+    values : (n, n_derivatives + 1, degree + 1) float array
+        ``values[:, d, r]`` is the d-th derivative of the r-th non-zero basis function.
+    indices : (n, degree + 1) int array
+        Control point index of each non-zero basis function.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if degree == 3 and n_derivatives <= 2:
+        if periodic_ctrl is not None:
+            return _uniform_cubic(x, n_derivatives, periodic_ctrl)
+        if _is_uniform_clamped(knots):
+            return _clamped_cubic(knots, x, n_derivatives)
+    return _general(knots, x, n_derivatives, periodic_ctrl, degree)
+
+
+def _general(knots, x, n_derivatives, periodic_ctrl, degree):
+    """Cox-de Boor recursion with derivatives (The NURBS Book, A2.3), vectorised over ``x``."""
+    p = degree
+    if periodic_ctrl is not None:
+        x = np.mod(x, 1.0)
+        span = np.floor(x * periodic_ctrl).astype(np.int64) + p
+        span = np.minimum(span, periodic_ctrl + p - 1)
+    else:
+        x = np.clip(x, 0.0, 1.0)
+        n_ctrl = len(knots) - p - 1
+        span = np.searchsorted(knots, x, side="right") - 1
+        span = np.clip(span, p, n_ctrl - 1)
+    n = len(x)
+    left = np.empty((n, p + 1))
+    right = np.empty((n, p + 1))
+    ndu = np.empty((n, p + 1, p + 1))  # ndu[:, j, r]: basis (upper) and knot differences (lower)
+    ndu[:, 0, 0] = 1.0
+    for j in range(1, p + 1):
+        left[:, j] = x - knots[span + 1 - j]
+        right[:, j] = knots[span + j] - x
+        saved = np.zeros(n)
+        for r in range(j):
+            ndu[:, j, r] = right[:, r + 1] + left[:, j - r]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                temp = np.where(ndu[:, j, r] != 0, ndu[:, r, j - 1] / ndu[:, j, r], 0.0)
+            ndu[:, r, j] = saved + right[:, r + 1] * temp
+            saved = left[:, j - r] * temp
+        ndu[:, j, j] = saved
+    values = np.zeros((n, n_derivatives + 1, p + 1))
+    values[:, 0, :] = ndu[:, :, p]
+    for r in range(p + 1):
+        a = np.zeros((2, n, p + 1))
+        s1, s2 = 0, 1
+        a[s1, :, 0] = 1.0
+        for k in range(1, n_derivatives + 1):
+            d = np.zeros(n)
+            rk, pk = r - k, p - k
+            if r >= k:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    a[s2, :, 0] = np.where(ndu[:, pk + 1, rk] != 0, a[s1, :, 0] / ndu[:, pk + 1, rk], 0.0)
+                d = a[s2, :, 0] * ndu[:, rk, pk]
+            j1 = 1 if rk >= -1 else -rk
+            j2 = k - 1 if r - 1 <= pk else p - r
+            for j in range(j1, j2 + 1):
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    a[s2, :, j] = np.where(ndu[:, pk + 1, rk + j] != 0,
+                                           (a[s1, :, j] - a[s1, :, j - 1]) / ndu[:, pk + 1, rk + j], 0.0)
+                d = d + a[s2, :, j] * ndu[:, rk + j, pk]
+            if r <= pk:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    a[s2, :, k] = np.where(ndu[:, pk + 1, r] != 0, -a[s1, :, k - 1] / ndu[:, pk + 1, r], 0.0)
+                d = d + a[s2, :, k] * ndu[:, r, pk]
+            values[:, k, r] = d
+            s1, s2 = s2, s1
+    factor = float(p)
+    for k in range(1, n_derivatives + 1):
+        values[:, k, :] *= factor
+        factor *= p - k
+    indices = span[:, None] - p + np.arange(p + 1)[None, :]
+    if periodic_ctrl is not None:
+        indices = np.mod(indices, periodic_ctrl)
+    return values, indices
+
+
+def _uniform_cubic(x: np.ndarray, n_derivatives: int, n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
+    """Closed form of :func:`basis` for the uniform periodic cubic case (the ``u`` direction)."""
+    t = np.mod(x, 1.0) * n_ctrl
+    first = np.minimum(np.floor(t).astype(np.int64), n_ctrl - 1)
+    s = t - first
+    s2, s3 = s * s, s * s * s
+    values = np.empty((len(x), n_derivatives + 1, 4))
+    values[:, 0] = np.stack([(1 - s) ** 3, 3 * s3 - 6 * s2 + 4, -3 * s3 + 3 * s2 + 3 * s + 1, s3], axis=1) / 6
+    if n_derivatives >= 1:
+        values[:, 1] = np.stack([-(1 - s) ** 2, 3 * s2 - 4 * s, -3 * s2 + 2 * s + 1, s2], axis=1) * (n_ctrl / 2)
+    if n_derivatives >= 2:
+        values[:, 2] = np.stack([1 - s, 3 * s - 2, 1 - 3 * s, s], axis=1) * n_ctrl**2
+    indices = np.mod(first[:, None] + np.arange(4)[None, :], n_ctrl)
+    return values, indices
+
+
+def _is_uniform_clamped(knots: np.ndarray) -> bool:
+    n_ctrl = len(knots) - 4
+    return n_ctrl >= 7 and np.allclose(knots, clamped_knots(n_ctrl))
+
+
+def _clamped_cubic(knots: np.ndarray, x: np.ndarray, n_derivatives: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform clamped cubic basis: the closed form on interior spans, the general recursion near the ends."""
+    n_ctrl = len(knots) - 4
+    spans = n_ctrl - 3
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    first = np.minimum(np.floor(x * spans).astype(np.int64), spans - 1)
+    interior = (first >= 2) & (first <= spans - 3)
+    values = np.empty((len(x), n_derivatives + 1, 4))
+    indices = np.empty((len(x), 4), dtype=np.int64)
+    # On an interior span the four basis functions are the uniform ones, shifted.
+    vi, _ = _uniform_cubic((x[interior] * spans - first[interior]) / spans, n_derivatives, spans)
+    values[interior] = vi
+    indices[interior] = first[interior, None] + np.arange(4)[None, :]
+    ends = ~interior
+    if np.any(ends):
+        values[ends], indices[ends] = _general(knots, x[ends], n_derivatives, None, 3)
+    return values, indices
+
+
+@dataclass(frozen=True)
+class BSplineSurface:
+    """A bicubic B-spline surface, periodic in ``u``, clamped in ``v``.
+
+    Attributes
+    ----------
+    control : (n_u, n_v, 3) float array
+        Control net; ``control[i, j]`` multiplies ``N_i(u) M_j(v)``.
+    topology : {"sphere", "cylinder"}
+        ``sphere``: rows ``j = 0`` and ``j = n_v - 1`` are poles (closed organ);
+        ``cylinder``: they are open rims (a segment cut at both ends).
+    """
+
+    control: np.ndarray
+    topology: str = "sphere"
+
+    def __post_init__(self):
+        control = np.array(self.control, dtype=np.float64, order="C", copy=True)
+        if control.ndim != 3 or control.shape[2] != 3:
+            raise InputError(f"control net must have shape (n_u, n_v, 3), got {control.shape}")
+        if control.shape[0] < DEGREE + 1 or control.shape[1] < DEGREE + 1:
+            raise InputError(f"control net {control.shape[:2]} is too small for cubic splines")
+        if not np.all(np.isfinite(control)):
+            raise InputError("control net contains NaN or infinite values")
+        if self.topology not in ("sphere", "cylinder"):
+            raise InputError(f"topology must be 'sphere' or 'cylinder', got {self.topology!r}")
+        control.setflags(write=False)
+        object.__setattr__(self, "control", control)
+
+    @property
+    def n_u(self) -> int:
+        return self.control.shape[0]
+
+    @property
+    def n_v(self) -> int:
+        return self.control.shape[1]
+
+    @property
+    def knots_u(self) -> np.ndarray:
+        return periodic_knots(self.n_u)
+
+    @property
+    def knots_v(self) -> np.ndarray:
+        return clamped_knots(self.n_v)
+
+    def _bases(self, u, v, n_derivatives):
+        bu, iu = basis(self.knots_u, u, n_derivatives, periodic_ctrl=self.n_u)
+        bv, iv = basis(self.knots_v, v, n_derivatives)
+        return bu, iu, bv, iv
+
+    def derivatives(self, u: np.ndarray, v: np.ndarray, order: int = 1) -> dict:
+        """Point and partial derivatives up to ``order`` (0, 1 or 2).
+
+        Parameters
+        ----------
+        u, v : (n,) float arrays
+
+        Returns
+        -------
+        dict of str to (n, 3) float arrays
+            Keys ``"S"``, and for order >= 1 ``"Su"``, ``"Sv"``, for order 2 also
+            ``"Suu"``, ``"Suv"``, ``"Svv"``.
+        """
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        v = np.atleast_1d(np.asarray(v, dtype=np.float64))
+        bu, iu, bv, iv = self._bases(u, v, order)
+        cols = (iu[:, :, None] * self.n_v + iv[:, None, :]).ravel()
+        indptr = np.arange(0, cols.size + 1, 16)
+        net = self.control.reshape(-1, 3)
+        wanted = [("S", 0, 0)]
+        if order >= 1:
+            wanted += [("Su", 1, 0), ("Sv", 0, 1)]
+        if order >= 2:
+            wanted += [("Suu", 2, 0), ("Suv", 1, 1), ("Svv", 0, 2)]
+        out = {}
+        for name, du, dv in wanted:
+            weights = (bu[:, du, :, None] * bv[:, dv, None, :]).ravel()
+            out[name] = sp.csr_matrix((weights, cols, indptr), shape=(len(u), len(net))) @ net
+        return out
+
+    def evaluate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Surface points: (n, 3) float array at parameters ``u``, ``v`` of shape (n,)."""
+        return self.derivatives(u, v, order=0)["S"]
+
+    def normals(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Outward unit normals: (n, 3) float array, well defined at the poles too."""
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        v = np.atleast_1d(np.asarray(v, dtype=np.float64))
+        d = self.derivatives(u, v, order=1)
+        n = np.cross(d["Su"], d["Sv"])
+        norm = np.linalg.norm(n, axis=1)
+        singular = norm <= 1e-9 * np.einsum("nk,nk->n", d["Sv"], d["Sv"])
+        if np.any(singular):
+            # At a pole S_u vanishes; S_u ~ (v - v_pole) S_uv, hence the limit below.
+            d2 = self.derivatives(u[singular], v[singular], order=2)
+            sign = np.where(v[singular] > 0.5, -1.0, 1.0)
+            n[singular] = np.cross(d2["Suv"], d2["Sv"]) * sign[:, None]
+            norm = np.linalg.norm(n, axis=1)
+        return n / np.maximum(norm, 1e-300)[:, None]
+
+    def principal_curvatures(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Principal curvatures (k1 >= k2), positive where the surface is convex.
+
+        Returns
+        -------
+        (n, 2) float array, in 1/mm. At a pole the value just beside it is used.
+        """
+        v = np.clip(np.asarray(v, dtype=float), 1e-4, 1 - 1e-4) if self.topology == "sphere" else v
+        d = self.derivatives(u, v, order=2)
+        n = np.cross(d["Su"], d["Sv"])
+        n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+        E = np.einsum("nk,nk->n", d["Su"], d["Su"])
+        F = np.einsum("nk,nk->n", d["Su"], d["Sv"])
+        G = np.einsum("nk,nk->n", d["Sv"], d["Sv"])
+        # Outward normal: a convex surface curves away from it, so flip the sign of II.
+        L = -np.einsum("nk,nk->n", d["Suu"], n)
+        M = -np.einsum("nk,nk->n", d["Suv"], n)
+        N = -np.einsum("nk,nk->n", d["Svv"], n)
+        det = np.maximum(E * G - F * F, 1e-300)
+        mean = (E * N - 2 * F * M + G * L) / (2 * det)
+        gauss = (L * N - M * M) / det
+        root = np.sqrt(np.maximum(mean * mean - gauss, 0.0))
+        return np.stack([mean + root, mean - root], axis=1)
+
+    def design_matrix(self, u: np.ndarray, v: np.ndarray, du: int = 0, dv: int = 0) -> sp.csr_matrix:
+        """Sparse matrix A with ``A @ control.reshape(-1, 3)`` = the (du, dv) derivative at (u, v).
+
+        Returns
+        -------
+        (n, n_u * n_v) scipy.sparse.csr_matrix
+        """
+        bu, iu, bv, iv = self._bases(u, v, max(du, dv))
+        n = len(iu)
+        values = (bu[:, du, :, None] * bv[:, dv, None, :]).reshape(n, -1)
+        cols = (iu[:, :, None] * self.n_v + iv[:, None, :]).reshape(n, -1)
+        rows = np.repeat(np.arange(n), values.shape[1])
+        return sp.csr_matrix((values.ravel(), (rows, cols.ravel())), shape=(n, self.n_u * self.n_v))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description: degree, knots, periodicity, control net, topology."""
+        return {
+            "format": "thickwall.bspline",
+            "version": 1,
+            "topology": self.topology,
+            "degree": [DEGREE, DEGREE],
+            "periodic": [DEGREE - 1, -1],
+            "knots_u": self.knots_u.tolist(),
+            "knots_v": self.knots_v.tolist(),
+            "shape": [self.n_u, self.n_v],
+            "control": self.control.reshape(-1, 3).tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "BSplineSurface":
+        """Inverse of :meth:`to_dict`; raises InputError on anything else."""
+        try:
+            if data.get("format") != "thickwall.bspline":
+                raise InputError("not a thickwall B-spline (key 'format' is not 'thickwall.bspline')")
+            n_u, n_v = (int(s) for s in data["shape"])
+            control = np.asarray(data["control"], dtype=np.float64).reshape(n_u, n_v, 3)
+            surface = cls(control, str(data["topology"]))
+            if not np.allclose(data["knots_u"], surface.knots_u) or not np.allclose(data["knots_v"], surface.knots_v):
+                raise InputError("only uniform knot vectors are supported")
+            return surface
+        except InputError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise InputError(f"malformed B-spline description: {err}") from err
+
+    def save(self, path: str | Path) -> Path:
+        """Write the surface as JSON (atomically: temporary file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict()))
+        tmp.replace(path)
+        return path
+
+
+def load(path: str | Path) -> BSplineSurface:
+    """Read a surface written by :meth:`BSplineSurface.save`."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"cannot read B-spline surface {path}: {err}") from err
+    return BSplineSurface.from_dict(data)
+
+
+def pole_constraint_matrix(n_u: int, n_v: int, topology: str) -> sp.csr_matrix:
+    """Map free parameters to the control net, imposing the pole conditions.
+
+    For ``topology="sphere"`` the free parameters are the interior rows
+    ``j = 2 .. n_v - 3`` followed by ``(P, a, b)`` of the first pole and then of the
+    last pole; rows 0/1 and n_v-1/n_v-2 of the net follow from them
+    (see the module docstring). For ``"cylinder"`` every control point is free.
+
+    Returns
+    -------
+    T : (n_u * n_v, n_free) scipy.sparse.csr_matrix
+        ``control.reshape(-1, 3) = T @ free`` with ``free`` of shape (n_free, 3).
+    """
+    if topology == "cylinder":
+        return sp.identity(n_u * n_v, format="csr")
+    if n_v < 6:
+        raise InputError("a sphere-topology spline needs at least 6 control rows")
+    interior = n_v - 4
+    n_free = n_u * interior + 6
+    angles = 2 * np.pi * greville_periodic(n_u)
+    rows, cols, vals = [], [], []
+    i = np.arange(n_u)
+    for jj in range(interior):
+        rows.append(i * n_v + jj + 2)
+        cols.append(i * interior + jj)
+        vals.append(np.ones(n_u))
+    for pole, (j0, j1) in enumerate([(0, 1), (n_v - 1, n_v - 2)]):
+        base = n_u * interior + 3 * pole
+        rows += [i * n_v + j0, i * n_v + j1, i * n_v + j1, i * n_v + j1]
+        cols += [np.full(n_u, base), np.full(n_u, base), np.full(n_u, base + 1), np.full(n_u, base + 2)]
+        vals += [np.ones(n_u), np.ones(n_u), np.cos(angles), np.sin(angles)]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n_u * n_v, n_free))

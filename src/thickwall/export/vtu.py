@@ -1,0 +1,97 @@
+"""VTK XML unstructured grids (``.vtu``) through meshio, for ParaView.
+
+:func:`write_vtu` writes the wall as VTK_HEXAHEDRON cells with cell data
+``layer`` plus every array of ``mesh.cell_data``, and point data ``surface``
+(1 on the outer skin, 2 on the inner skin, 0 elsewhere).
+:func:`write_surface_vtu` writes a :class:`~thickwall.mesh.QuadSurface` as
+VTK_QUAD cells with its ``normals`` (and ``uv``) as point data.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import HexMesh, QuadSurface
+from . import atomic_path
+
+__all__ = ["write_vtu", "write_surface_vtu"]
+
+log = logging.getLogger(__name__)
+
+
+def _vtk_array(values: np.ndarray) -> np.ndarray:
+    """An array VTK XML stores well: bool -> uint8, other ints -> int32 when they fit."""
+    values = np.asarray(values)
+    if values.dtype.kind == "b":
+        return values.astype(np.uint8)
+    if values.dtype.kind in "iu" and values.size and np.abs(values).max() < 2**31:
+        return values.astype(np.int32)
+    if values.dtype.kind not in "iuf":
+        raise InputError(f"cannot write an array of dtype {values.dtype} to VTK")
+    return values
+
+
+def write_vtu(path, mesh: HexMesh) -> Path:
+    """Write the wall mesh as a ``.vtu`` of hexahedra.
+
+    Parameters
+    ----------
+    path : str or Path
+    mesh : HexMesh
+
+    Returns
+    -------
+    Path
+    """
+    import meshio
+
+    path = Path(path)
+    surface = np.zeros(len(mesh.points), dtype=np.int32)
+    surface[mesh.inner_nodes] = 2
+    surface[mesh.outer_nodes] = 1
+    cell_data = {"layer": [_vtk_array(mesh.layer)]}
+    for key, values in mesh.cell_data.items():
+        cell_data[key] = [_vtk_array(values)]
+    out = meshio.Mesh(np.asarray(mesh.points), [("hexahedron", np.asarray(mesh.hexahedra))],
+                      point_data={"surface": surface}, cell_data=cell_data)
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, out, file_format="vtu")
+    log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
+    return path
+
+
+def write_surface_vtu(path, surface: QuadSurface, point_data: dict | None = None) -> Path:
+    """Write a quad surface as a ``.vtu`` of VTK_QUAD cells.
+
+    Parameters
+    ----------
+    path : str or Path
+    surface : QuadSurface
+    point_data : dict of str to (n,) or (n, k) arrays, optional
+        Extra per-node fields; ``normals`` and ``uv`` (if any) are always written.
+
+    Returns
+    -------
+    Path
+    """
+    import meshio
+
+    path = Path(path)
+    data = {"normals": np.asarray(surface.normals)}
+    if surface.uv is not None:
+        data["uv"] = np.asarray(surface.uv)
+    for key, values in (point_data or {}).items():
+        values = np.asarray(values)
+        if len(values) != len(surface.points):
+            raise InputError(f"{path}: point_data[{key!r}] has {len(values)} entries, "
+                             f"expected one per node ({len(surface.points)})")
+        data[key] = _vtk_array(values)
+    out = meshio.Mesh(np.asarray(surface.points), [("quad", np.asarray(surface.quads))], point_data=data)
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, out, file_format="vtu")
+    log.info("wrote %d nodes, %d quads to %s", len(surface.points), len(surface.quads), path)
+    return path

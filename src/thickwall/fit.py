@@ -1,0 +1,378 @@
+"""Fit a closed B-spline surface to a noisy organ point cloud.
+
+The energy is the paper's bidirectional one: the squared distance of every data
+point to the surface (at its foot point) plus, with a small weight, the squared
+distance of uniform surface samples to their nearest data point (which keeps the
+surface from bulging where the data have holes). Instead of steepest descent we
+alternate two exact steps, each of which lowers the energy:
+
+1. with the parameters fixed, a sparse *linear* least-squares solve for the
+   control net (the pole conditions of :mod:`thickwall.bspline` are linear, so they
+   are built into the unknowns), with Tukey biweights that drop the erroneous
+   points and a light second-difference fairing term;
+2. with the surface fixed, foot-point re-projection of every data point
+   (nearest dense sample, then damped Gauss-Newton steps).
+
+The knot count follows from the data: about ``POINTS_PER_CONTROL`` points per
+control point, capped by the organ's size.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
+
+from .bspline import BSplineSurface, greville_periodic, pole_constraint_matrix
+from .errors import FitError, GeometryError
+from .parameterise import parameterise
+
+log = logging.getLogger(__name__)
+
+__all__ = ["FitResult", "fit_surface", "fit_parameters", "project", "dense_grid", "surface_volume", "distance_stats"]
+
+POINTS_PER_CONTROL = 30
+POLE_SMOOTHING = 10.0  # weight of the C2 pole condition, relative to the data term
+NOISE_REFERENCE = 0.1  # noise (times the control spacing) that gets the full fairing weight
+CROWD_SHARE = 0.1  # least share of the fairing kept where control points crowd
+FIRST_NOISE_SHARE = 0.05  # fairing share of the first solve, before the noise is known
+TUKEY_FLOOR = 0.25  # times the control spacing
+MIN_POINTS = 500
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of :func:`fit_surface`.
+
+    Attributes
+    ----------
+    surface : BSplineSurface
+    uv : (n, 2) float array
+        Foot-point parameters of the data points.
+    residuals : (n,) float array
+        Signed distance of each data point to the surface along the normal (mm).
+    weights : (n,) float array
+        Final robust weights; 0 marks a point treated as erroneous.
+    report : dict
+        Errors both ways (RMS, 95th percentile, max, mean squared) and timings.
+    """
+
+    surface: BSplineSurface
+    uv: np.ndarray
+    residuals: np.ndarray
+    weights: np.ndarray
+    report: dict = field(default_factory=dict)
+
+
+def dense_grid(surface: BSplineSurface, n_u: int, n_v: int) -> np.ndarray:
+    """Parameters of a regular ``n_u x n_v`` grid: (n_u * n_v, 2) float array (v includes 0 and 1)."""
+    u = np.arange(n_u) / n_u
+    v = np.linspace(0.0, 1.0, n_v)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    return np.stack([uu.ravel(), vv.ravel()], axis=1)
+
+
+def surface_volume(surface: BSplineSurface, order: int = 4) -> float:
+    """Enclosed volume (mm^3) of a sphere-topology surface.
+
+    ``V = 1/3 \u222b\u222b S . (S_u x S_v) du dv`` by Gauss-Legendre quadrature on every knot span.
+    """
+    x, w = np.polynomial.legendre.leggauss(order)
+    x, w = (x + 1) / 2, w / 2
+    spans_u, spans_v = surface.n_u, surface.n_v - 3
+    u = ((np.arange(spans_u)[:, None] + x[None, :]) / spans_u).ravel()
+    v = ((np.arange(spans_v)[:, None] + x[None, :]) / spans_v).ravel()
+    wu = np.tile(w, spans_u) / spans_u
+    wv = np.tile(w, spans_v) / spans_v
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    d = surface.derivatives(uu.ravel(), vv.ravel(), order=1)
+    integrand = np.einsum("nk,nk->n", d["S"], np.cross(d["Su"], d["Sv"]))
+    return float(np.sum(integrand * np.outer(wu, wv).ravel()) / 3.0)
+
+
+def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | None = None,
+            iterations: int = 3, grid_factor: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Foot points of ``points`` on ``surface``.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    uv_start : (n, 2) float array, optional
+        Guesses (the previous foot points); the nearest sample of a dense grid is
+        used where it is closer.
+
+    Returns
+    -------
+    uv : (n, 2) float array
+    closest : (n, 3) float array
+        ``surface.evaluate(*uv.T)``.
+    """
+    grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
+    samples = surface.evaluate(grid[:, 0], grid[:, 1])
+    grid_dist, nearest = cKDTree(samples).query(points)
+    uv = grid[nearest].copy()
+    if uv_start is not None:
+        start_dist = np.linalg.norm(surface.evaluate(uv_start[:, 0], uv_start[:, 1]) - points, axis=1)
+        warm = start_dist < grid_dist
+        uv[warm] = uv_start[warm]
+    damping = np.full(len(points), 1e-3)
+    d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
+    err = np.einsum("nk,nk->n", d["S"] - points, d["S"] - points)
+    for _ in range(iterations):
+        r = d["S"] - points
+        su, sv = d["Su"], d["Sv"]
+        a11 = np.einsum("nk,nk->n", su, su)
+        a12 = np.einsum("nk,nk->n", su, sv)
+        a22 = np.einsum("nk,nk->n", sv, sv)
+        g1, g2 = np.einsum("nk,nk->n", su, r), np.einsum("nk,nk->n", sv, r)
+        mu = damping * (a11 + a22 + 1e-12)
+        a11, a22 = a11 + mu, a22 + mu
+        det = a11 * a22 - a12 * a12
+        du = -(a22 * g1 - a12 * g2) / det
+        dv = -(a11 * g2 - a12 * g1) / det
+        trial = np.stack([np.mod(uv[:, 0] + du, 1.0), np.clip(uv[:, 1] + dv, 0.0, 1.0)], axis=1)
+        dt = surface.derivatives(trial[:, 0], trial[:, 1], order=1)
+        err_t = np.einsum("nk,nk->n", dt["S"] - points, dt["S"] - points)
+        better = err_t < err
+        uv[better] = trial[better]
+        err = np.where(better, err_t, err)
+        for key in d:
+            d[key][better] = dt[key][better]
+        damping = np.where(better, damping * 0.3, damping * 10.0)
+    return uv, d["S"]
+
+
+def distance_stats(distances: np.ndarray) -> dict:
+    """RMS, mean squared, 95th percentile and max of unsigned distances (mm)."""
+    a = np.abs(np.asarray(distances, dtype=float))
+    return {"rms": float(np.sqrt(np.mean(a * a))), "mean_squared": float(np.mean(a * a)),
+            "p95": float(np.percentile(a, 95)), "max": float(a.max()), "n": int(a.size)}
+
+
+def _fairing_matrix(n_u: int, n_v: int, row_weights: np.ndarray) -> sp.csr_matrix:
+    """Second differences of the control net around (cyclic, weighted per row) and along.
+
+    Near a pole the control points of a row crowd together, so the same data noise
+    makes them jitter; ``row_weights`` (n_v,) restores a physical scale there.
+    """
+    eye_v = sp.identity(n_v)
+    d2u = sp.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(n_u, n_u)).tolil()
+    d2u[0, n_u - 1] = 1
+    d2u[n_u - 1, 0] = 1
+    d2v = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(n_v - 2, n_v))
+    around = sp.kron(d2u.tocsr(), sp.diags(np.sqrt(row_weights)))
+    return sp.vstack([around, sp.kron(sp.identity(n_u), d2v)]).tocsr()
+
+
+def _pole_curvature_matrix(n_u: int, n_v: int) -> sp.csr_matrix:
+    """Penalise second derivatives at the poles that a smooth (C2) pole cannot have.
+
+    Near a pole a smooth surface reads ``P + a x + b y + q(x, y)`` in the polar chart
+    ``(x, y) = v (cos 2 pi u, sin 2 pi u)``; its quadratic part ``q`` holds only the
+    Fourier modes 0 and 2 in ``u``. Any other mode of ``C_i2 - 2 C_i1 + C_i0`` is a
+    cone-like kink of unbounded curvature.
+    """
+    theta = 2 * np.pi * greville_periodic(n_u)
+    modes = np.stack([np.ones(n_u), np.cos(2 * theta), np.sin(2 * theta)], axis=1)
+    q, _ = np.linalg.qr(modes)
+    keep_out = sp.csr_matrix(np.eye(n_u) - q @ q.T)
+    blocks = []
+    for rows in ((0, 1, 2), (n_v - 1, n_v - 2, n_v - 3)):
+        second = sp.csr_matrix((np.tile([1.0, -2.0, 1.0], n_u),
+                                (np.repeat(np.arange(n_u), 3), (np.arange(n_u)[:, None] * n_v + np.array(rows)).ravel())),
+                               shape=(n_u, n_u * n_v))
+        blocks.append(keep_out @ second)
+    return sp.vstack(blocks).tocsr()
+
+
+def _row_weights(param, n_u: int, n_v: int, spacing: float) -> np.ndarray:
+    """(spacing / distance between neighbouring control points of each row)^2, in [1, 1e4]."""
+    greville_v = np.clip((np.arange(n_v) - 1.0) / (n_v - 3), 0.0, 1.0)
+    radius = np.interp(greville_v, param.centreline_v, param.radii)
+    row_spacing = 2 * np.pi * np.maximum(radius, 1e-9) / n_u
+    return np.clip((spacing / row_spacing) ** 2, 1.0, 1e4)  # 1 where the row is not crowded
+
+
+def _tukey(residuals: np.ndarray, floor: float) -> np.ndarray:
+    """Tukey biweights; ``floor`` (mm) keeps noise-free data from being trimmed by model error."""
+    scale = 1.4826 * np.median(np.abs(residuals))
+    c = max(4.685 * scale, floor)
+    return np.where(np.abs(residuals) < c, (1 - (residuals / c) ** 2) ** 2, 0.0)
+
+
+def _control_counts(param, n_points: int, control_spacing: float | None) -> tuple[int, int, float]:
+    circumference = 2 * np.pi * float(np.max(param.radii))
+    area = param.length * 2 * np.pi * float(np.mean(param.radii))
+    if control_spacing is None:
+        control_spacing = np.sqrt(area * POINTS_PER_CONTROL / n_points)
+        control_spacing = min(control_spacing, param.length / 8, circumference / 16)
+    n_u = int(np.clip(round(circumference / control_spacing), 8, 400))
+    n_v = int(np.clip(round(param.length / control_spacing) + 3, 8, 400))
+    return n_u, n_v, float(control_spacing)
+
+
+def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control_spacing: float | None = None,
+                iterations: int = 12, fairing: float = 0.1, two_sided: float = 0.1,
+                progress=None) -> FitResult:
+    """Fit a closed bicubic B-spline to ``points``.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+        The organ's surface points (mm), noisy, with erroneous ones.
+    topology : {"sphere", "cylinder"}
+    rims : pair of (k, 3) float arrays, optional
+        Cut rims of a cylinder-topology segment.
+    control_spacing : float, optional
+        Distance between control points (mm); chosen from the data when omitted.
+    iterations : int
+        Most alternations of solve and re-projection; stops earlier on convergence.
+    fairing : float
+        Weight of the second-difference fairing term, relative to the data term, for
+        noisy data; it is scaled down with the estimated noise (to 0.1 % for clean data).
+    two_sided : float
+        Weight of the surface-to-data term relative to the data-to-surface one.
+    progress : callable(step: int, total: int, message: str), optional
+
+    Returns
+    -------
+    FitResult
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise GeometryError(f"points must have shape (n, 3), got {points.shape}")
+    if len(points) < MIN_POINTS:
+        raise GeometryError(f"only {len(points)} points; at least {MIN_POINTS} are needed for a surface fit")
+    t0 = time.perf_counter()
+    param = parameterise(points, topology, rims)
+    t_param = time.perf_counter() - t0
+    n_u, n_v, spacing = _control_counts(param, len(points), control_spacing)
+    uv = param.uv.copy()
+    row_weights = _row_weights(param, n_u, n_v, spacing)
+    result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
+    if topology == "sphere" and surface_volume(result[0]) < 0:
+        log.info("parameterisation came out inside-out; mirroring u")
+        uv[:, 0] = np.mod(-uv[:, 0], 1.0)
+        result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
+    surface, uv, weights, n_iter = result
+    foot = surface.evaluate(uv[:, 0], uv[:, 1])
+    normals = surface.normals(uv[:, 0], uv[:, 1])
+    residuals = np.einsum("nk,nk->n", points - foot, normals)
+    inlier = weights > 0
+    grid = dense_grid(surface, 2 * n_u, 2 * n_v)
+    samples = surface.evaluate(grid[:, 0], grid[:, 1])
+    back = cKDTree(points[inlier]).query(samples)[0]
+    report = {
+        "topology": topology,
+        "control_net": [n_u, n_v],
+        "control_spacing_mm": spacing,
+        "iterations": n_iter,
+        "points": int(len(points)),
+        "erroneous_points": int(np.sum(~inlier)),
+        "distance": "foot-point (orthogonal) distance, data point -> fitted surface; "
+                    "and fitted-surface sample -> nearest data point",
+        "data_to_surface_inliers": distance_stats(residuals[inlier]),
+        "data_to_surface_all": distance_stats(residuals),
+        "surface_to_data": distance_stats(back),
+        "seconds_parameterise": t_param,
+        "seconds_total": time.perf_counter() - t0,
+    }
+    if topology == "sphere":
+        report["volume_mm3"] = surface_volume(surface)
+    log.info("fit %dx%d control net in %d iterations, rms %.3f mm (%.2f s)", n_u, n_v, n_iter,
+             report["data_to_surface_inliers"]["rms"], report["seconds_total"])
+    return FitResult(surface, uv, residuals, weights, report)
+
+
+def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topology: str,
+                   fairing: float = 1e-4) -> BSplineSurface:
+    """One linear least-squares fit of points whose parameters are known.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    uv : (n, 2) float array
+    n_u, n_v : int
+        Size of the control net.
+
+    Returns
+    -------
+    BSplineSurface
+    """
+    T = pole_constraint_matrix(n_u, n_v, topology)
+    fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ T
+    template = BSplineSurface(np.zeros((n_u, n_v, 3)), topology)
+    A = template.design_matrix(uv[:, 0], uv[:, 1]) @ T
+    lhs = (A.T @ A).tocsc()
+    lhs = lhs + (fairing * lhs.diagonal().mean()) * (fair.T @ fair).tocsc()
+    free = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(np.ascontiguousarray(A.T @ points))
+    return BSplineSurface((T @ free).reshape(n_u, n_v, 3), topology)
+
+
+def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress):
+    T = pole_constraint_matrix(n_u, n_v, topology)
+    fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ T
+    fair_normal = (fair.T @ fair).tocsc()
+    # Where a row's control points crowd (near a pole) data are scarce per control
+    # point even without noise, so that part of the fairing does not fade with the noise.
+    crowd = _fairing_matrix(n_u, n_v, row_weights - 1.0)[: n_u * n_v] @ T
+    crowd_normal = (crowd.T @ crowd).tocsc()
+    pole_normal = None
+    if topology == "sphere":
+        pole = _pole_curvature_matrix(n_u, n_v) @ T
+        pole_normal = (pole.T @ pole).tocsc()
+    noise_share = previous_share = FIRST_NOISE_SHARE
+    weights = np.ones(len(points))
+    template = BSplineSurface(np.zeros((n_u, n_v, 3)), topology)
+    surface = None
+    previous = np.inf
+    n_grid = 2
+    for it in range(1, iterations + 1):
+        A = template.design_matrix(uv[:, 0], uv[:, 1]) @ T
+        Aw = A.multiply(weights[:, None]).tocsr()
+        lhs = (A.T @ Aw).tocsc()
+        rhs = Aw.T @ points
+        if surface is not None and two_sided > 0:
+            grid = dense_grid(surface, n_grid * n_u, n_grid * n_v)
+            samples = surface.evaluate(grid[:, 0], grid[:, 1])
+            inliers = np.flatnonzero(weights > 0)
+            near = inliers[cKDTree(points[inliers]).query(samples)[1]]
+            # Only the normal part of the pull: the tangential part would drag the parameterisation.
+            normals = surface.normals(grid[:, 0], grid[:, 1])
+            target = samples + np.einsum("nk,nk->n", points[near] - samples, normals)[:, None] * normals
+            B = template.design_matrix(grid[:, 0], grid[:, 1]) @ T
+            beta = two_sided * weights.sum() / len(grid)
+            lhs = lhs + beta * (B.T @ B).tocsc()
+            rhs = rhs + beta * (B.T @ target)
+        scale = lhs.diagonal().mean()
+        lhs = lhs + (noise_share * fairing * scale) * fair_normal
+        lhs = lhs + (max(noise_share, CROWD_SHARE) * fairing * scale) * crowd_normal
+        if pole_normal is not None:
+            lhs = lhs + (noise_share**2 * POLE_SMOOTHING * scale) * pole_normal
+        try:
+            free = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(np.ascontiguousarray(rhs))
+        except RuntimeError as err:
+            raise FitError(f"the least-squares system is singular: {err}") from err
+        if not np.all(np.isfinite(free)):
+            raise FitError("the surface fit diverged (non-finite control points)")
+        surface = BSplineSurface((T @ free).reshape(n_u, n_v, 3), topology)
+        uv, foot = project(surface, points, uv if it > 1 else None)
+        normals = surface.normals(uv[:, 0], uv[:, 1])
+        residual = np.einsum("nk,nk->n", points - foot, normals)
+        weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
+        # Fair as much as the noise asks: noise-free data are interpolated closely.
+        noise = 1.4826 * np.median(np.abs(residual))
+        noise_share = float(np.clip((noise / (NOISE_REFERENCE * spacing)) ** 2, 1e-2, 1.0))
+        rms = float(np.sqrt(np.average(residual**2, weights=np.maximum(weights, 1e-12))))
+        if progress is not None:
+            progress(it, iterations, f"fit rms {rms:.3f} mm")
+        log.debug("fit iteration %d: rms %.4f mm", it, rms)
+        if it > 3 and abs(previous - rms) < 1e-3 * max(rms, 1e-9) and abs(previous_share - noise_share) < 0.1:
+            break
+        previous, previous_share = rms, noise_share
+    return surface, uv, weights, it

@@ -1,0 +1,493 @@
+"""Exact, vectorised geometric queries on triangle meshes.
+
+Every function takes plain row-major arrays: ``vertices`` (p, 3) floats and
+``triangles`` (m, 3) integer indices, counter-clockwise seen from outside for closed
+surfaces.  Candidates are pruned with :class:`scipy.spatial.cKDTree` over the
+triangles' bounding spheres and every candidate is then tested exactly, so pruning
+never changes a result.  Work is done in chunks to bound memory.
+"""
+
+from __future__ import annotations
+
+from itertools import chain
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components as _components
+from scipy.spatial import cKDTree
+
+from .errors import GeometryError, InputError
+
+__all__ = ["closest_points", "signed_distances", "ray_hits", "self_intersections", "surfaces_intersect",
+           "triangle_normals", "triangle_areas", "vertex_normals", "boundary_loops", "is_closed_manifold",
+           "connected_components"]
+
+_BUDGET = 1 << 17        # query-triangle pairs evaluated at once
+_BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
+_LOCAL_EDGES = np.array([[1, 2], [2, 0], [0, 1]])  # local edge k is opposite corner k, oriented
+
+
+def _points(value, name):
+    a = np.asarray(value, dtype=np.float64)
+    a = a.reshape(0, 3) if a.size == 0 else a
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"{name} must have shape (n, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} contains NaN or infinite values")
+    return a
+
+
+def _triangles(value, n_points=None):
+    a = np.asarray(value)
+    if a.size == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "iu":
+        raise InputError(f"triangles must be an (m, 3) integer array, got {a.shape} {a.dtype}")
+    if a.min() < 0 or (n_points is not None and a.max() >= n_points):
+        raise InputError(f"triangles refer to vertices outside 0..{n_points - 1 if n_points else '?'}")
+    return a.astype(np.int64, copy=False)
+
+
+def _mesh(vertices, triangles):
+    v = _points(vertices, "vertices")
+    return v, _triangles(triangles, len(v))
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _edge_ids(t):
+    """(3m,) id of the undirected edge opposite each corner, triangle-major."""
+    e = t[:, _LOCAL_EDGES].reshape(-1, 2)
+    keys = e.min(axis=1) * (int(t.max()) + 1) + e.max(axis=1)
+    return np.unique(keys, return_inverse=True)[1].reshape(-1)
+
+
+def _spheres(v, t):
+    """Bounding spheres of the triangles: centroids (m, 3), radii (m,) padded to bound exactly."""
+    corners = v[t]
+    centre = corners.mean(axis=1)
+    r = np.linalg.norm(corners - centre[:, None], axis=2).max(axis=1)
+    return centre, r * (1.0 + 1e-12) + 1e-12 * (1.0 + np.abs(centre).max(axis=1))
+
+
+def _chunks(counts, budget):
+    """Consecutive slices of items, each summing ``counts`` to about ``budget`` at most."""
+    ids = (np.cumsum(counts) - counts) // budget
+    cuts = np.r_[0, np.flatnonzero(np.diff(ids)) + 1, len(counts)]
+    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _radius_groups(r, ref=None):
+    """Index arrays of radius classes: up to ``ref`` (default: 98th percentile), then doublings."""
+    ref = float(np.quantile(r, 0.98)) if ref is None else ref
+    labels = np.ceil(np.log2(np.maximum(r / ref, 1.0))).astype(int) if ref > 0 else np.zeros(len(r), int)
+    return [np.flatnonzero(labels == k) for k in np.unique(labels)]
+
+
+def _overlap_pairs(ca, ra, cb=None, rb=None):
+    """All (i, j) with ``|ca[i] - cb[j]| <= ra[i] + rb[j]`` (i < j among ``ca`` if ``cb`` is None).
+
+    Radius classes keep a few large spheres from inflating the search radius of all.
+    """
+    same = cb is None
+    cb, rb = (ca, ra) if same else (cb, rb)
+    if len(ca) == 0 or len(cb) == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    ref = float(np.quantile(np.concatenate([ra, rb]), 0.98))
+    groups_a = _radius_groups(ra, ref)
+    groups_b = groups_a if same else _radius_groups(rb, ref)
+    trees_b = [cKDTree(cb[g]) for g in groups_b]
+    trees_a = trees_b if same else [cKDTree(ca[g]) for g in groups_a]
+    out = [np.empty((0, 2), dtype=np.int64)]
+    for x, (ia, ta) in enumerate(zip(groups_a, trees_a)):
+        for y, (ib, tb) in enumerate(zip(groups_b, trees_b)):
+            radius = ra[ia].max() + rb[ib].max()
+            if same and x == y:
+                p = ta.query_pairs(radius, output_type="ndarray")
+                i, j = ia[p[:, 0]], ia[p[:, 1]]
+                d = np.linalg.norm(ca[i] - ca[j], axis=1)
+            elif not same or y > x:
+                s = ta.sparse_distance_matrix(tb, radius, output_type="ndarray")
+                i, j, d = ia[s["i"]], ib[s["j"]], s["v"]
+            else:
+                continue
+            keep = d <= ra[i] + rb[j]
+            out.append(np.stack([i[keep], j[keep]], axis=1))
+    pairs = np.concatenate(out).astype(np.int64)
+    return np.sort(pairs, axis=1) if same else pairs
+
+
+def _closest_on_triangles(p, a, b, c):
+    """Barycentric weights (3, N) of the closest points to ``p`` on triangles ``abc``, all (3, N).
+
+    Ericson, *Real-Time Collision Detection*, 5.1.5, vectorised; degenerate triangles
+    fall back to their best edge.
+    """
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    d1, d2, d3, d4, d5, d6 = _dot(ab, ap), _dot(ac, ap), _dot(ab, bp), _dot(ac, bp), _dot(ab, cp), _dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        u, v, w = va / denom, vb / denom, vc / denom              # face region
+        s_bc, s_ca, s_ab = (d4 - d3) / ((d4 - d3) + (d5 - d6)), d2 / (d2 - d6), d1 / (d1 - d3)
+    # Ericson's regions, from his last test to his first so that the first match wins
+    for m, (x, y, z) in (((va <= 0) & (d4 >= d3) & (d5 >= d6), (0.0, 1 - s_bc, s_bc)),   # edge BC
+                         ((vb <= 0) & (d2 >= 0) & (d6 <= 0), (1 - s_ca, 0.0, s_ca)),      # edge CA
+                         ((d6 >= 0) & (d5 <= d6), (0.0, 0.0, 1.0)),                       # vertex C
+                         ((vc <= 0) & (d1 >= 0) & (d3 <= 0), (1 - s_ab, s_ab, 0.0)),      # edge AB
+                         ((d3 >= 0) & (d4 <= d3), (0.0, 1.0, 0.0)),                       # vertex B
+                         ((d1 <= 0) & (d2 <= 0), (1.0, 0.0, 0.0))):                       # vertex A
+        u, v, w = np.where(m, x, u), np.where(m, y, v), np.where(m, z, w)
+    w = np.stack([u, v, w])
+    bad = np.flatnonzero(~np.all(np.isfinite(w), axis=0))
+    if len(bad):
+        corners, best = [x[:, bad] for x in (a, b, c)], np.full(len(bad), np.inf)
+        for i, j in _LOCAL_EDGES:
+            e, r = corners[j] - corners[i], p[:, bad] - corners[i]
+            s = np.clip(np.divide(_dot(r, e), _dot(e, e), out=np.zeros(len(bad)), where=_dot(e, e) > 0), 0, 1)
+            d = _dot(r - s * e, r - s * e)
+            m = d < best
+            best[m], w[:, bad[m]] = d[m], 0.0
+            w[i, bad[m]], w[j, bad[m]] = 1 - s[m], s[m]
+    return w
+
+
+def _exact(q, vt, t, rows, cand):
+    """Distances (N,) and weights (3, N) from queries ``q[rows]`` to triangles ``cand``."""
+    p = q[rows].T
+    a, b, c = (vt[:, t[cand, j]] for j in range(3))
+    w = _closest_on_triangles(p, a, b, c)
+    x = w[0] * a + w[1] * b + w[2] * c - p
+    return np.sqrt(_dot(x, x)), w
+
+
+def _closest(q, v, t):
+    """Distances (n,), closest points (n, 3), triangles (n,) and weights (n, 3).
+
+    Round 1 tests the 8 nearest bounding-sphere centres; it certifies a query when its
+    best distance is at most (distance to the 8th centre - largest radius).  Round 2
+    takes, per radius class, every triangle whose centre is within best + class radius,
+    drops those whose bounding disk in their plane is farther than best, tests the rest.
+    """
+    if len(t) == 0:
+        raise GeometryError("the mesh has no triangles")
+    n, m, k = len(q), len(t), min(8, len(t))
+    cent, rad = _spheres(v, t)
+    normals, vt, tree = triangle_normals(v, t), v.T, cKDTree(cent)
+    dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
+    pending = [np.zeros(0, dtype=np.int64)]
+    for s in range(0, n, _BUDGET // k):
+        idx = np.arange(s, min(n, s + _BUDGET // k))
+        dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=-1))
+        d, w = _exact(q, vt, t, np.repeat(idx, k), ii.ravel())
+        flat = np.arange(len(idx)) * k + np.argmin(d.reshape(len(idx), k), axis=1)
+        dist[idx], tri[idx], weights[idx] = d[flat], ii.ravel()[flat], w[:, flat].T
+        if k < m:
+            pending.append(idx[dist[idx] > dd[:, -1] - rad.max()])
+    pending = np.concatenate(pending)
+    for group in _radius_groups(rad) if len(pending) else []:
+        gtree = tree if len(group) == m else cKDTree(cent[group])
+        radius = dist[pending] + rad[group].max()
+        counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=-1)
+        for idx in _chunks(counts, 4 * _BUDGET):
+            lists = gtree.query_ball_point(q[pending[idx]], radius[idx], workers=-1, return_sorted=False)
+            rows = np.repeat(pending[idx], counts[idx])
+            cand = group[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=counts[idx].sum())]
+            rel = q[rows] - cent[cand]
+            h, rr = np.einsum("ij,ij->i", rel, normals[cand]), np.einsum("ij,ij->i", rel, rel)
+            lateral = np.maximum(np.sqrt(np.maximum(rr - h * h, 0)) - rad[cand], 0)
+            keep = h * h + lateral * lateral <= dist[rows] ** 2 * (1 + 1e-9) + 1e-20 * rr  # + rounding
+            rows, cand = rows[keep], cand[keep]
+            for s in range(0, len(rows), _BUDGET):
+                r, c = rows[s:s + _BUDGET], cand[s:s + _BUDGET]
+                d, w = _exact(q, vt, t, r, c)
+                order = np.lexsort((d, r))
+                first = order[np.unique(r[order], return_index=True)[1]]   # best of each query
+                pick = first[d[first] < dist[r[first]]]
+                dist[r[pick]], tri[r[pick]], weights[r[pick]] = d[pick], c[pick], w[:, pick].T
+    points = np.einsum("nk,nkd->nd", weights, v[t[tri]])
+    return np.linalg.norm(points - q, axis=1), points, tri, weights
+
+
+def closest_points(queries, vertices, triangles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact closest points on a triangle mesh.
+
+    Parameters
+    ----------
+    queries : (n, 3) float array
+    vertices, triangles : (p, 3) float and (m, 3) int arrays, m >= 1
+
+    Returns
+    -------
+    distances : (n,) float array
+    points : (n, 3) float array
+        The closest point on the surface to each query.
+    triangle : (n,) int array
+        A triangle containing that point (any one of them on ties).
+    """
+    v, t = _mesh(vertices, triangles)
+    d, x, tri, _ = _closest(_points(queries, "queries"), v, t)
+    return d, x, tri
+
+
+def signed_distances(queries, vertices, triangles) -> np.ndarray:
+    """Distances to a closed, outward-oriented mesh, negative inside: (n,) float array.
+
+    The sign is that of ``(query - closest) . n``, ``n`` the angle-weighted pseudo-normal
+    (Baerentzen & Aanaes 2005) of the closest feature: the face normal, the sum of the
+    two face normals of an edge or the angle-weighted vertex normal.  A closest point
+    with a barycentric weight below 1e-10 counts as on the edge or vertex.  The sign is
+    only meaningful for closed, consistently oriented meshes.
+    """
+    v, t = _mesh(vertices, triangles)
+    q = _points(queries, "queries")
+    dist, x, tri, w = _closest(q, v, t)
+    fn, edge_id = triangle_normals(v, t), _edge_ids(t)
+    normal = fn[tri]
+    zero = w <= _BARY_EPS
+    e, c = zero.sum(axis=1) == 1, zero.sum(axis=1) >= 2
+    edge_normals = np.stack([np.bincount(edge_id, np.repeat(fn[:, i], 3)) for i in range(3)], axis=1)
+    normal[e] = edge_normals[edge_id[3 * tri[e] + np.argmax(zero[e], axis=1)]]   # edge opposite the 0
+    normal[c] = _angle_weighted(v, t, fn)[t[tri[c], np.argmax(w[c], axis=1)]]  # corner with weight 1
+    return np.where(np.einsum("nd,nd->n", q - x, normal) < 0, -dist, dist)
+
+
+def ray_hits(origins, directions, vertices, triangles, max_distance, ignore_within=1e-6) -> np.ndarray:
+    """Distance along each ray to the first triangle hit (Moeller-Trumbore).
+
+    Parameters
+    ----------
+    origins, directions : (n, 3) float arrays
+        Directions need not be unit (they are normalised) but must be non-zero.
+    vertices, triangles : (p, 3) float and (m, 3) int arrays
+    max_distance : float or (n,) float array
+    ignore_within : float
+        Hits at distances <= this are ignored (e.g. the surface a ray starts on).
+
+    Returns
+    -------
+    (n,) float array
+        Distance of the first hit in ``(ignore_within, max_distance]``, ``np.inf`` if none.
+        Edge hits count (barycentric tolerance 1e-10); rays in a triangle's plane do not.
+    """
+    v, t = _mesh(vertices, triangles)
+    o, d = _points(origins, "origins"), _points(directions, "directions")
+    norm = np.linalg.norm(d, axis=1)
+    if len(d) != len(o) or np.any(norm == 0):
+        raise InputError("directions must be non-zero, one per origin")
+    d = d / norm[:, None]
+    lmax = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (len(o),))
+    if not np.all(np.isfinite(lmax)) or not ignore_within >= 0:
+        raise InputError("max_distance must be finite and ignore_within >= 0")
+    out = np.full(len(o), np.inf)
+    if len(t) == 0 or len(o) == 0:
+        return out
+    # clip each ray to the mesh's bounding sphere, cover it with spheres about as large as
+    # the triangles and test the triangles whose bounding sphere meets one of them
+    cent, rad = _spheres(v, t)
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    big = np.linalg.norm(v - centre, axis=1).max()
+    pad = 1e-9 * (big + np.abs(centre).max())
+    along = np.einsum("ij,ij->i", centre - o, d)
+    h2 = (big + pad) ** 2 - np.sum((o + along[:, None] * d - centre) ** 2, axis=1)
+    t_lo = np.maximum(along - np.sqrt(np.maximum(h2, 0)), max(float(ignore_within), 0.0))
+    t_hi = np.where(h2 >= 0, np.minimum(along + np.sqrt(np.maximum(h2, 0)), lmax), -np.inf)
+    rays = np.flatnonzero(t_lo <= t_hi)
+    step = 2 * max(float(np.quantile(rad, 0.98)), 1e-300)
+    n_s = np.clip(np.ceil((t_hi[rays] - t_lo[rays]) / step), 1, 4096).astype(np.int64)
+    for chunk in _chunks(n_s, 4 * _BUDGET):
+        ns = n_s[chunk]
+        owner = np.repeat(rays[chunk], ns)
+        j = np.arange(len(owner)) - np.repeat(np.cumsum(ns) - ns, ns)
+        length = (t_hi[owner] - t_lo[owner]) / np.repeat(ns, ns)
+        centres = o[owner] + d[owner] * (t_lo[owner] + (j + 0.5) * length)[:, None]
+        pairs = _overlap_pairs(centres, 0.5 * length * (1 + 1e-12) + pad, cent, rad)
+        key = np.unique(owner[pairs[:, 0]] * len(t) + pairs[:, 1])
+        ray, tri = key // len(t), key % len(t)
+        hit = _moller_trumbore(o[ray].T, d[ray].T, *(v[t[tri, k]].T for k in range(3)))
+        ok = (hit > ignore_within) & (hit <= lmax[ray])
+        np.minimum.at(out, ray[ok], hit[ok])
+    return out
+
+
+def _moller_trumbore(o, d, a, b, c, eps=1e-10):
+    """Ray parameter of the hit of rays (3, N) with triangles (3, N); nan where none."""
+    e1, e2, s = b - a, c - a, o - a
+    p, qv = _cross(d, e2), _cross(s, e1)
+    det = _dot(e1, p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, w, hit = _dot(s, p) / det, _dot(d, qv) / det, _dot(e2, qv) / det
+    ok = (np.abs(det) > 1e-12 * np.sqrt(_dot(e1, e1) * _dot(e2, e2))) & (u >= -eps) & (w >= -eps)
+    return np.where(ok & (u + w <= 1 + eps), hit, np.nan)
+
+
+def _triangle_pairs_intersect(p, q, tol=1e-9):
+    """Whether triangles ``p[:, :, i]`` and ``q[:, :, i]`` (corner, xyz, pair) cross."""
+    scale = np.max([np.sqrt(_dot(x[i] - x[j], x[i] - x[j])) for x in (p, q) for i, j in _LOCAL_EDGES], axis=0)
+    eps, result, planes = tol * scale, np.zeros(p.shape[2], dtype=bool), []
+    for x, y in ((p, q), (q, p)):                 # signed distances of y's corners to x's plane
+        n = _cross(x[1] - x[0], x[2] - x[0])
+        nn = _dot(n, n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sd = np.where(nn > 0, np.stack([_dot(y[k] - x[0], n) for k in range(3)]) / np.sqrt(nn), 0.0)
+        planes.append((x, y, n, nn, sd))            # degenerate triangles never cross
+    live = np.flatnonzero(np.logical_and.reduce([np.any(sd > eps, axis=0) & np.any(sd < -eps, axis=0)
+                                                 for *_, sd in planes]))
+    for x, y, n, nn, sd in planes:
+        x, y, n, nn, sd, e = x[..., live], y[..., live], n[:, live], nn[live], sd[:, live], eps[live]
+        for i, j in _LOCAL_EDGES:                 # edge i-j of y against triangle x
+            inside = ((sd[i] > e) & (sd[j] < -e)) | ((sd[i] < -e) & (sd[j] > e))
+            pt = y[i] + np.divide(sd[i], sd[i] - sd[j], out=np.zeros_like(e), where=inside) * (y[j] - y[i])
+            for u, w in _LOCAL_EDGES:
+                inside &= _dot(_cross(x[u] - pt, x[w] - pt), n) > tol * nn
+            result[live[inside]] = True
+    return result
+
+
+def _exact_pairs(va, ta, vb, tb, pairs):
+    """The candidate ``pairs`` (k, 2) that cross, sorted."""
+    keep = [_triangle_pairs_intersect(*(np.stack([x[f[pairs[s:s + _BUDGET, i], k]].T for k in range(3)])
+                                        for i, (x, f) in enumerate(((va, ta), (vb, tb)))))
+            for s in range(0, len(pairs), _BUDGET)]
+    out = pairs[np.concatenate([np.zeros(0, dtype=bool)] + keep)].reshape(-1, 2)
+    return out[np.lexsort((out[:, 1], out[:, 0]))]
+
+
+def self_intersections(vertices, triangles) -> np.ndarray:
+    """Pairs of triangles that cross each other and share no vertex.
+
+    Same test as :func:`surfaces_intersect`; pairs sharing a vertex (folds along an
+    edge or around a vertex) are never reported.
+
+    Parameters
+    ----------
+    vertices, triangles : (p, 3) float and (m, 3) int arrays
+
+    Returns
+    -------
+    (k, 2) int array
+        Rows ``(i, j)`` with ``i < j``, sorted lexicographically.
+    """
+    v, t = _mesh(vertices, triangles)
+    pairs = _overlap_pairs(*_spheres(v, t))
+    shared = np.any(t[pairs[:, 0]][:, :, None] == t[pairs[:, 1]][:, None, :], axis=(1, 2))
+    return _exact_pairs(v, t, v, t, pairs[~shared])
+
+
+def surfaces_intersect(vertices_a, triangles_a, vertices_b, triangles_b) -> np.ndarray:
+    """Pairs of crossing triangles between two meshes.
+
+    Candidates are pairs whose bounding spheres overlap.  Two triangles cross when an
+    edge of one crosses the other: both ends of the edge farther than 1e-9 x (longest
+    edge of the pair) from its plane, the crossing point strictly inside (barycentric
+    weights > 1e-9).  Touching contacts and coplanar overlaps are not reported.
+
+    Parameters
+    ----------
+    vertices_a, triangles_a, vertices_b, triangles_b : (p, 3) float and (m, 3) int arrays
+
+    Returns
+    -------
+    (k, 2) int array
+        Rows ``(index in a, index in b)``, sorted lexicographically.
+    """
+    va, ta = _mesh(vertices_a, triangles_a)
+    vb, tb = _mesh(vertices_b, triangles_b)
+    return _exact_pairs(va, ta, vb, tb, _overlap_pairs(*_spheres(va, ta), *_spheres(vb, tb)))
+
+
+def _unit(n):
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def triangle_normals(vertices, triangles) -> np.ndarray:
+    """Unit normals (m, 3) by the right-hand rule; zero for degenerate triangles."""
+    v, t = _mesh(vertices, triangles)
+    return _unit(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]))
+
+
+def triangle_areas(vertices, triangles) -> np.ndarray:
+    """Areas (m,) of the triangles."""
+    v, t = _mesh(vertices, triangles)
+    return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+
+
+def _angle_weighted(v, t, fn):
+    """(p, 3) sums over incident triangles of corner angle x unit face normal."""
+    out = np.zeros((len(v), 3))
+    for k in range(3):
+        e1, e2 = v[t[:, (k + 1) % 3]] - v[t[:, k]], v[t[:, (k + 2) % 3]] - v[t[:, k]]
+        angle = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
+        out += np.stack([np.bincount(t[:, k], angle * fn[:, i], minlength=len(v)) for i in range(3)], axis=1)
+    return out
+
+
+def vertex_normals(vertices, triangles) -> np.ndarray:
+    """Angle-weighted unit vertex normals (p, 3); zero for vertices in no triangle."""
+    v, t = _mesh(vertices, triangles)
+    return _unit(_angle_weighted(v, t, triangle_normals(v, t)))
+
+
+def boundary_loops(triangles) -> list[np.ndarray]:
+    """Ordered vertex loops of the boundary edges (edges used by one triangle only).
+
+    Each loop follows the triangles' orientation and starts at its smallest vertex;
+    loops are sorted by decreasing length; ``[]`` for a closed mesh.
+
+    Raises
+    ------
+    GeometryError
+        If a vertex has several outgoing boundary edges or the edges do not close.
+    """
+    t = _triangles(triangles)
+    ids = _edge_ids(t) if len(t) else np.zeros(0, dtype=np.int64)
+    edges = t[:, _LOCAL_EDGES].reshape(-1, 2)[np.bincount(ids)[ids] == 1]
+    if len(edges) == 0:
+        return []
+    start, end = edges[np.argsort(edges[:, 0])].T
+    if np.any(start[1:] == start[:-1]):
+        raise GeometryError("boundary is not manifold: a vertex has several outgoing boundary edges")
+    n = len(start)
+    succ = np.minimum(np.searchsorted(start, end), n - 1)
+    if np.any(start[succ] != end):
+        raise GeometryError("boundary edges do not form closed loops")
+    label = _components(coo_matrix((np.ones(n), (np.arange(n), succ)), shape=(n, n)), connection="weak")[1]
+    root = np.full(label.max() + 1, n)
+    np.minimum.at(root, label, np.arange(n))
+    nxt = np.where(succ == root[label], np.arange(n), succ)      # open each loop before its root
+    rank = (nxt != np.arange(n)).astype(np.int64)
+    while np.any(nxt[nxt] != nxt):                               # list ranking by pointer jumping
+        rank, nxt = rank + rank[nxt], nxt[nxt]
+    loops = np.split(start[np.lexsort((-rank, label))], np.cumsum(np.bincount(label))[:-1])
+    return sorted(loops, key=len, reverse=True)
+
+
+def is_closed_manifold(triangles) -> bool:
+    """Whether every edge is used by exactly two triangles, in opposite directions.
+
+    False for an empty mesh or a triangle with a repeated vertex.  Vertex manifoldness
+    (one fan of triangles around each vertex) is not checked.
+    """
+    t = _triangles(triangles)
+    if len(t) == 0 or np.any((t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 2] == t[:, 0])):
+        return False
+    e = t[:, _LOCAL_EDGES].reshape(-1, 2)
+    keys = np.sort(e[:, 0] * (int(t.max()) + 1) + e[:, 1])
+    reverse = e[:, 1] * (int(t.max()) + 1) + e[:, 0]
+    found = keys[np.minimum(np.searchsorted(keys, reverse), len(keys) - 1)] == reverse
+    return bool(np.all(keys[1:] != keys[:-1]) and np.all(found))
+
+
+def connected_components(triangles, n_vertices) -> np.ndarray:
+    """Component label (p,) of each vertex, linked by triangle edges; isolated vertices alone."""
+    n = int(n_vertices)
+    e = _triangles(triangles, n)[:, _LOCAL_EDGES].reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    return _components(graph, directed=False)[1].astype(np.int64)

@@ -1,0 +1,267 @@
+"""The paper's second method: a discrete offset grown by a mass-spring system.
+
+One particle per outer node starts just inside the outer surface and is driven
+inwards until the forces balance (the paper's Section 4, with unit masses):
+
+* lattice springs (Hooke) along every quad edge and both diagonals, with rest
+  lengths *calibrated from the outer surface's curvature*: an edge of length
+  ``l`` and normal curvature ``k`` has length ``l (1 - s k)`` on the parallel
+  surface at depth ``s``; the rest length follows the particles' depth as they
+  grow, is floored at ``min_ratio * l`` where the curvature radius is below the
+  thickness, and is ``pretension`` shorter so the membrane stays taut (a taut
+  lattice does not buckle or fold);
+* a spring of rest length ``t`` to the particle's own outer point ``S(u, v)``;
+* a spring of rest length ``t`` to its orthogonal projection on the outer
+  surface (nearest dense sample, then its tangent plane), which is what makes the
+  wall thickness right;
+* an external force along the outer normal, proportional to the depth still
+  missing (it vanishes at the target, so it biases nothing);
+* Kelvin-Voigt dampers on every spring and a light drag.
+
+Integration is symplectic Euler with a time step below the Gershgorin bound of the
+stiffness and damping matrices. Every ``check_every`` steps the inner quads are
+tested by oriented angles; the lattice stiffness at an inverted quad's nodes is
+raised by ``stiffening``, spread over the 2-neighbourhood with factor ``q**e`` and
+capped at ``max_stiffening``. The run stops when the largest particle step falls
+below ``tolerance`` times the thickness with no quad inverted.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..errors import GeometryError
+from ..mesh import QuadSurface
+from ..quality import scaled_jacobians
+from .common import inner_normals, quad_normals, quads_keep_orientation
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MSSOptions", "MSSReport", "offset_mss", "lattice_springs"]
+
+
+@dataclass(frozen=True)
+class MSSOptions:
+    """Parameters of the mass-spring offset; every default is relative to the geometry.
+
+    Stiffnesses are relative to ``K``, the stiffness of the two distance springs
+    (unit masses, so only ratios and the time step matter).
+    """
+
+    lattice: float = 1.0
+    external: float = 0.5
+    pretension: float = 0.1
+    min_ratio: float = 0.3
+    damping_ratio: float = 1.0
+    lattice_damping: float = 0.3
+    stiffening: float = 2.0
+    spread: float = 0.5
+    max_stiffening: float = 16.0
+    tolerance: float = 1e-4
+    max_steps: int = 4000
+    check_every: int = 10
+    projection_every: int = 5
+    max_move: float = 0.02
+    tightening: float = 0.5
+    min_corner_angle: float = 10.0
+    min_jacobian: float = 0.35
+    start_depth: float = 0.02
+
+    def __post_init__(self):
+        for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance"):
+            if not getattr(self, name) > 0:
+                raise GeometryError(f"MSS option {name} must be positive")
+        if not 0 < self.min_ratio <= 1 or not 0 <= self.pretension < 0.5 or not 0 < self.spread < 1:
+            raise GeometryError("MSS options min_ratio, pretension or spread out of range")
+
+
+@dataclass(frozen=True)
+class MSSReport:
+    """What the mass-spring run did."""
+
+    steps: int
+    converged: bool
+    inverted_quads: int
+    stiffened_nodes: int
+    time_step: float
+    seconds: float
+    particle_updates_per_second: float
+    options: dict = field(default_factory=dict)
+
+
+def lattice_springs(quads: np.ndarray) -> np.ndarray:
+    """Unique springs of a quad lattice: the 4 edges and 2 diagonals of every quad, (e, 2) int."""
+    pairs = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]],
+                            quads[:, [0, 2]], quads[:, [1, 3]]])
+    return np.unique(np.sort(pairs, axis=1), axis=0)
+
+
+def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) -> np.ndarray:
+    """Max-propagate ``values`` ``depth`` rings out, times ``factor`` per ring."""
+    out = values.copy()
+    front = values.copy()
+    for _ in range(depth):
+        nxt = np.zeros_like(front)
+        np.maximum.at(nxt, springs[:, 0], front[springs[:, 1]] * factor)
+        np.maximum.at(nxt, springs[:, 1], front[springs[:, 0]] * factor)
+        out = np.maximum(out, nxt)
+        front = nxt
+    return out
+
+
+def _cells_fine(inner, outer, quads, reference_normals, min_sine, min_jacobian):
+    """Quads whose inner corners turn the right way and whose full-wall hexahedron is sound."""
+    ok = quads_keep_orientation(inner, quads, reference_normals, min_sine)
+    cells = np.concatenate([quads, quads + len(inner)], axis=1)
+    return ok & (scaled_jacobians(np.concatenate([inner, outer]), cells) >= min_jacobian)
+
+
+def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.ndarray,
+               reference_normals: np.ndarray, options: MSSOptions = MSSOptions(),
+               progress=None) -> tuple[QuadSurface, MSSReport]:
+    """Grow the inner surface of the wall with the mass-spring system.
+
+    Parameters
+    ----------
+    outer : QuadSurface
+    thickness : (n,) float array
+        Wanted wall thickness at each node (mm).
+    reference_points, reference_normals : (r, 3) float arrays
+        Dense samples of the outer surface (spacing well below the thickness) and
+        their outward normals, for the orthogonal projection.
+    options : MSSOptions
+    progress : callable(step, total, message), optional
+
+    Returns
+    -------
+    inner : QuadSurface
+    report : MSSReport
+    """
+    t0 = time.perf_counter()
+    o, n, quads = outer.points, outer.normals, outer.quads
+    t = np.asarray(thickness, dtype=float)
+    n_nodes = len(o)
+    springs = lattice_springs(quads)
+    i, j = springs[:, 0], springs[:, 1]
+    incidence = sp.csr_matrix((np.r_[-np.ones(len(springs)), np.ones(len(springs))],
+                               (np.r_[np.arange(len(springs)), np.arange(len(springs))], np.r_[i, j])),
+                              shape=(len(springs), n_nodes))
+    incidence_t = incidence.T.tocsr()
+    outer_vec = o[j] - o[i]
+    outer_len = np.linalg.norm(outer_vec, axis=1)
+    curvature = np.einsum("ek,ek->e", n[j] - n[i], outer_vec) / outer_len**2
+    t_edge = 0.5 * (t[i] + t[j])
+    reference_quad_normals = quad_normals(o, quads)
+    tree = cKDTree(reference_points)
+
+    K = 1.0
+    anchor = K * (2.0 + options.external)
+    c_anchor = 2.0 * options.damping_ratio * np.sqrt(anchor)
+    multiplier = np.ones(n_nodes)
+    global_slack = slack = np.ones(len(springs))
+
+    def edge_parameters():
+        # Stiffened springs are also made shorter: a taut patch smooths a fold away
+        # (a membrane under pure tension has no folded equilibrium).
+        mean_multiplier = 0.5 * (multiplier[i] + multiplier[j])
+        global_slack[:] = mean_multiplier ** options.tightening
+        k_e = options.lattice * K * mean_multiplier
+        c_e = 2.0 * options.lattice_damping * np.sqrt(k_e)
+        k_node = np.bincount(springs.ravel(), np.r_[k_e, k_e], n_nodes)
+        c_node = np.bincount(springs.ravel(), np.r_[c_e, c_e], n_nodes)
+        # Mass scaling: a stiffened node gets a mass in proportion, so the stable time
+        # step does not shrink. The equilibrium, which is all we want, is unchanged.
+        base = 2 * options.lattice * K * np.median(np.bincount(springs.ravel(), minlength=n_nodes)) + anchor
+        mass = np.maximum(1.0, (2 * k_node + anchor) / base)
+        # Gershgorin bounds of the mass-scaled stiffness and damping matrices.
+        omega = np.sqrt(np.max((2 * k_node + anchor) / mass))
+        damp = np.max((2 * c_node + c_anchor + 0.1) / mass)
+        return k_e, c_e, 1.0 / mass, 0.9 * 2.0 / (omega + damp), 2 * k_node + anchor
+
+    k_e, c_e, inv_mass, dt, node_stiffness = edge_parameters()
+    min_sine = np.sin(np.radians(options.min_corner_angle))
+    blocked = np.zeros(n_nodes, bool)
+    x = o - options.start_depth * t[:, None] * n
+    # Quads that start folded (a bad outer surface) cannot be held to a state they never had.
+    was_fine = _cells_fine(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian)
+    v = np.zeros_like(x)
+    steps, converged, n_inverted = 0, False, 0
+    for steps in range(1, options.max_steps + 1):
+        if steps % options.projection_every == 1 or options.projection_every == 1:
+            # The tangent plane of the nearest sample stays a good projection between updates.
+            _, nearest = tree.query(x, workers=-1)
+            q, nq = reference_points[nearest], reference_normals[nearest]
+        depth = np.einsum("nk,nk->n", q - x, nq)
+        force = (K * (t - depth))[:, None] * -nq
+        force -= (c_anchor * 0.5 * np.einsum("nk,nk->n", v, nq))[:, None] * nq
+        r = x - o
+        dist = np.linalg.norm(r, axis=1)
+        e_r = r / np.maximum(dist, 1e-12)[:, None]
+        force += (K * (t - dist))[:, None] * e_r
+        force -= (c_anchor * 0.5 * np.einsum("nk,nk->n", v, e_r))[:, None] * e_r
+        force -= (options.external * K * np.maximum(t - depth, 0.0))[:, None] * n
+        progress_edge = np.clip(0.5 * (depth[i] / t[i] + depth[j] / t[j]), 0.0, 1.0)
+        ratio = np.maximum(1.0 - progress_edge * t_edge * curvature, options.min_ratio)
+        rest = outer_len * (1.0 - options.pretension) * ratio / slack
+        d = incidence @ x
+        length = np.linalg.norm(d, axis=1)
+        e = d / np.maximum(length, 1e-12)[:, None]
+        rel = np.einsum("ek,ek->e", incidence @ v, e)
+        g = (k_e * (length - rest) + c_e * rel)[:, None] * e
+        force -= incidence_t @ g
+        force -= 0.1 * v
+        v += dt * inv_mass[:, None] * force
+        # A particle never moves more than a small share of the thickness per step: the
+        # springs are non-linear, and this keeps a stiffened patch from blowing up.
+        speed = np.linalg.norm(v, axis=1) * dt
+        limit = options.max_move * t
+        fast = speed > limit
+        v[fast] *= (limit[fast] / speed[fast])[:, None]
+        # Guarded step: a particle whose move would fold a quad (oriented angles, the
+        # paper's Figure 5) stays where it is this step, and its stiffness is raised.
+        trial = x + dt * v
+        for _ in range(8):  # holding some particles back can fold a neighbouring quad: repeat
+            folded = ~_cells_fine(trial, o, quads, reference_quad_normals, min_sine, options.min_jacobian) & was_fine
+            if not np.any(folded):
+                break
+            stuck = np.unique(quads[folded])
+            trial[stuck] = x[stuck]
+            v[stuck] = 0.0
+            blocked[stuck] = True
+        else:
+            trial, v = x.copy(), np.zeros_like(v)
+        x = trial
+        if steps % options.check_every == 0:
+            # Static residual: how far the force would still move each free particle (mm).
+            free = ~blocked
+            residual = np.linalg.norm(force[free], axis=1) / node_stiffness[free]
+            moved = float(residual.max()) if residual.size else 0.0
+            n_blocked = int(blocked.sum())
+            log.debug("MSS step %d: %d blocked, max residual %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
+                      steps, n_blocked, moved, dt, multiplier.max(), depth.min(), depth.max())
+            if progress is not None:
+                progress(steps, options.max_steps, f"MSS step {steps}: {n_blocked} particles held")
+            if n_blocked:
+                hit = np.zeros(n_nodes)
+                multiplier[blocked] = np.minimum(multiplier[blocked] * options.stiffening, options.max_stiffening)
+                hit[blocked] = multiplier[blocked]
+                multiplier = np.maximum(multiplier, _spread(hit, springs, options.spread, 2))
+                k_e, c_e, inv_mass, dt, node_stiffness = edge_parameters()
+                blocked[:] = False
+            if moved < options.tolerance * float(np.mean(t)):
+                converged = True
+                break
+    n_inverted = int(np.sum(~quads_keep_orientation(x, quads, reference_quad_normals, 0.0)))
+    seconds = time.perf_counter() - t0
+    if not converged:
+        log.warning("MSS stopped after %d steps without converging (%d inverted quads)", steps, n_inverted)
+    report = MSSReport(steps, converged, n_inverted, int(np.sum(multiplier > 1)), float(dt), seconds,
+                       n_nodes * steps / max(seconds, 1e-9), asdict(options))
+    log.info("MSS: %d particles, %d steps, %.2f s, %d inverted quads", n_nodes, steps, seconds, n_inverted)
+    return outer.with_points(x, inner_normals(x, quads, n)), report

@@ -1,0 +1,477 @@
+"""Synthetic organs with a known truth, for tests, benchmarks and the demo.
+
+Each factory returns a :class:`Phantom`: a fine, closed, outward-oriented and
+watertight triangle mesh of an analytic shape (chord error below 0.005 mm),
+its enclosed volume and its smallest radius of curvature.
+:func:`sample_cloud` turns a phantom into a noisy point cloud with outliers,
+as a segmentation would give it.
+
+All lengths are in millimetres.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from numbers import Integral
+from typing import Callable
+
+import numpy as np
+from scipy.special import roots_legendre
+
+from .errors import GeometryError, InputError
+from .mesh import Cloud, TriangleSurface
+
+__all__ = ["Phantom", "sphere", "bladder", "rectum", "pinched_rectum", "thin_ellipsoid",
+           "PHANTOMS", "sample_cloud", "surface_area", "enclosed_volume"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Phantom:
+    """A synthetic organ with a known true surface.
+
+    Attributes
+    ----------
+    name : str
+    truth : TriangleSurface
+        Fine closed triangle mesh, outward (counter-clockwise seen from outside),
+        watertight (every edge shared by exactly two triangles), genus 0.
+    volume : float
+        Enclosed volume in mm^3 (analytic, or an exact quadrature of the analytic shape).
+    description : str
+    min_curvature_radius : float
+        Smallest principal radius of curvature on the surface, in mm.
+    centreline : (k, 3) float array or None
+        For tubes: the centreline from tip to tip, read-only; None otherwise.
+    """
+
+    name: str
+    truth: TriangleSurface
+    volume: float
+    description: str
+    min_curvature_radius: float
+    centreline: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if not isinstance(self.truth, TriangleSurface):
+            raise InputError("Phantom.truth must be a TriangleSurface")
+        for key in ("volume", "min_curvature_radius"):
+            object.__setattr__(self, key, float(getattr(self, key)))
+        if self.centreline is not None:
+            line = np.array(self.centreline, dtype=np.float64).reshape(-1, 3)
+            line.setflags(write=False)
+            object.__setattr__(self, "centreline", line)
+
+
+# ----------------------------------------------------------------------------- measures
+
+def _corners(surface: TriangleSurface):
+    p, t = surface.points, surface.triangles
+    return p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+
+
+def surface_area(surface: TriangleSurface) -> float:
+    """Total area of a triangle mesh (mm^2).
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+        Points (n, 3), triangles (m, 3).
+    """
+    a, b, c = _corners(surface)
+    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
+
+def enclosed_volume(surface: TriangleSurface) -> float:
+    """Volume enclosed by a closed triangle mesh, by the divergence theorem (mm^3).
+
+    Positive for an outward (counter-clockwise seen from outside) mesh, negative
+    for an inward one. Computed relative to the mean point, for accuracy far
+    from the origin. Meaningless for an open mesh.
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+        Points (n, 3), triangles (m, 3).
+    """
+    origin = surface.points.mean(axis=0) if len(surface.points) else np.zeros(3)
+    a, b, c = (x - origin for x in _corners(surface))
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def _outward(points: np.ndarray, triangles: np.ndarray) -> TriangleSurface:
+    """The closed mesh, its triangles flipped if it encloses a negative volume."""
+    surface = TriangleSurface(points, triangles)
+    if enclosed_volume(surface) < 0:
+        surface = TriangleSurface(points, triangles[:, [0, 2, 1]])
+    return surface
+
+
+def _grid_min_radius(x: np.ndarray) -> float:
+    """Smallest principal radius of curvature of a parametric grid surface.
+
+    Second-order finite differences in index space (curvature does not depend on
+    the parametrisation), periodic along axis 1; the first and last rows are
+    only used as neighbours.
+
+    Parameters
+    ----------
+    x : (nu, nv, 3) float array
+        Surface points X(u_i, v_j), smooth in (i, j), regular (no pole inside).
+    """
+    def roll(a, k):
+        return np.roll(a, k, axis=1)
+
+    xc = x[1:-1]
+    xu = 0.5 * (x[2:] - x[:-2])
+    xv = 0.5 * (roll(xc, -1) - roll(xc, 1))
+    xuu = x[2:] - 2.0 * xc + x[:-2]
+    xvv = roll(xc, -1) - 2.0 * xc + roll(xc, 1)
+    xuv = 0.25 * (roll(x[2:], -1) - roll(x[2:], 1) - roll(x[:-2], -1) + roll(x[:-2], 1))
+    n = np.cross(xu, xv)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    e, f, g = (np.einsum("...k,...k", p, q) for p, q in ((xu, xu), (xu, xv), (xv, xv)))
+    ll, mm, nn = (np.einsum("...k,...k", p, n) for p in (xuu, xuv, xvv))
+    det = e * g - f * f
+    k_gauss = (ll * nn - mm * mm) / det
+    k_mean = (e * nn - 2.0 * f * mm + g * ll) / (2.0 * det)
+    k_max = np.abs(k_mean) + np.sqrt(np.maximum(k_mean**2 - k_gauss, 0.0))
+    return float(1.0 / k_max.max())
+
+
+# ----------------------------------------------------------------------------- star-shaped
+
+def _icosphere(level: int):
+    """Geodesic unit sphere: (10 * 4**level + 2, 3) points and (20 * 4**level, 3) triangles."""
+    t = (1.0 + 5.0**0.5) / 2.0
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
+                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
+                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+                  [8, 6, 7], [9, 8, 1]], np.int64)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(level):
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        keys, inverse = np.unique(edges[:, 0] * len(v) + edges[:, 1], return_inverse=True)
+        mid = v[keys // len(v)] + v[keys % len(v)]
+        m01, m12, m20 = (inverse.reshape(3, len(f)) + len(v))
+        v = np.concatenate([v, mid / np.linalg.norm(mid, axis=1, keepdims=True)])
+        a, b, c = f.T
+        f = np.concatenate([np.stack(q, axis=1) for q in
+                            ((a, m01, m20), (m01, b, m12), (m20, m12, c), (m01, m12, m20))])
+    return v, f
+
+
+def sphere(radius: float = 20.0, center=(0.0, 0.0, 0.0)) -> Phantom:
+    """A sphere: geodesic mesh (icosahedron subdivided 6 times, 81,920 triangles).
+
+    Vertices lie exactly on the sphere; edges are 0.33-0.40 mm for the default
+    radius of 20 mm (chord error ~0.001 mm).
+
+    Parameters
+    ----------
+    radius : float
+        Radius in mm, > 0.
+    center : (3,) array_like
+        Centre in mm.
+    """
+    center = np.asarray(center, dtype=np.float64)
+    if not (np.isfinite(radius) and radius > 0):
+        raise InputError(f"The sphere radius must be a positive number, got {radius}.")
+    if center.shape != (3,) or not np.all(np.isfinite(center)):
+        raise InputError("The sphere centre must be three finite coordinates.")
+    u, f = _icosphere(6)
+    return Phantom("sphere", _outward(center + radius * u, f), 4.0 / 3.0 * math.pi * radius**3,
+                   f"Sphere of radius {radius:g} mm centred at {tuple(center.tolist())}.",
+                   float(radius))
+
+
+def thin_ellipsoid() -> Phantom:
+    """Ellipsoid of full axes 30 x 20 x 7 mm (semi-axes 15, 10, 3.5 along x, y, z), centred at 0.
+
+    Mesh: the 6-times subdivided icosphere scaled by the semi-axes (edges <= 0.3 mm,
+    chord error <= 15 * h**2 / 8 ~ 0.001 mm). The smallest radius of curvature is the
+    analytic c**2 / a = 3.5**2 / 15 ~ 0.817 mm, at the tips of the long axis.
+    """
+    axes = np.array([15.0, 10.0, 3.5])
+    u, f = _icosphere(6)
+    return Phantom("thin_ellipsoid", _outward(u * axes, f), 4.0 / 3.0 * math.pi * axes.prod(),
+                   "Thin ellipsoid, full axes 30 x 20 x 7 mm (semi-axes 15, 10, 3.5 along "
+                   "x, y, z), centred at the origin.", axes[2] ** 2 / axes[0])
+
+
+_BLADDER_AXES = np.array([22.5, 20.0, 17.5])
+_DENT_DIRECTION = np.array([0.25, -0.45, 1.0]) / np.linalg.norm([0.25, -0.45, 1.0])
+_DENT_DEPTH = 6.0   # mm, radial
+_DENT_WIDTH = 12.0  # mm, 1/e half-width of the Gaussian (full width at half depth 20 mm)
+
+
+def _bladder_radius(u: np.ndarray) -> np.ndarray:
+    """Radius of the bladder surface along unit directions ``u`` ((..., 3) -> (...))."""
+    def ellipsoid(d):
+        return 1.0 / np.sqrt(np.sum((d / _BLADDER_AXES) ** 2, axis=-1))
+    r0 = ellipsoid(_DENT_DIRECTION)
+    chord2 = np.sum((u - _DENT_DIRECTION) ** 2, axis=-1)
+    return ellipsoid(u) - _DENT_DEPTH * np.exp(-chord2 * (r0 / _DENT_WIDTH) ** 2)
+
+
+def bladder() -> Phantom:
+    """Ellipsoid 45 x 40 x 35 mm with a smooth dent, star-shaped about the origin.
+
+    Surface: r(u) u for unit directions u, with r the radius of the ellipsoid of
+    semi-axes (22.5, 20, 17.5) along (x, y, z), minus a Gaussian dent of depth 6 mm
+    centred on the direction (0.25, -0.45, 1) (upper dome, seen from the back):
+    ``r = r_ell(u) - 6 exp(-|u - d|^2 r_ell(d)^2 / 12^2)`` (width at half depth 20 mm
+    on the ellipsoid, r_ell(d) = 18.0 mm).
+    Mesh: 6-times subdivided icosphere mapped radially (81,920 triangles, edges
+    0.35-0.45 mm). Volume: Gauss-Legendre quadrature of r^3 / 3 over the sphere.
+    Smallest radius of curvature: principal curvatures by finite differences on a
+    fine latitude-longitude grid (~6.7 mm, concave, at the bottom of the dent).
+    """
+    u, f = _icosphere(6)
+    truth = _outward(u * _bladder_radius(u)[:, None], f)
+    nodes, weights = roots_legendre(192)   # t = cos(angle from the y axis)
+    lon = np.linspace(0.0, 2.0 * np.pi, 384, endpoint=False)
+    s = np.sqrt(1.0 - nodes**2)[:, None]
+    grid_u = np.stack(np.broadcast_arrays(s * np.cos(lon), nodes[:, None], s * np.sin(lon)), -1)
+    r = _bladder_radius(grid_u)
+    volume = float(weights @ (r**3 / 3.0).sum(axis=1) * (2.0 * np.pi / len(lon)))
+    radius = _grid_min_radius((r[..., None] * grid_u)[10:-10])
+    return Phantom("bladder", truth, volume,
+                   "Ellipsoid of semi-axes 22.5, 20, 17.5 mm (x, y, z) with a smooth "
+                   "Gaussian dent 6 mm deep, 20 mm wide at half depth, on the upper dome "
+                   "(direction (0.25, -0.45, 1)); star-shaped about the origin.", radius)
+
+
+# ----------------------------------------------------------------------------- tubes
+
+_TUBE_LENGTH = 120.0          # centreline length, tip to tip
+_TUBE_RADIUS = 15.0           # round section and cap radius
+_TUBE_TURN = math.radians(100.0)
+_BEND = (15.0, 105.0, 20.0)   # curvature window: start, stop, ramp (plateau 35..85)
+_FLAT = (20.0, 100.0, 20.0)   # flattening window (fully flat on the middle third 40..80)
+
+
+def _smoothstep(t, integral=False):
+    """C2 step 6t^5 - 15t^4 + 10t^3 from 0 to 1 on [0, 1], or its integral from 0."""
+    t = np.clip(t, 0.0, 1.0)
+    return t**4 * (2.5 - 3.0 * t + t * t) if integral else t**3 * (10.0 - 15.0 * t + 6.0 * t * t)
+
+
+def _window(s, start, stop, ramp):
+    """C2 plateau: 0 before ``start``, rises over ``ramp``, 1, falls to 0 at ``stop``."""
+    return _smoothstep((s - start) / ramp) * _smoothstep((stop - s) / ramp)
+
+
+def _window_integral(s, start, stop, ramp):
+    """Integral of :func:`_window` from -inf to ``s``."""
+    return (ramp * _smoothstep((s - start) / ramp, True) + np.maximum(s - start - ramp, 0.0)
+            - ramp * _smoothstep((s - stop + ramp) / ramp, True) - np.maximum(s - stop, 0.0))
+
+
+def _tube_tangent(s):
+    """Unit tangent (..., 3) of the planar J-shaped centreline (x-z plane, starts along +z)."""
+    start, stop, ramp = _BEND
+    angle = _TUBE_TURN / (stop - start - ramp) * _window_integral(s, start, stop, ramp)
+    return np.stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)], axis=-1)
+
+
+def _centreline(s: np.ndarray) -> np.ndarray:
+    """Centreline points (k, 3) at increasing arclengths ``s`` (k,), s[0] = 0 at the origin."""
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    mid, half = 0.5 * (s[1:] + s[:-1]), 0.5 * (s[1:] - s[:-1])
+    steps = np.einsum("ijk,j->ik", _tube_tangent(mid[:, None] + half[:, None] * nodes), weights)
+    return np.concatenate([np.zeros((1, 3)), np.cumsum(steps * half[:, None], axis=0)])
+
+
+def _rotation_minimising_normals(points, tangents, normal0):
+    """Normals (k, 3) of the rotation-minimising frame (double reflection, Wang et al. 2008)."""
+    normals = np.empty_like(points)
+    r = normal0 - np.dot(normal0, tangents[0]) * tangents[0]
+    normals[0] = r = r / np.linalg.norm(r)
+    for i in range(len(points) - 1):
+        v1 = points[i + 1] - points[i]
+        c1 = v1 @ v1
+        r_l = r - (2.0 / c1) * (v1 @ r) * v1
+        t_l = tangents[i] - (2.0 / c1) * (v1 @ tangents[i]) * v1
+        v2 = tangents[i + 1] - t_l
+        c2 = v2 @ v2
+        r = r_l - (2.0 / c2) * (v2 @ r_l) * v2 if c2 > 1e-30 else r_l
+        normals[i + 1] = r = r / np.linalg.norm(r)
+    return normals
+
+
+def _tube(name, description, semi_axes, ds=0.3, n_theta=256) -> Phantom:
+    """Sweep the ellipse ``semi_axes(s) -> (a, b)`` (given on [R, L - R], round of radius R
+    at both ends) along the centreline, with hemispherical caps over the last R mm.
+
+    X(s, theta) = c(s) + a(s) cos(theta) N(s) + b(s) sin(theta) B(s), with (N, B) the
+    rotation-minimising frame; in the caps a = b = R sqrt(1 - x^2), sampled uniformly in
+    latitude; one vertex at each tip with a triangle fan.
+    """
+    length, radius = _TUBE_LENGTH, _TUBE_RADIUS
+    n_body = math.ceil((length - 2.0 * radius) / ds)
+    s_body = np.linspace(radius, length - radius, n_body + 1)
+    n_cap = math.ceil(radius * math.pi / 2.0 / (s_body[1] - s_body[0]))
+    lat = np.arange(1, n_cap) * (math.pi / 2.0 / n_cap)
+    s_rings = np.concatenate([radius * (1.0 - np.sin(lat[::-1])), s_body,
+                              length - radius * (1.0 - np.sin(lat))])
+    a, b = (np.concatenate([radius * np.cos(lat[::-1]), x, radius * np.cos(lat)])
+            for x in semi_axes(s_body))
+
+    s_line = np.concatenate([[0.0], s_rings, [length]])
+    line = _centreline(s_line)
+    tangents = _tube_tangent(s_line)
+    normals = _rotation_minimising_normals(line, tangents, np.array([1.0, 0.0, 0.0]))
+    binormals = np.cross(tangents, normals)
+    theta = np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False)
+    grid = (line[1:-1, None, :]
+            + (a[:, None] * np.cos(theta))[..., None] * normals[1:-1, None, :]
+            + (b[:, None] * np.sin(theta))[..., None] * binormals[1:-1, None, :])
+
+    n_rings = len(s_rings)
+    idx = np.arange(n_rings * n_theta).reshape(n_rings, n_theta)
+    nxt = np.roll(idx, -1, axis=1)
+    pole0, pole1 = n_rings * n_theta, n_rings * n_theta + 1
+    tris = np.concatenate([
+        np.stack([idx[:-1], idx[1:], nxt[1:]], -1).reshape(-1, 3),
+        np.stack([idx[:-1], nxt[1:], nxt[:-1]], -1).reshape(-1, 3),
+        np.stack([np.full(n_theta, pole0), idx[0], nxt[0]], -1),
+        np.stack([idx[-1], np.full(n_theta, pole1), nxt[-1]], -1)])
+    truth = _outward(np.concatenate([grid.reshape(-1, 3), line[[0, -1]]]), tris)
+
+    # Exact volume: sections are centrally symmetric, so V = integral of pi a b ds
+    # (the frame's curvature term integrates to zero); the caps are hemispheres.
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    edges = np.arange(radius, length - radius + 0.25, 0.5)
+    mid, half = 0.5 * (edges[1:] + edges[:-1]), 0.5 * (edges[1:] - edges[:-1])
+    qa, qb = semi_axes((mid[:, None] + half[:, None] * nodes).ravel())
+    volume = (float(np.pi * ((qa * qb).reshape(-1, 8) @ weights) @ half)
+              + 4.0 / 3.0 * np.pi * radius**3)
+    radius_min = _grid_min_radius(grid[3:-3])
+    logger.debug("%s: %d points, %d triangles", name, len(truth.points), len(truth.triangles))
+    return Phantom(name, truth, volume, description, radius_min, line)
+
+
+def _rectum_axes(s):
+    flat = _window(s, *_FLAT)
+    return np.full_like(s, _TUBE_RADIUS), _TUBE_RADIUS - (_TUBE_RADIUS - 8.0) * flat
+
+
+_RECTUM_TEXT = (
+    "Planar J-shaped tube in the x-z plane: centreline 120 mm tip to tip, starting at the "
+    "origin along +z and turning 100 degrees towards +x (C2 curvature, zero over the first "
+    "and last 15 mm, constant 1/40.1 mm^-1 on 35..85 mm, smoothstep ramps of 20 mm); "
+    "round section of radius 15 mm with hemispherical caps; the section flattens to an "
+    "ellipse of semi-axes 15 mm (in the bending plane) x 8 mm (along y) on the middle "
+    "third (40..80 mm), with C2 ramps over 20..40 and 80..100 mm")
+
+
+def rectum() -> Phantom:
+    """Bent tube with a flattened middle third (ellipse 15 x 8 mm, b^2/a ~ 4.27 mm).
+
+    See the phantom's description for the exact parameters. Mesh: rings every
+    0.3 mm of centreline (caps: every 0.3 mm of meridian), 256 points per ring
+    (~235,000 triangles). Smallest radius of curvature: principal curvatures by finite
+    differences on the (s, theta) grid of the mesh.
+    """
+    return _tube("rectum", _RECTUM_TEXT + ".", _rectum_axes)
+
+
+def _pinched_axes(s):
+    a, b = _rectum_axes(s)
+    pinch = np.exp(-(((s - 60.0) / 7.0) ** 2))
+    return a - 2.0 * pinch, b - 4.0 * pinch
+
+
+def pinched_rectum() -> Phantom:
+    """The rectum with a sphincter-like pinch at mid-length (section 13 x 4 mm at s = 60 mm).
+
+    The semi-axes of the rectum are reduced by Gaussians centred at s = 60 mm of
+    1/e half-width 7 mm (11.7 mm wide at half depth): a by 2 mm, b by 4 mm, so the
+    section there is 13 x 4 mm, a lumen half-width below a 5.5 mm wall. Smallest
+    radius of curvature ~ b^2 / a = 16 / 13 ~ 1.23 mm, computed as for :func:`rectum`.
+    """
+    return _tube("pinched_rectum", _RECTUM_TEXT + "; plus a smooth pinch at s = 60 mm "
+                 "(Gaussians of 1/e half-width 7 mm) narrowing the section to 13 x 4 mm.",
+                 _pinched_axes)
+
+
+#: name -> factory (every factory can be called without arguments)
+PHANTOMS: dict[str, Callable[[], Phantom]] = {
+    "sphere": sphere, "bladder": bladder, "rectum": rectum,
+    "pinched_rectum": pinched_rectum, "thin_ellipsoid": thin_ellipsoid}
+
+
+# ----------------------------------------------------------------------------- sampling
+
+def sample_cloud(phantom: Phantom, n_points: int = 40_000, noise: float = 0.3,
+                 outliers: float = 0.01, outlier_distance: float = 4.0, seed=0) -> Cloud:
+    """A noisy point cloud with outliers, sampled on a phantom's true surface.
+
+    Points are uniform by area (triangle drawn with probability proportional to its
+    area, then uniform barycentric coordinates), then get isotropic Gaussian noise
+    of standard deviation ``noise``; then ``round(outliers * n_points)`` of them,
+    drawn at random, are moved along their triangle's normal, inward or outward at
+    random, by a distance uniform in [1, outlier_distance]. The random draws come
+    in that order, so for one seed the clean points do not depend on ``noise`` or
+    ``outliers``, and the points that are not outliers do not depend on ``outliers``.
+
+    Parameters
+    ----------
+    phantom : Phantom or TriangleSurface
+        The truth to sample.
+    n_points : int
+        Number of points, >= 1.
+    noise : float
+        Standard deviation of the noise in mm, >= 0.
+    outliers : float
+        Fraction of outliers, in [0, 1].
+    outlier_distance : float
+        Largest outlier distance in mm, >= 1.
+    seed : int, numpy Generator or None
+        Seed for ``np.random.default_rng``; the same int gives the same cloud, bit for bit.
+
+    Returns
+    -------
+    Cloud
+        ``points`` of shape (n_points, 3); no normals.
+    """
+    surface = phantom.truth if isinstance(phantom, Phantom) else phantom
+    if not isinstance(surface, TriangleSurface):
+        raise InputError("sample_cloud needs a Phantom or a TriangleSurface.")
+    if isinstance(n_points, bool) or not isinstance(n_points, Integral) or n_points < 1:
+        raise InputError(f"n_points must be an integer of at least 1, got {n_points!r}.")
+    if not (np.isfinite(noise) and noise >= 0):
+        raise InputError(f"noise must be a standard deviation >= 0 mm, got {noise!r}.")
+    if not (np.isfinite(outliers) and 0 <= outliers <= 1):
+        raise InputError(f"outliers must be a fraction between 0 and 1, got {outliers!r}.")
+    if not (np.isfinite(outlier_distance) and outlier_distance >= 1):
+        raise InputError(f"outlier_distance must be at least 1 mm, got {outlier_distance!r}.")
+    n_points = int(n_points)
+    a, b, c = _corners(surface)
+    cross = np.cross(b - a, c - a)
+    double_area = np.linalg.norm(cross, axis=1)
+    cdf = np.cumsum(double_area)
+    if len(cdf) == 0 or not cdf[-1] > 0:
+        raise GeometryError("The surface has no area to sample points on.")
+
+    rng = np.random.default_rng(seed)
+    tri = np.minimum(np.searchsorted(cdf, rng.random(n_points) * cdf[-1], side="right"),
+                     len(cdf) - 1)
+    r1, r2 = rng.random((2, n_points))
+    root = np.sqrt(r1)
+    points = ((1.0 - root)[:, None] * a[tri] + (root * (1.0 - r2))[:, None] * b[tri]
+              + (root * r2)[:, None] * c[tri])
+    points += float(noise) * rng.standard_normal((n_points, 3))
+    n_out = int(round(outliers * n_points))
+    if n_out:
+        moved = rng.choice(n_points, size=n_out, replace=False)
+        offset = rng.choice([-1.0, 1.0], size=n_out) * rng.uniform(1.0, outlier_distance, n_out)
+        normals = cross[tri[moved]] / double_area[tri[moved], None]
+        points[moved] += offset[:, None] * normals
+    return Cloud(points)

@@ -1,0 +1,141 @@
+"""Quality of a wall mesh: scaled Jacobians, self-intersections and wall thickness.
+
+Thickness is judged as in the paper's Tables 1 and 2: the distance from each inner
+(lumen) node to the outer surface, with its min / max / mean / std, the share of the
+wall at least ``d`` and at least ``0.9 d``, and the shares within +-5 % and +-10 %.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import geometry
+from .mesh import HexMesh, QuadSurface, TriangleSurface
+
+__all__ = ["scaled_jacobians", "thickness_table", "intersections", "wall_quality", "DEGENERATE"]
+
+#: A cell whose scaled Jacobian is below this (but not negative) is degenerate.
+DEGENERATE = 1e-3
+
+# For each corner of a VTK hexahedron, its three neighbours forming a right-handed frame.
+_CORNER_FRAMES = np.array([[1, 3, 4], [2, 0, 5], [3, 1, 6], [0, 2, 7],
+                           [7, 5, 0], [4, 6, 1], [5, 7, 2], [6, 4, 3]])
+
+
+def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
+    """Minimum over the 8 corners of the scaled Jacobian of each hexahedron.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    hexahedra : (m, 8) int array, VTK order
+
+    Returns
+    -------
+    (m,) float array in [-1, 1]: 1 for a cube, <= 0 for an inverted cell.
+    """
+    p = points[hexahedra]  # (m, 8, 3)
+    corner = p[:, :, None, :]
+    edges = p[:, _CORNER_FRAMES, :] - corner  # (m, 8, 3, 3)
+    lengths = np.linalg.norm(edges, axis=3)
+    det = np.linalg.det(edges)
+    scaled = det / np.maximum(np.prod(lengths, axis=2), 1e-300)
+    return scaled.min(axis=1)
+
+
+def thickness_table(distances: np.ndarray, nominal: float) -> dict:
+    """The paper's Tables 1 and 2 for one set of inner-node distances (mm)."""
+    d = np.asarray(distances, dtype=float)
+    rel = d / nominal
+    return {
+        "nominal_mm": float(nominal),
+        "min": float(d.min()), "max": float(d.max()), "mean": float(d.mean()), "std": float(d.std()),
+        "share_ge_d": float(np.mean(rel >= 1.0)),
+        "share_ge_0.9d": float(np.mean(rel >= 0.9)),
+        "share_within_5pct": float(np.mean(np.abs(rel - 1.0) <= 0.05)),
+        "share_within_10pct": float(np.mean(np.abs(rel - 1.0) <= 0.10)),
+        "nodes": int(d.size),
+    }
+
+
+def _triangles(surface: QuadSurface) -> np.ndarray:
+    return surface.triangles()
+
+
+def intersections(outer: QuadSurface, inner: QuadSurface, spacing: float) -> dict:
+    """Self-intersections of the inner surface and crossings of the outer one.
+
+    A crossing is *local* when the two triangles come from quads less than about
+    three quad widths apart on the outer surface (a fold), else *global* (two
+    distant parts of the wall meeting, as across a narrow lumen).
+    """
+    tri = _triangles(inner)
+    pairs = geometry.self_intersections(inner.points, tri)
+    n_quads = len(inner.quads)
+    quad_of = np.arange(len(tri)) % n_quads
+    centres = outer.points[outer.quads].mean(axis=1)
+    if len(pairs):
+        gap = np.linalg.norm(centres[quad_of[pairs[:, 0]]] - centres[quad_of[pairs[:, 1]]], axis=1)
+        is_global = gap > 3.0 * spacing
+    else:
+        is_global = np.zeros(0, bool)
+    crossing = geometry.surfaces_intersect(inner.points, tri, outer.points, _triangles(outer))
+    bad_quads = np.unique(np.concatenate([quad_of[pairs.ravel()], quad_of[crossing[:, 0]]])) \
+        if len(pairs) or len(crossing) else np.zeros(0, int)
+    return {
+        "local_self_intersections": int(np.sum(~is_global)),
+        "global_self_intersections": int(np.sum(is_global)),
+        "inner_outer_crossings": int(len(crossing)),
+        "overlapping_quads": bad_quads,
+    }
+
+
+def wall_quality(mesh: HexMesh, outer: QuadSurface, inner: QuadSurface, outer_reference: TriangleSurface,
+                 nominal: float, spacing: float, truth: TriangleSurface | None = None) -> tuple[dict, dict]:
+    """Every check of a built wall.
+
+    Parameters
+    ----------
+    mesh : HexMesh
+    outer, inner : QuadSurface
+    outer_reference : TriangleSurface
+        A fine triangulation of the outer surface the thickness is measured to.
+    nominal : float
+        The wall thickness ``d`` asked for (mm).
+    spacing : float
+        Quad size (mm), to tell local from global intersections.
+    truth : TriangleSurface, optional
+        The true organ surface (phantoms): thickness is also measured to it.
+
+    Returns
+    -------
+    report : dict
+        JSON-ready.
+    cell_data : dict of str to (m,) arrays
+        ``scaled_jacobian`` and ``overlapping`` per hexahedron.
+    """
+    sj = scaled_jacobians(mesh.points, mesh.hexahedra)
+    cross = intersections(outer, inner, spacing)
+    n_quads = len(mesh.surface_quads)
+    overlapping = np.zeros(len(mesh.hexahedra), bool)
+    for layer in range(mesh.n_layers):
+        overlapping[layer * n_quads + cross["overlapping_quads"]] = True
+    distance = geometry.closest_points(inner.points, outer_reference.points, outer_reference.triangles)[0]
+    report = {
+        "cells": int(len(sj)),
+        "nodes": int(len(mesh.points)),
+        "layers": int(mesh.n_layers),
+        "inverted_cells": int(np.sum(sj <= 0)),
+        "degenerate_cells": int(np.sum((sj > 0) & (sj < DEGENERATE))),
+        "overlapping_cells": int(overlapping.sum()),
+        "scaled_jacobian": {"min": float(sj.min()), "mean": float(sj.mean()),
+                            "p01": float(np.percentile(sj, 1))},
+        "intersections": {k: v for k, v in cross.items() if k != "overlapping_quads"},
+        "thickness": thickness_table(distance, nominal),
+    }
+    if truth is not None:
+        true_outer = geometry.closest_points(inner.points, truth.points, truth.triangles)[0]
+        report["thickness_to_truth"] = thickness_table(true_outer, nominal)
+    report["valid"] = report["inverted_cells"] == 0 and report["degenerate_cells"] == 0 \
+        and report["overlapping_cells"] == 0
+    return report, {"scaled_jacobian": sj, "overlapping": overlapping.astype(np.uint8)}

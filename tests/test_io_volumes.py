@@ -1,0 +1,188 @@
+"""Label volumes (NIfTI, NRRD, MetaImage) and their smoothed, volume-preserving surfaces."""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import nibabel as nib
+import nrrd
+import numpy as np
+import pytest
+
+from thickwall.errors import InputError
+from thickwall.io import read
+from thickwall.io.volumes import enclosed_volume, label_surface, read_volume
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+N, CENTRE, RADIUS = 24, np.array([11.3, 12.1, 10.7]), 7.0
+
+
+def ball(centre=CENTRE, radius=RADIUS, n=N, value=1) -> np.ndarray:
+    grid = np.indices((n, n, n)).transpose(1, 2, 3, 0)
+    return ((np.linalg.norm(grid - centre, axis=-1) <= radius) * value).astype(np.uint8)
+
+
+def rotated_affine(spacing=(1.0, 1.5, 2.0), origin=(-20.0, 5.0, 30.0), flip=False) -> np.ndarray:
+    a, b = 0.4, -0.3
+    rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+    affine = np.eye(4)
+    affine[:3, :3] = rz @ rx @ np.diag(spacing) @ np.diag([-1 if flip else 1, 1, 1])
+    affine[:3, 3] = origin
+    return affine
+
+
+def write_metaimage(path: Path, volume, affine, local=True, compressed=False, msb=False, dtype="u1"):
+    """A minimal MetaImage writer (the format ITK writes), for the tests."""
+    spacing = np.linalg.norm(affine[:3, :3], axis=0)
+    direction = affine[:3, :3] / spacing  # columns = axes
+    etype = {"u1": "MET_UCHAR", "i2": "MET_SHORT", "f4": "MET_FLOAT"}[dtype]
+    blob = np.asarray(volume).astype((">" if msb else "<") + dtype).transpose(2, 1, 0).tobytes()
+    blob = zlib.compress(blob) if compressed else blob
+    raw_name = path.with_suffix(".zraw" if compressed else ".raw").name
+    header = ["ObjectType = Image", "NDims = 3", "BinaryData = True",
+              f"BinaryDataByteOrderMSB = {msb}", f"CompressedData = {compressed}",
+              "TransformMatrix = " + " ".join(f"{v:.17g}" for v in direction.T.ravel()),
+              "Offset = " + " ".join(f"{v:.17g}" for v in affine[:3, 3]), "AnatomicalOrientation = RAI",
+              "ElementSpacing = " + " ".join(f"{v:.17g}" for v in spacing),
+              "DimSize = " + " ".join(str(s) for s in np.shape(volume)), f"ElementType = {etype}",
+              f"ElementDataFile = {'LOCAL' if local else raw_name}"]
+    text = ("\n".join(header) + "\n").encode()
+    if local:
+        path.write_bytes(text + blob)
+    else:
+        path.write_bytes(text)
+        (path.parent / raw_name).write_bytes(blob)
+    return path
+
+
+def test_nifti_ball_volume_shape_and_orientation(tmp_path):
+    affine = np.diag([2.0, 2.0, 2.0, 1.0])
+    affine[:3, 3] = [10.0, -5.0, 3.0]
+    nib.save(nib.Nifti1Image(ball(), affine), tmp_path / "ball.nii.gz")
+    surface = read(tmp_path / "ball.nii.gz")
+    mask = ball()
+    assert enclosed_volume(surface.points, surface.triangles) == pytest.approx(mask.sum() * 8.0, rel=1e-9)
+    centre = affine[:3, :3] @ CENTRE + affine[:3, 3]
+    distance = np.linalg.norm(surface.points - centre, axis=1)
+    assert abs(distance.mean() / (2 * RADIUS) - 1) < 0.01  # no shrinkage
+    assert distance.std() < 0.25  # staircase smoothed (< 1/8 voxel)
+    edges = np.sort(surface.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert set(counts) == {2}  # closed
+    assert len(surface.points) - len(counts) + len(surface.triangles) == 2  # a sphere
+
+
+def test_negative_determinant_keeps_outward_winding(tmp_path):
+    affine = rotated_affine(flip=True)
+    assert np.linalg.det(affine[:3, :3]) < 0
+    surface = label_surface(ball(), affine)
+    p = surface.points[surface.triangles]
+    normals = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    outward = np.einsum("ij,ij->i", normals, p.mean(axis=1) - surface.points.mean(axis=0))
+    assert np.all(outward > 0)
+    assert enclosed_volume(surface.points, surface.triangles) == pytest.approx(ball().sum() * 3.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_nrrd_and_metaimage_agree_with_the_affine(tmp_path, flip):
+    affine = rotated_affine(flip=flip)
+    volume = ball(value=3)
+    header = {"space": "left-posterior-superior", "space directions": affine[:3, :3].T,
+              "space origin": affine[:3, 3], "encoding": "gzip"}
+    nrrd.write(str(tmp_path / "ball.nrrd"), volume, header)
+    paths = [tmp_path / "ball.nrrd",
+             write_metaimage(tmp_path / "local.mha", volume, affine),
+             write_metaimage(tmp_path / "msb.mhd", volume, affine, local=False, msb=True, dtype="i2"),
+             write_metaimage(tmp_path / "zlib.mha", volume, affine, compressed=True, dtype="f4"),
+             write_metaimage(tmp_path / "zraw.mhd", volume, affine, local=False, compressed=True)]
+    reference = label_surface(volume, affine)
+    for path in paths:
+        data, read_affine = read_volume(path)
+        np.testing.assert_array_equal(data, volume)
+        np.testing.assert_allclose(read_affine, affine, atol=1e-12)
+        np.testing.assert_allclose(read(path, label=3).points, reference.points, atol=1e-9)
+
+
+def test_labels(tmp_path):
+    volume = ball() + 2 * ball(centre=(5, 5, 5), radius=3)
+    nib.save(nib.Nifti1Image(volume.astype(np.int16), np.eye(4)), tmp_path / "two.nii")
+    with pytest.raises(InputError, match=r"two.nii: has several labels 1, 2; choose one with --label"):
+        read(tmp_path / "two.nii")
+    assert enclosed_volume(*_pt(read(tmp_path / "two.nii", label=2))) == pytest.approx((volume == 2).sum())
+    with pytest.raises(InputError, match="label 7 is absent; labels present are 1, 2"):
+        read(tmp_path / "two.nii", label=7)
+    nib.save(nib.Nifti1Image(np.zeros((4, 4, 4), np.uint8), np.eye(4)), tmp_path / "empty.nii")
+    with pytest.raises(InputError, match="empty.nii: the label volume is empty"):
+        read(tmp_path / "empty.nii")
+
+
+def _pt(surface):
+    return surface.points, surface.triangles
+
+
+def test_components_largest_or_error():
+    volume = np.maximum(ball(), ball(centre=(3, 3, 3), radius=2))
+    big = ball().sum()
+    small = int(volume.sum() - big)
+    with pytest.raises(InputError, match=rf"has 2 separate components of {big}, {small} voxels"):
+        label_surface(volume, np.eye(4), largest=False, name="scan.nii")
+    kept = label_surface(volume, np.eye(4), largest=True)
+    assert enclosed_volume(*_pt(kept)) == pytest.approx(big)
+
+
+def test_cavity_is_filled():
+    volume = ball() - ball(radius=3)
+    surface = label_surface(volume, np.eye(4))
+    assert enclosed_volume(*_pt(surface)) == pytest.approx(ball().sum())
+
+
+@pytest.mark.parametrize("name, maker, message", [
+    ("empty.nii.gz", lambda p: p.write_bytes(b""), "is empty"),
+    ("garbage.nii.gz", lambda p: p.write_bytes(b"\x1f\x8b" + bytes(range(200))), "not a readable NIfTI"),
+    ("garbage.nii", lambda p: p.write_bytes(bytes(range(256)) * 2), "not a readable NIfTI"),
+    ("cut.nii.gz", lambda p: (nib.save(nib.Nifti1Image(ball(), np.eye(4)), p),
+                              p.write_bytes(p.read_bytes()[:200])), "not a readable NIfTI"),
+    ("flat.nii", lambda p: nib.save(nib.Nifti1Image(np.ones((4, 4, 1, 3), np.uint8), np.eye(4)), p),
+     "expected a 3D label volume"),
+    ("prob.nii", lambda p: nib.save(nib.Nifti1Image(np.full((4, 4, 4), 0.5, np.float32), np.eye(4)), p),
+     "probability map"),
+    ("bad.nrrd", lambda p: p.write_bytes(b"NRRD0004\ngarbage\n"), "not a readable NRRD"),
+    ("bad.mha", lambda p: p.write_bytes(bytes(range(256))), "not a MetaImage header"),
+    ("nodata.mha", lambda p: p.write_bytes(b"ObjectType = Image\nNDims = 3\n"), "no ElementDataFile"),
+    ("noline.mha", lambda p: p.write_bytes(b"hello world\n"), "is not 'Key = Value'"),
+    ("twod.mha", lambda p: p.write_bytes(b"NDims = 2\nElementDataFile = LOCAL\n"), "NDims = 2"),
+    ("type.mha", lambda p: p.write_bytes(b"NDims = 3\nDimSize = 2 2 2\nElementType = MET_FOO\n"
+                                         b"ElementDataFile = LOCAL\n"), "unsupported MetaImage ElementType"),
+    ("short.mha", lambda p: p.write_bytes(write_metaimage(p, ball(), np.eye(4)).read_bytes()[:-10]), "truncated"),
+    ("zcut.mha", lambda p: p.write_bytes(write_metaimage(p, ball(), np.eye(4), compressed=True).read_bytes()[:-10]),
+     "corrupt or truncated"),
+    ("noraw.mhd", lambda p: (write_metaimage(p, ball(), np.eye(4), local=False), p.with_suffix(".raw").unlink()),
+     "does not exist"),
+    ("volume.dcm", lambda p: p.write_bytes(b"DICM"), r"unknown file type '\.dcm'"),
+], ids=lambda v: v if isinstance(v, str) and v.count(".") == 1 and " " not in v else "")
+def test_bad_volume_files(tmp_path, name, maker, message):
+    path = tmp_path / name
+    maker(path)
+    with pytest.raises(InputError, match=message) as info:
+        read(path)
+    assert name in str(info.value) and "\n" not in str(info.value)
+
+
+def test_real_bladder_mask():
+    path = DATA / "bladder_ct_mask.nii.gz"
+    if not path.exists():
+        pytest.skip(f"real data not found at {path}")
+    volume, affine = read_volume(path)
+    voxels = int((volume == 1).sum())
+    surface = read(path)
+    voxel_volume = voxels * abs(np.linalg.det(affine[:3, :3]))
+    assert voxel_volume / 1000 == pytest.approx(480, rel=0.02)  # the README's 480 mL
+    assert enclosed_volume(*_pt(surface)) == pytest.approx(voxel_volume, rel=1e-9)
+    assert 4000 < len(surface.points) < 7000
+    lo, hi = surface.points.min(0), surface.points.max(0)
+    index_lo = affine[:3, :3] @ np.argwhere(volume).min(0) + affine[:3, 3]
+    index_hi = affine[:3, :3] @ np.argwhere(volume).max(0) + affine[:3, 3]
+    np.testing.assert_allclose(lo, index_lo, atol=3.0)  # within a voxel of the mask's extent
+    np.testing.assert_allclose(hi, index_hi, atol=3.0)
