@@ -38,7 +38,8 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     corner = p[:, :, None, :]
     edges = p[:, _CORNER_FRAMES, :] - corner  # (m, 8, 3, 3)
     lengths = np.linalg.norm(edges, axis=3)
-    det = np.linalg.det(edges)
+    a, b, c = edges[:, :, 0], edges[:, :, 1], edges[:, :, 2]
+    det = np.einsum("mck,mck->mc", a, np.cross(b, c))
     scaled = det / np.maximum(np.prod(lengths, axis=2), 1e-300)
     return scaled.min(axis=1)
 
@@ -91,7 +92,7 @@ def intersections(outer: QuadSurface, inner: QuadSurface, spacing: float) -> dic
 
 
 def wall_quality(mesh: HexMesh, outer: QuadSurface, inner: QuadSurface, outer_reference: TriangleSurface,
-                 nominal: float, spacing: float, truth: TriangleSurface | None = None) -> tuple[dict, dict]:
+                 nominal: float, spacing: float, truth: TriangleSurface | None = None) -> tuple[dict, dict, np.ndarray]:
     """Every check of a built wall.
 
     Parameters
@@ -113,6 +114,8 @@ def wall_quality(mesh: HexMesh, outer: QuadSurface, inner: QuadSurface, outer_re
         JSON-ready.
     cell_data : dict of str to (m,) arrays
         ``scaled_jacobian`` and ``overlapping`` per hexahedron.
+    thickness : (k,) float array
+        Distance of each inner node to ``outer_reference`` (mm).
     """
     sj = scaled_jacobians(mesh.points, mesh.hexahedra)
     cross = intersections(outer, inner, spacing)
@@ -138,4 +141,4 @@ def wall_quality(mesh: HexMesh, outer: QuadSurface, inner: QuadSurface, outer_re
         report["thickness_to_truth"] = thickness_table(true_outer, nominal)
     report["valid"] = report["inverted_cells"] == 0 and report["degenerate_cells"] == 0 \
         and report["overlapping_cells"] == 0
-    return report, {"scaled_jacobian": sj, "overlapping": overlapping.astype(np.uint8)}
+    return report, {"scaled_jacobian": sj, "overlapping": overlapping.astype(np.uint8)}, distance

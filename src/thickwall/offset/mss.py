@@ -23,7 +23,7 @@ stiffness and damping matrices. Every ``check_every`` steps the inner quads are
 tested by oriented angles; the lattice stiffness at an inverted quad's nodes is
 raised by ``stiffening``, spread over the 2-neighbourhood with factor ``q**e`` and
 capped at ``max_stiffening``. The run stops when the largest particle step falls
-below ``tolerance`` times the thickness with no quad inverted.
+below ``tolerance`` times the thickness over ``check_every`` steps.
 """
 
 from __future__ import annotations
@@ -54,23 +54,25 @@ class MSSOptions:
     (unit masses, so only ratios and the time step matter).
     """
 
-    lattice: float = 1.0
+    lattice: float = 0.1
     external: float = 0.5
     pretension: float = 0.1
-    min_ratio: float = 0.3
+    min_ratio: float = 0.05
     damping_ratio: float = 1.0
     lattice_damping: float = 0.3
     stiffening: float = 2.0
     spread: float = 0.5
     max_stiffening: float = 16.0
-    tolerance: float = 1e-4
-    max_steps: int = 4000
+    tolerance: float = 2e-3
+    max_steps: int = 800
     check_every: int = 10
     projection_every: int = 5
     max_move: float = 0.02
     tightening: float = 0.5
-    min_corner_angle: float = 10.0
-    min_jacobian: float = 0.35
+    min_corner_angle: float = 5.0
+    min_jacobian: float = 0.32
+    orthogonal: float = 0.2
+    own_point: float = 1.0
     start_depth: float = 0.02
 
     def __post_init__(self):
@@ -115,11 +117,13 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
     return out
 
 
-def _cells_fine(inner, outer, quads, reference_normals, min_sine, min_jacobian):
-    """Quads whose inner corners turn the right way and whose full-wall hexahedron is sound."""
-    ok = quads_keep_orientation(inner, quads, reference_normals, min_sine)
+def _cell_jacobians(inner, outer, quads, reference_normals, min_sine):
+    """Scaled Jacobian of each full-wall hexahedron; -1 where an inner corner turns the wrong way."""
     cells = np.concatenate([quads, quads + len(inner)], axis=1)
-    return ok & (scaled_jacobians(np.concatenate([inner, outer]), cells) >= min_jacobian)
+    sj = scaled_jacobians(np.concatenate([inner, outer]), cells)
+    if min_sine > 0:
+        sj[~quads_keep_orientation(inner, quads, reference_normals, min_sine)] = -1.0
+    return sj
 
 
 def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.ndarray,
@@ -189,7 +193,13 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     blocked = np.zeros(n_nodes, bool)
     x = o - options.start_depth * t[:, None] * n
     # Quads that start folded (a bad outer surface) cannot be held to a state they never had.
-    was_fine = _cells_fine(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian)
+    x_checked = x.copy()
+    was_fine = _cell_jacobians(x, o, quads, reference_quad_normals, min_sine) >= options.min_jacobian
+    quads_of_node = sp.csr_matrix((np.ones(quads.size), (quads.ravel(), np.repeat(np.arange(len(quads)), 4))),
+                                  shape=(n_nodes, len(quads)))
+
+    def node_quads(nodes):
+        return np.unique(quads_of_node[nodes].indices)
     v = np.zeros_like(x)
     steps, converged, n_inverted = 0, False, 0
     for steps in range(1, options.max_steps + 1):
@@ -203,9 +213,12 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         r = x - o
         dist = np.linalg.norm(r, axis=1)
         e_r = r / np.maximum(dist, 1e-12)[:, None]
-        force += (K * (t - dist))[:, None] * e_r
-        force -= (c_anchor * 0.5 * np.einsum("nk,nk->n", v, e_r))[:, None] * e_r
+        force += (options.own_point * K * (t - dist))[:, None] * e_r
+        force -= (c_anchor * 0.5 * options.own_point * np.einsum("nk,nk->n", v, e_r))[:, None] * e_r
         force -= (options.external * K * np.maximum(t - depth, 0.0))[:, None] * n
+        # Keep the columns (outer node -> particle) near the outer normal, so the
+        # hexahedra stay square; weak, so it yields where the organ is too sharp.
+        force -= options.orthogonal * K * (r - np.einsum("nk,nk->n", r, n)[:, None] * n)
         progress_edge = np.clip(0.5 * (depth[i] / t[i] + depth[j] / t[j]), 0.0, 1.0)
         ratio = np.maximum(1.0 - progress_edge * t_edge * curvature, options.min_ratio)
         rest = outer_len * (1.0 - options.pretension) * ratio / slack
@@ -223,27 +236,32 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         limit = options.max_move * t
         fast = speed > limit
         v[fast] *= (limit[fast] / speed[fast])[:, None]
-        # Guarded step: a particle whose move would fold a quad (oriented angles, the
-        # paper's Figure 5) stays where it is this step, and its stiffness is raised.
+        # Guarded step: a particle whose move would fold a cell (oriented angles, the
+        # paper's Figure 5, and the hexahedron's corner Jacobians) first tries half the
+        # move, then stays where it is this step; its stiffness is raised at the check.
         trial = x + dt * v
-        for _ in range(8):  # holding some particles back can fold a neighbouring quad: repeat
-            folded = ~_cells_fine(trial, o, quads, reference_quad_normals, min_sine, options.min_jacobian) & was_fine
-            if not np.any(folded):
+        risky = np.arange(len(quads))
+        for round_ in range(8):  # holding particles back can fold a neighbouring cell: repeat
+            sj = _cell_jacobians(trial, o, quads[risky], reference_quad_normals[risky], min_sine)
+            folded = risky[(sj < options.min_jacobian) & was_fine[risky]]
+            if not len(folded):
                 break
             stuck = np.unique(quads[folded])
-            trial[stuck] = x[stuck]
-            v[stuck] = 0.0
+            trial[stuck] = x[stuck] + (0.5 * dt * v[stuck] if round_ == 0 else 0.0)
+            if round_:
+                v[stuck] = 0.0
             blocked[stuck] = True
+            risky = node_quads(stuck)
         else:
             trial, v = x.copy(), np.zeros_like(v)
         x = trial
         if steps % options.check_every == 0:
-            # Static residual: how far the force would still move each free particle (mm).
-            free = ~blocked
-            residual = np.linalg.norm(force[free], axis=1) / node_stiffness[free]
-            moved = float(residual.max()) if residual.size else 0.0
+            # Converged when nothing moves any more: free particles balance, held ones
+            # stay held (their force points into a fold and will not change).
+            moved = float(np.max(np.linalg.norm(x - x_checked, axis=1)))
+            x_checked = x.copy()
             n_blocked = int(blocked.sum())
-            log.debug("MSS step %d: %d blocked, max residual %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
+            log.debug("MSS step %d: %d blocked, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
                       steps, n_blocked, moved, dt, multiplier.max(), depth.min(), depth.max())
             if progress is not None:
                 progress(steps, options.max_steps, f"MSS step {steps}: {n_blocked} particles held")

@@ -1,0 +1,73 @@
+"""``thickwall build INPUT -t MM -l N -o DIR``: the layered hexahedral wall."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..offset import METHODS
+from ..pipeline import build_wall, check_wall_options, fit_stage
+from ..report import write_report
+from .common import Progress, add_input, add_output, add_wall, base_report, output_directory, parse_exports, \
+    read_prepared, require_valid, write_json, write_wall_files
+from .fit import fit_summary
+
+HELP = "build the thick-walled hexahedral mesh of an organ"
+log = logging.getLogger("thickwall")
+
+
+def add_arguments(p) -> None:
+    add_input(p)
+    add_wall(p)
+    add_output(p)
+    p.add_argument("--method", choices=METHODS, default="mss", help="offset method (default mss)")
+    p.add_argument("--export", default="vtu", help="comma-separated formats: vtu,inp,msh,feb (default vtu)")
+    p.add_argument("--allow-invalid", action="store_true", help="write the wall even if some cells are invalid")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and its pictures")
+
+
+def outer_fit_error(stage) -> np.ndarray:
+    """Signed distance of each outer node to its nearest data point, along the normal (mm)."""
+    points = stage.prepared.points[stage.fit.weights > 0]
+    _, near = cKDTree(points).query(stage.outer.points)
+    return np.einsum("nk,nk->n", points[near] - stage.outer.points, stage.outer.normals)
+
+
+def write_html(directory, stage, walls: dict, chosen, tables: dict) -> None:
+    wall = walls[chosen]
+    write_report(directory, outer=stage.outer, fit_error=outer_fit_error(stage), inner=wall.inner,
+                 thickness=wall.measured_thickness, nominal=wall.thickness, wall=wall.mesh,
+                 scaled_jacobian=wall.mesh.cell_data["scaled_jacobian"],
+                 methods={m: w.measured_thickness for m, w in walls.items()}, tables=tables,
+                 title=f"thickwall: {chosen} wall, d = {wall.thickness:g} mm, {wall.mesh.n_layers} layers")
+
+
+def run(args) -> int:
+    check_wall_options(args.thickness, args.layers, args.method)
+    exports = parse_exports(args.export)
+    progress = Progress(not args.quiet)
+    prepared = read_prepared(args)
+    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    stage = fit_stage(prepared, args.spacing, progress)
+    progress.done()
+    log.info("offsetting by %s: d = %g mm, %d layers", args.method, args.thickness, args.layers)
+    wall = build_wall(stage, args.thickness, args.layers, args.method, progress=progress)
+    progress.done()
+    require_valid(wall, args.allow_invalid, log)
+    report = base_report(args, "build")
+    report["fit"] = fit_summary(stage)
+    report["wall"] = wall.report
+    report["thickness"] = wall.report["thickness"]
+    with output_directory(args.output, args.overwrite) as tmp:
+        report["files"] = write_wall_files(tmp, stage, wall, exports)
+        if not args.no_report:
+            write_html(tmp, stage, {args.method: wall}, args.method, {"fit": report["fit"], "wall": report["wall"]})
+            report["files"].append("report.html")
+        write_json(tmp / "report.json", report)
+    t = report["thickness"]
+    log.info("wall: %d hexahedra, min scaled Jacobian %.2f; thickness %.2f +- %.2f mm, %.1f %% within 10 %% "
+             "-> %s", report["wall"]["cells"], report["wall"]["scaled_jacobian"]["min"], t["mean"], t["std"],
+             100 * t["share_within_10pct"], args.output)
+    return 0

@@ -1,0 +1,171 @@
+"""Pieces shared by the subcommands: progress, atomic output directories, reports."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, io
+from ..errors import InputError, InvalidWallError
+from ..export import FORMATS, write, write_surface_vtu
+from ..pipeline import FitStage, Wall, prepare
+
+__all__ = ["Progress", "output_directory", "read_prepared", "write_json", "write_wall_files",
+           "add_input", "add_output", "add_wall", "parse_exports", "wall_problems"]
+
+
+class Progress:
+    """Progress on stderr: a rewritten line on a terminal, nothing otherwise or with --quiet."""
+
+    def __init__(self, enabled: bool, stream=None):
+        self.stream = stream or sys.stderr
+        self.enabled = enabled and getattr(self.stream, "isatty", lambda: False)()
+        self._last = 0.0
+
+    def __call__(self, step: int, total: int, message: str) -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self._last < 0.1 and step < total):
+            return
+        self._last = now
+        width = 24
+        filled = int(width * min(step, total) / max(total, 1))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {message[:60]:<60}")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\r" + " " * 90 + "\r")
+            self.stream.flush()
+
+
+def add_input(p) -> None:
+    p.add_argument("input", help="point cloud, surface mesh or label volume")
+    p.add_argument("--label", type=int, default=None, help="organ label in a label volume")
+    p.add_argument("--largest", action="store_true", help="keep the largest of several pieces")
+    p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
+                   help="closed organ or segment cut at both ends (default: from the input)")
+
+
+def add_output(p, default: str | None = None) -> None:
+    p.add_argument("-o", "--output", required=default is None, default=default, help="output directory")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
+
+
+def add_wall(p) -> None:
+    p.add_argument("-t", "--thickness", type=float, required=True, help="wall thickness d (mm)")
+    p.add_argument("-l", "--layers", type=int, default=3, help="layers of hexahedra (1-64, default 3)")
+    p.add_argument("--spacing", type=float, default=2.0, help="edge length of the outer quads (mm, default 2)")
+
+
+def parse_exports(text: str) -> list[str]:
+    formats = [f.strip().lower().lstrip(".") for f in text.split(",") if f.strip()]
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise InputError(f"unknown export format {', '.join(bad) or text!r}; choose from {', '.join(FORMATS)}")
+    return list(dict.fromkeys(formats))
+
+
+def read_prepared(args, seed: int = 0):
+    """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
+    data = io.read(Path(args.input), label=args.label, largest=args.largest)
+    return prepare(data, args.topology, seed)
+
+
+@contextmanager
+def output_directory(path, overwrite: bool):
+    """Yield a temporary directory that becomes ``path`` only if the block succeeds."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise InputError(f"output directory {path} exists; pass --overwrite to replace it")
+    if path.exists() and not path.is_dir():
+        raise InputError(f"output path {path} is a file, not a directory")
+    parent = path.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=parent))
+    except OSError as err:
+        raise InputError(f"cannot write the output directory {path}: {err.strerror}") from err
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    os.chmod(tmp, 0o777 & ~_umask())
+    if path.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old.", dir=parent))
+        os.replace(path, old / path.name)
+        os.replace(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, path)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_json(path: Path, data: dict) -> Path:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def base_report(args, command: str) -> dict:
+    return {"thickwall": __version__, "command": command,
+            "input": str(getattr(args, "input", "")), "units": "mm"}
+
+
+def wall_problems(report: dict) -> str | None:
+    """One sentence on what makes a wall invalid, or None."""
+    parts = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
+                                                        ("degenerate_cells", "degenerate"),
+                                                        ("overlapping_cells", "overlapping")) if report[key]]
+    return None if not parts else ", ".join(parts) + " cells"
+
+
+def write_fit_files(directory: Path, stage: FitStage) -> None:
+    stage.surface.save(directory / "surface.json")
+    write_surface_vtu(directory / "outer.vtu", stage.outer)
+
+
+def write_wall_files(directory: Path, stage: FitStage, wall: Wall, exports: list[str]) -> list[str]:
+    """outer/inner surfaces, the wall in every asked format; returns the file names."""
+    write_fit_files(directory, stage)
+    write_surface_vtu(directory / "inner.vtu", wall.inner, {"target_thickness": wall.node_thickness})
+    names = ["surface.json", "outer.vtu", "inner.vtu"]
+    for fmt in exports:
+        write(directory / f"wall.{fmt}", wall.mesh)
+        names.append(f"wall.{fmt}")
+    return names
+
+
+def require_valid(wall: Wall, allow_invalid: bool, log) -> None:
+    problem = wall_problems(wall.report)
+    if problem is None:
+        return
+    if not allow_invalid:
+        raise InvalidWallError(f"{problem}; no wall written (rerun with --allow-invalid to write it anyway)")
+    log.warning("the wall has %s; written anyway because of --allow-invalid", problem)

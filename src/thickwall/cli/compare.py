@@ -1,0 +1,68 @@
+"""``thickwall compare INPUT -t MM -l N -o DIR``: every offset method on one fit, side by side."""
+
+from __future__ import annotations
+
+import logging
+
+from ..offset import METHODS
+from ..pipeline import build_wall, check_wall_options, fit_stage
+from .build import write_html
+from .common import Progress, add_input, add_output, add_wall, base_report, output_directory, read_prepared, \
+    write_json
+from .fit import fit_summary
+
+HELP = "run every offset method on one fit and tabulate them like the paper's Tables 1 and 2"
+log = logging.getLogger("thickwall")
+
+ROWS = [("min", "Min (mm)"), ("max", "Max (mm)"), ("mean", "Mean (mm)"), ("std", "St. dev. (mm)"),
+        ("share_ge_d", ">= d (%)"), ("share_ge_0.9d", ">= 0.9 d (%)"),
+        ("share_within_5pct", "within +-5 % (%)"), ("share_within_10pct", "within +-10 % (%)")]
+
+
+def add_arguments(p) -> None:
+    add_input(p)
+    add_wall(p)
+    add_output(p)
+    p.add_argument("--no-report", action="store_true", help="skip report.html and its pictures")
+
+
+def compare_walls(stage, thickness, layers, progress=None, truth=None) -> dict:
+    return {m: build_wall(stage, thickness, layers, m, truth=truth, progress=progress) for m in METHODS}
+
+
+def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str:
+    methods = list(walls)
+    lines = [f"Wall thickness, d = {thickness:g} mm (distance of each inner node to the outer surface)", "",
+             "| | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for field, name in ROWS:
+        cells = []
+        for m in methods:
+            v = walls[m].report[key][field]
+            cells.append(f"{100 * v:.1f}" if field.startswith("share") else f"{v:.3f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "| cells | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for field in ("inverted_cells", "degenerate_cells", "overlapping_cells"):
+        lines.append(f"| {field.replace('_', ' ')} | " + " | ".join(str(walls[m].report[field]) for m in methods) + " |")
+    lines.append("| min scaled Jacobian | " + " | ".join(f"{walls[m].report['scaled_jacobian']['min']:.3f}"
+                                                         for m in methods) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def run(args) -> int:
+    check_wall_options(args.thickness, args.layers, "mss")
+    progress = Progress(not args.quiet)
+    prepared = read_prepared(args)
+    stage = fit_stage(prepared, args.spacing, progress)
+    progress.done()
+    walls = compare_walls(stage, args.thickness, args.layers, progress)
+    progress.done()
+    report = base_report(args, "compare")
+    report["fit"] = fit_summary(stage)
+    report["methods"] = {m: w.report for m, w in walls.items()}
+    with output_directory(args.output, args.overwrite) as tmp:
+        (tmp / "compare.md").write_text(table_markdown(walls, args.thickness))
+        write_json(tmp / "compare.json", report)
+        if not args.no_report:
+            write_html(tmp, stage, walls, "mss", {"fit": report["fit"]})
+    log.info("\n%s", table_markdown(walls, args.thickness))
+    return 0

@@ -1,0 +1,188 @@
+"""The whole job as a chain of pure steps, each result kept.
+
+``read -> prepare -> fit -> sample -> offset -> hexmesh -> quality``; writing files is
+the command line's business (:mod:`thickwall.cli`), so everything here can be run,
+inspected and tested in memory.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import geometry
+from .bspline import BSplineSurface
+from .errors import GeometryError, InputError
+from .fit import FitResult, fit_surface
+from .hexmesh import MAX_LAYERS, build_hexmesh
+from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
+from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
+from .phantoms import sample_cloud
+from .quality import wall_quality
+from .sample import DEFAULT_SPACING, dense_samples, sample_quads
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall", "check_wall_options",
+           "MIN_SURFACE_SAMPLES"]
+
+#: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
+MIN_SURFACE_SAMPLES = 20_000
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Points to fit, and the topology they call for.
+
+    Attributes
+    ----------
+    points : (n, 3) float array
+    topology : {"sphere", "cylinder"}
+    rims : pair of (k, 3) float arrays or None
+        The two cut rims of an open tube.
+    source : str
+        What the points came from (``"points"`` or ``"surface"``).
+    """
+
+    points: np.ndarray
+    topology: str
+    rims: tuple | None = None
+    source: str = "points"
+
+
+@dataclass(frozen=True)
+class FitStage:
+    """The fitted B-spline and the outer quad surface sampled from it."""
+
+    prepared: Prepared
+    fit: FitResult
+    outer: QuadSurface
+    spacing: float
+    outer_reference: TriangleSurface
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def surface(self) -> BSplineSurface:
+        return self.fit.surface
+
+
+@dataclass(frozen=True)
+class Wall:
+    """One wall: its inner surface, hexahedra and quality report.
+
+    ``node_thickness`` is the thickness asked for at each outer node, ``measured_thickness``
+    the distance of each inner node to the outer surface.
+    """
+
+    method: str
+    thickness: float
+    inner: QuadSurface
+    mesh: HexMesh
+    report: dict
+    node_thickness: np.ndarray
+    measured_thickness: np.ndarray
+
+
+def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0) -> Prepared:
+    """Points and topology from what a reader returned.
+
+    A closed surface or a cloud is an organ (sphere topology); a surface open along
+    two boundary loops is a gut segment cut at both ends (cylinder topology).
+    """
+    if isinstance(data, Cloud):
+        return Prepared(np.asarray(data.points), topology or "sphere", None, "points")
+    if not isinstance(data, TriangleSurface):
+        raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
+    loops = geometry.boundary_loops(data.triangles)
+    if topology is None:
+        if len(loops) == 0:
+            topology = "sphere"
+        elif len(loops) == 2:
+            topology = "cylinder"
+        else:
+            raise GeometryError(f"the surface has {len(loops)} open boundaries; expected a closed organ (0) "
+                                "or a segment cut at both ends (2)")
+    rims = None
+    if topology == "cylinder":
+        if len(loops) != 2:
+            raise GeometryError("a cylinder-topology fit needs a surface with exactly two open boundaries")
+        rims = tuple(np.asarray(data.points[loop]) for loop in loops)
+    points = np.asarray(data.points)
+    if len(points) < MIN_SURFACE_SAMPLES:
+        extra = sample_cloud(data, MIN_SURFACE_SAMPLES, noise=0.0, outliers=0.0, seed=seed).points
+        points = np.concatenate([points, extra])
+    return Prepared(points, topology, rims, "surface")
+
+
+def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=None) -> FitStage:
+    """Fit the closed B-spline and sample the outer quad surface at ``spacing`` mm."""
+    t0 = time.perf_counter()
+    fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
+    t1 = time.perf_counter()
+    outer = sample_quads(fitted.surface, spacing)
+    fine = sample_quads(fitted.surface, spacing / 4)
+    reference = TriangleSurface(fine.points, fine.triangles())
+    t2 = time.perf_counter()
+    return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
+
+
+def check_wall_options(thickness: float, layers: int, method: str) -> None:
+    """Raise GeometryError for a thickness, layer count or method no wall can have."""
+    if not np.isfinite(thickness) or thickness <= 0:
+        raise GeometryError(f"the wall thickness must be a positive length in mm, got {thickness}")
+    if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
+        raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers}")
+    if method not in METHODS:
+        raise GeometryError(f"unknown offset method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str = "mss",
+               options: MSSOptions | None = None, truth: TriangleSurface | None = None,
+               progress=None) -> Wall:
+    """Inner surface by ``method``, then ``layers`` layers of hexahedra and their quality.
+
+    Parameters
+    ----------
+    stage : FitStage
+    thickness : float
+        Wall thickness ``d`` (mm).
+    layers : int
+    method : {"mss", "bspline", "normal"}
+    options : MSSOptions, optional
+    truth : TriangleSurface, optional
+        The true outer surface (phantoms), to measure the thickness against as well.
+
+    Returns
+    -------
+    Wall
+    """
+    check_wall_options(thickness, layers, method)
+    t0 = time.perf_counter()
+    outer = stage.outer
+    node_thickness = np.full(len(outer.points), float(thickness))
+    offset_report = {}
+    if method == "normal":
+        inner = offset_normal(outer, node_thickness)
+    elif method == "bspline":
+        inner, _ = offset_bspline(outer, node_thickness, stage.surface, layers)
+    else:
+        samples, normals, _ = dense_samples(stage.surface, min(stage.spacing / 2, thickness / 5))
+        inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
+        offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
+        offset_report["options"] = mss.options
+    t1 = time.perf_counter()
+    mesh = build_hexmesh(outer, inner, layers)
+    t2 = time.perf_counter()
+    report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, thickness, stage.spacing, truth)
+    t3 = time.perf_counter()
+    mesh = HexMesh(mesh.points, mesh.hexahedra, mesh.layer, mesh.outer_nodes, mesh.inner_nodes,
+                   mesh.surface_quads, cell_data)
+    report["method"] = method
+    report["offset"] = offset_report
+    report["seconds"] = {"offset": t1 - t0, "hexmesh": t2 - t1, "quality": t3 - t2}
+    log.info("%s wall: %d cells, %d inverted, min scaled Jacobian %.3f", method, report["cells"],
+             report["inverted_cells"], report["scaled_jacobian"]["min"])
+    return Wall(method, float(thickness), inner, mesh, report, node_thickness, measured)

@@ -1,0 +1,207 @@
+"""Tests of thickwall.report: the headless HTML report and its five pictures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from thickwall import geometry, phantoms, report
+from thickwall.errors import InputError
+from thickwall.fit import fit_surface
+from thickwall.hexmesh import build_hexmesh
+from thickwall.offset.normal import offset_normal
+from thickwall.quality import scaled_jacobians
+from thickwall.report import FIGURES, colour_limits, hex_plane_sections, polygon_areas, write_report
+from thickwall.sample import sample_quads
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+NOMINAL = 3.0
+UNIT_CUBE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                      [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def wall():
+    """A 3 mm, 3-layer wall on a fitted sphere of radius 20 mm (800 quads)."""
+    phantom = phantoms.sphere()
+    cloud = phantoms.sample_cloud(phantom, 5000, noise=0.1, outliers=0, seed=0)
+    fit = fit_surface(cloud.points)
+    outer = sample_quads(fit.surface, 3.0)
+    inner = offset_normal(outer, np.full(len(outer.points), NOMINAL))
+    mesh = build_hexmesh(outer, inner, 3)
+    sj = scaled_jacobians(mesh.points, mesh.hexahedra)
+    thickness = geometry.closest_points(inner.points, outer.points, outer.triangles())[0]
+    fit_error = geometry.signed_distances(outer.points, phantom.truth.points, phantom.truth.triangles)
+    rng = np.random.default_rng(0)
+    methods = {"normal": thickness, "bspline": thickness + rng.normal(0.0, 0.1, len(thickness)),
+               "mss": NOMINAL + rng.normal(0.0, 0.03, len(thickness))}
+    return dict(outer=outer, fit_error=fit_error, inner=inner, thickness=thickness, nominal=NOMINAL, wall=mesh,
+                scaled_jacobian=sj, methods=methods, fit_report=fit.report)
+
+
+def _check_png(path):
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+    image = imread(path)
+    assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+    assert np.ptp(image[..., :3]) > 0.1  # not a blank picture
+    return image
+
+
+# ----------------------------------------------------------------------------- the report
+
+def test_report_writes_five_pngs_and_html(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
+    tables = {"fit": wall["fit_report"], "quality": {"inverted_cells": 0, "scaled_jacobian": {"min": 0.7}},
+              "note": "a < b & c"}
+    page = write_report(tmp_path, **kwargs, tables=tables, title="Sphere <wall> & co")
+    assert page == tmp_path / "report.html" and page.is_file()
+    for name in FIGURES:
+        _check_png(tmp_path / name)
+    text = page.read_text(encoding="utf-8")
+    for name in FIGURES:
+        assert f'src="{name}"' in text
+    assert "Sphere &lt;wall&gt; &amp; co" in text and "<wall>" not in text
+    assert "a &lt; b &amp; c" in text
+    assert "share ≥ d" in text and "share within ±10 %" in text
+    assert "d = 3 mm" in text
+    for method in ("normal", "bspline", "mss"):
+        assert f'<td class="key">{method}</td>' in text
+    assert "control_spacing_mm" in text and "inverted_cells" in text and text.count("<table") >= 6
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*FIGURES, "report.html"])
+
+
+def test_report_tables_match_thickness_table(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k not in ("fit_report", "methods")}
+    write_report(tmp_path, **kwargs)
+    text = (tmp_path / "report.html").read_text(encoding="utf-8")
+    t = wall["thickness"]
+    assert f"<td>{t.min():.4g}</td>" in text and f"<td>{t.mean():.4g}</td>" in text
+    share = 100 * np.mean(np.abs(t / NOMINAL - 1) <= 0.05)
+    assert f"<td>{share:.4g}</td>" in text
+    assert '<td class="key">wall</td>' in text  # the default method name
+
+
+def test_report_without_fit_error_and_overwrites(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k not in ("fit_report", "fit_error")}
+    (tmp_path / "report.html").write_text("old")
+    (tmp_path / "keep.txt").write_text("mine")
+    write_report(tmp_path, fit_error=None, **kwargs)
+    assert "old" != (tmp_path / "report.html").read_text()
+    assert (tmp_path / "keep.txt").read_text() == "mine"
+    for name in FIGURES:
+        _check_png(tmp_path / name)
+    assert "fit error RMS" not in (tmp_path / "report.html").read_text(encoding="utf-8")
+
+
+def test_failed_report_leaves_nothing(wall, tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(report, "_jacobian_figure", broken)
+    kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
+    with pytest.raises(RuntimeError, match="boom"):
+        write_report(tmp_path, **kwargs)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_report_checks_its_inputs(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
+    with pytest.raises(InputError):
+        write_report(tmp_path / "missing", **kwargs)
+    with pytest.raises(InputError):
+        write_report(tmp_path, **{**kwargs, "thickness": wall["thickness"][:-1]})
+    with pytest.raises(InputError):
+        write_report(tmp_path, **{**kwargs, "scaled_jacobian": wall["scaled_jacobian"][:5]})
+    with pytest.raises(InputError):
+        write_report(tmp_path, **{**kwargs, "nominal": -1.0})
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- colours
+
+def test_colour_limits():
+    values = np.array([-0.2, 0.05, 0.5])
+    assert colour_limits(values) == (-0.2, 0.5)
+    assert colour_limits(values, symmetric=True) == (-0.5, 0.5)
+    assert colour_limits(values, include=2.0) == (-0.2, 2.0)
+    low, high = colour_limits(np.full(4, 3.0))
+    assert low < 3.0 < high and high - low < 0.01
+
+
+def test_surface_colours_use_the_data_range(wall):
+    inner, thickness = wall["inner"], wall["thickness"]
+    limits = colour_limits(thickness, include=NOMINAL)
+    assert limits == (thickness.min(), max(thickness.max(), NOMINAL))
+    figure = report._surface_figure(inner, thickness, "viridis", limits, "wall thickness (mm)", "t", NOMINAL)
+    collections = [c for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection)]
+    assert len(collections) == 2
+    face_means = thickness[inner.quads].mean(axis=1)
+    for c in collections:
+        assert (c.norm.vmin, c.norm.vmax) == limits and c.get_cmap().name == "viridis"
+        values = np.asarray(c.get_array())
+        assert len(values) < len(inner.quads)  # back faces of the closed sphere are culled
+        assert np.all(np.isin(values, face_means))
+    fit_error = wall["fit_error"]
+    figure = report._surface_figure(wall["outer"], fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
+    c = next(c for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection))
+    top = np.max(np.abs(fit_error))
+    assert (c.norm.vmin, c.norm.vmax) == (-top, top)
+
+
+# ----------------------------------------------------------------------------- plane cuts
+
+def test_unit_cube_cut_at_half_height_is_unit_square():
+    polygons, cells = hex_plane_sections(UNIT_CUBE, [np.arange(8)], (0, 0, 0.5), (0, 0, 1), np.eye(3)[:2])
+    assert cells.tolist() == [0] and polygons.shape == (1, 12, 2)
+    assert polygon_areas(polygons)[0] == pytest.approx(1.0)
+    corners = np.unique(np.round(polygons[0], 12), axis=0)
+    np.testing.assert_allclose(corners, [[0, 0], [0, 1], [1, 0], [1, 1]], atol=1e-12)
+
+
+@pytest.mark.parametrize("origin, normal, area", [
+    ((0.5, 0.5, 0.5), (1, 1, 1), 3 * math.sqrt(3) / 4),  # regular hexagon of side sqrt(2) / 2
+    ((0.5, 0.5, 0.5), (1, 0, 1), math.sqrt(2)),  # 1 x sqrt(2) rectangle along a face diagonal
+    ((0.2, 0.0, 0.0), (1, 1, 1), 0.02 * math.sqrt(3)),  # corner triangle x + y + z = 0.2
+    ((0.3, 0.7, 0.5), (0.3, -0.2, 1.0), math.sqrt(1.13)),  # a tilted parallelogram: |n| / n_z
+])
+def test_oblique_cuts_of_the_unit_cube(origin, normal, area):
+    polygons, cells = hex_plane_sections(UNIT_CUBE, [np.arange(8)], origin, normal)
+    assert len(cells) == 1
+    assert polygon_areas(polygons)[0] == pytest.approx(area, rel=1e-12)
+
+
+def test_planes_missing_or_touching_the_cube():
+    polygons, cells = hex_plane_sections(UNIT_CUBE, [np.arange(8)], (0, 0, 2), (0, 0, 1))
+    assert len(cells) == 0 and polygons.shape == (0, 12, 2)
+    with pytest.raises(InputError):
+        hex_plane_sections(UNIT_CUBE, [np.arange(8)], (0, 0, 0), (0, 0, 0))
+
+
+def test_cut_through_a_stack_of_cubes_keeps_cells_and_area():
+    shifted = np.concatenate([UNIT_CUBE + (k, 0, 0) for k in range(4)])
+    hexahedra = np.arange(32).reshape(4, 8)
+    polygons, cells = hex_plane_sections(shifted, hexahedra, (0, 0.5, 0), (0, 1, 0))
+    assert cells.tolist() == [0, 1, 2, 3]
+    np.testing.assert_allclose(polygon_areas(polygons), 1.0)
+
+
+def test_cut_of_the_sphere_wall_is_an_annulus(wall):
+    mesh = wall["wall"]
+    centre = mesh.points.mean(axis=0)
+    polygons, cells = hex_plane_sections(mesh.points, mesh.hexahedra, centre, (0.3, 0.5, 0.8))
+    radius = np.linalg.norm(wall["outer"].points - centre, axis=1).mean()
+    annulus = math.pi * (radius ** 2 - (radius - NOMINAL) ** 2)
+    assert polygon_areas(polygons).sum() == pytest.approx(annulus, rel=0.03)
+    assert set(mesh.layer[cells].tolist()) == {0, 1, 2}
+
+
+def test_large_surfaces_are_subsampled(wall, monkeypatch):
+    monkeypatch.setattr(report, "MAX_QUADS", 100)
+    outer, fit_error = wall["outer"], wall["fit_error"]
+    figure = report._surface_figure(outer, fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
+    sizes = [len(c.get_array()) for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection)]
+    assert sizes == [100, 100]
