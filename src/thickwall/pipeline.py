@@ -23,6 +23,7 @@ from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_norm
 from .phantoms import sample_cloud
 from .quality import wall_quality
 from .sample import DEFAULT_SPACING, dense_samples, sample_quads
+from .thickness import plan_thickness
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +142,7 @@ def check_wall_options(thickness: float, layers: int, method: str) -> None:
 
 def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str = "mss",
                options: MSSOptions | None = None, truth: TriangleSurface | None = None,
-               progress=None) -> Wall:
+               gap: float | None = None, progress=None) -> Wall:
     """Inner surface by ``method``, then ``layers`` layers of hexahedra and their quality.
 
     Parameters
@@ -154,6 +155,8 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     options : MSSOptions, optional
     truth : TriangleSurface, optional
         The true outer surface (phantoms), to measure the thickness against as well.
+    gap : float, optional
+        Smallest lumen kept open where the organ is narrower than two walls (mm).
 
     Returns
     -------
@@ -162,7 +165,8 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     check_wall_options(thickness, layers, method)
     t0 = time.perf_counter()
     outer = stage.outer
-    node_thickness = np.full(len(outer.points), float(thickness))
+    plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap)
+    node_thickness = plan.target
     offset_report = {}
     if method == "normal":
         inner = offset_normal(outer, node_thickness)
@@ -178,8 +182,13 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     t2 = time.perf_counter()
     report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, thickness, stage.spacing, truth)
     t3 = time.perf_counter()
+    cell_data["capped"] = np.tile(plan.capped[outer.quads].any(axis=1), layers).astype(np.uint8)
     mesh = HexMesh(mesh.points, mesh.hexahedra, mesh.layer, mesh.outer_nodes, mesh.inner_nodes,
                    mesh.surface_quads, cell_data)
+    report["capped"] = plan.summary()
+    relative = measured / node_thickness - 1
+    report["thickness_vs_target"] = {"share_within_5pct": float(np.mean(np.abs(relative) <= 0.05)),
+                                     "share_within_10pct": float(np.mean(np.abs(relative) <= 0.10))}
     report["method"] = method
     report["offset"] = offset_report
     report["seconds"] = {"offset": t1 - t0, "hexmesh": t2 - t1, "quality": t3 - t2}

@@ -73,6 +73,8 @@ class MSSOptions:
     min_jacobian: float = 0.32
     orthogonal: float = 0.2
     own_point: float = 1.0
+    drag: float = 0.3
+    contact: float = 0.75
     start_depth: float = 0.02
 
     def __post_init__(self):
@@ -165,6 +167,9 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     tree = cKDTree(reference_points)
 
     K = 1.0
+    spacing = float(np.median(outer_len))
+    contact = options.contact * spacing
+    pairs = np.zeros((0, 2), int)
     anchor = K * (2.0 + options.external)
     c_anchor = 2.0 * options.damping_ratio * np.sqrt(anchor)
     multiplier = np.ones(n_nodes)
@@ -185,10 +190,10 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         mass = np.maximum(1.0, (2 * k_node + anchor) / base)
         # Gershgorin bounds of the mass-scaled stiffness and damping matrices.
         omega = np.sqrt(np.max((2 * k_node + anchor) / mass))
-        damp = np.max((2 * c_node + c_anchor + 0.1) / mass)
-        return k_e, c_e, 1.0 / mass, 0.9 * 2.0 / (omega + damp), 2 * k_node + anchor
+        damp = np.max((2 * c_node + c_anchor) / mass + options.drag)
+        return k_e, c_e, mass, 0.9 * 2.0 / (omega + damp), 2 * k_node + anchor
 
-    k_e, c_e, inv_mass, dt, node_stiffness = edge_parameters()
+    k_e, c_e, mass, dt, node_stiffness = edge_parameters()
     min_sine = np.sin(np.radians(options.min_corner_angle))
     blocked = np.zeros(n_nodes, bool)
     x = o - options.start_depth * t[:, None] * n
@@ -207,6 +212,11 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
             # The tangent plane of the nearest sample stays a good projection between updates.
             _, nearest = tree.query(x, workers=-1)
             q, nq = reference_points[nearest], reference_normals[nearest]
+            # Particles of distant parts of the wall (two sides of a crease or of a narrow
+            # lumen) that come close push each other apart: no global intersection.
+            pairs = cKDTree(x).query_pairs(contact, output_type="ndarray")
+            if len(pairs):
+                pairs = pairs[np.linalg.norm(o[pairs[:, 0]] - o[pairs[:, 1]], axis=1) > 2.5 * spacing]
         depth = np.einsum("nk,nk->n", q - x, nq)
         force = (K * (t - depth))[:, None] * -nq
         force -= (c_anchor * 0.5 * np.einsum("nk,nk->n", v, nq))[:, None] * nq
@@ -228,8 +238,14 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         rel = np.einsum("ek,ek->e", incidence @ v, e)
         g = (k_e * (length - rest) + c_e * rel)[:, None] * e
         force -= incidence_t @ g
-        force -= 0.1 * v
-        v += dt * inv_mass[:, None] * force
+        if len(pairs):
+            sep = x[pairs[:, 1]] - x[pairs[:, 0]]
+            dist_p = np.linalg.norm(sep, axis=1)
+            push = (anchor * np.maximum(contact - dist_p, 0.0) / np.maximum(dist_p, 1e-12))[:, None] * sep
+            np.subtract.at(force, pairs[:, 0], push)
+            np.add.at(force, pairs[:, 1], push)
+        force -= (options.drag * mass)[:, None] * v  # mass-proportional: slow modes of heavy nodes settle
+        v += dt * force / mass[:, None]
         # A particle never moves more than a small share of the thickness per step: the
         # springs are non-linear, and this keeps a stiffened patch from blowing up.
         speed = np.linalg.norm(v, axis=1) * dt
@@ -258,7 +274,10 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         if steps % options.check_every == 0:
             # Converged when nothing moves any more: free particles balance, held ones
             # stay held (their force points into a fold and will not change).
-            moved = float(np.max(np.linalg.norm(x - x_checked, axis=1)))
+            step_moves = np.linalg.norm(x - x_checked, axis=1)
+            # A few particles in contact or against a held neighbour chatter at the
+            # micrometre level; the wall has settled when nearly all are still.
+            moved = max(float(np.percentile(step_moves, 99)), float(step_moves.max()) / 10)
             x_checked = x.copy()
             n_blocked = int(blocked.sum())
             log.debug("MSS step %d: %d blocked, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
@@ -270,7 +289,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
                 multiplier[blocked] = np.minimum(multiplier[blocked] * options.stiffening, options.max_stiffening)
                 hit[blocked] = multiplier[blocked]
                 multiplier = np.maximum(multiplier, _spread(hit, springs, options.spread, 2))
-                k_e, c_e, inv_mass, dt, node_stiffness = edge_parameters()
+                k_e, c_e, mass, dt, node_stiffness = edge_parameters()
                 blocked[:] = False
             if moved < options.tolerance * float(np.mean(t)):
                 converged = True
