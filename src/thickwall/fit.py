@@ -255,7 +255,7 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     uv = param.uv.copy()
     row_weights = _row_weights(param, n_u, n_v, spacing)
     result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
-    if topology == "sphere" and surface_volume(result[0]) < 0:
+    if _inside_out(result[0]):
         log.info("parameterisation came out inside-out; mirroring u")
         uv[:, 0] = np.mod(-uv[:, 0], 1.0)
         result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
@@ -287,6 +287,17 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     log.info("fit %dx%d control net in %d iterations, rms %.3f mm (%.2f s)", n_u, n_v, n_iter,
              report["data_to_surface_inliers"]["rms"], report["seconds_total"])
     return FitResult(surface, uv, residuals, weights, report)
+
+
+def _inside_out(surface: BSplineSurface) -> bool:
+    """Whether ``S_u x S_v`` points into the organ (the normals must point out)."""
+    if surface.topology == "sphere":
+        return surface_volume(surface) < 0
+    # An open tube: normals must point away from the centre of their own ring.
+    uv = dense_grid(surface, 32, 17)
+    points = surface.evaluate(uv[:, 0], uv[:, 1]).reshape(32, 17, 3)
+    normals = surface.normals(uv[:, 0], uv[:, 1]).reshape(32, 17, 3)
+    return float(np.sum((points - points.mean(axis=0)) * normals)) < 0
 
 
 def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topology: str,

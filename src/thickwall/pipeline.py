@@ -87,6 +87,31 @@ class Wall:
     measured_thickness: np.ndarray
 
 
+def _boundary_components(triangles: np.ndarray, n_points: int) -> list[np.ndarray]:
+    """Vertex sets of the open boundaries (edges used once), largest first.
+
+    Connected components rather than ordered loops, so a boundary vertex shared by two
+    boundary edges pairs (as real segmentations have) is no obstacle; tiny holes of
+    fewer than 3 vertices are ignored.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    if len(boundary) == 0:
+        return []
+    # A vertex where two rims touch (boundary degree > 2) would merge them: leave it out.
+    degree = np.bincount(boundary.ravel(), minlength=n_points)
+    boundary = boundary[(degree[boundary] == 2).all(axis=1)]
+    graph = csr_matrix((np.ones(len(boundary)), (boundary[:, 0], boundary[:, 1])), shape=(n_points, n_points))
+    _, labels = connected_components(graph, directed=False)
+    on_boundary = np.unique(boundary)
+    groups = [on_boundary[labels[on_boundary] == lab] for lab in np.unique(labels[on_boundary])]
+    return sorted((g for g in groups if len(g) >= 3), key=len, reverse=True)
+
+
 def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0) -> Prepared:
     """Points and topology from what a reader returned.
 
@@ -97,7 +122,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         return Prepared(np.asarray(data.points), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
-    loops = geometry.boundary_loops(data.triangles)
+    loops = _boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
             topology = "sphere"
