@@ -210,7 +210,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     for steps in range(1, options.max_steps + 1):
         if steps % options.projection_every == 1 or options.projection_every == 1:
             # The tangent plane of the nearest sample stays a good projection between updates.
-            _, nearest = tree.query(x, workers=-1)
+            _, nearest = tree.query(x)
             q, nq = reference_points[nearest], reference_normals[nearest]
             # Particles of distant parts of the wall (two sides of a crease or of a narrow
             # lumen) that come close push each other apart: no global intersection.
