@@ -16,10 +16,11 @@ import numpy as np
 from . import geometry
 from .bspline import BSplineSurface
 from .errors import GeometryError, InputError
-from .fit import FitResult, fit_surface
+from .fit import MIN_POINTS, FitResult, fit_surface
 from .hexmesh import MAX_LAYERS, build_hexmesh
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
+from .parameterise import graph_nodes
 from .phantoms import sample_cloud
 from .quality import wall_quality
 from .sample import DEFAULT_SPACING, dense_samples, sample_quads
@@ -112,14 +113,62 @@ def _boundary_components(triangles: np.ndarray, n_points: int) -> list[np.ndarra
     return sorted((g for g in groups if len(g) >= 3), key=len, reverse=True)
 
 
-def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0) -> Prepared:
+def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
+    """Refuse clouds no organ surface can come from; warn about suspicious units.
+
+    Returns the points (the largest piece of several when ``largest``).
+    """
+    if len(points) < MIN_POINTS:
+        raise GeometryError(f"only {len(points)} points; at least {MIN_POINTS} are needed for a surface fit")
+    extent = np.linalg.svd(points - points.mean(axis=0), compute_uv=False) / np.sqrt(len(points))
+    if extent[1] < 1e-6 * max(extent[0], 1e-300):
+        raise GeometryError("the points are collinear; an organ surface needs points spread in 3D")
+    if extent[2] < 1e-3 * extent[0]:
+        raise GeometryError("the points are coplanar; an organ surface needs points spread in 3D")
+    size = float(np.ptp(points, axis=0).max())
+    if size < 5.0:
+        log.warning("the organ is only %.3g units across: are the coordinates in metres, not millimetres?", size)
+    elif size > 1000.0:
+        log.warning("the organ is %.3g units across: are the coordinates in micrometres or voxels, "
+                    "not millimetres?", size)
+    nodes, owner, _ = graph_nodes(points)
+    pieces = _pieces(nodes)
+    sizes = np.bincount(pieces[owner])
+    big = np.flatnonzero(sizes >= 0.02 * len(points))
+    if len(big) > 1:
+        order = big[np.argsort(-sizes[big])]
+        if not largest:
+            listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[pieces[owner] == k].mean(0))})"
+                                for k in order[:5])
+            raise GeometryError(f"the input has {len(big)} separate pieces ({listing}); "
+                                "pass --largest to keep the largest")
+        log.warning("kept the largest of %d separate pieces (%d of %d points)", len(big), sizes[order[0]], len(points))
+        points = points[pieces[owner] == order[0]]
+    return points
+
+
+def _pieces(nodes: np.ndarray) -> np.ndarray:
+    """Connected pieces of graph nodes closer than a few node spacings."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(nodes)
+    spacing = np.median(tree.query(nodes, 2)[0][:, 1])
+    pairs = tree.query_pairs(4.0 * spacing, output_type="ndarray")
+    from scipy.sparse import csr_matrix
+    graph = csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(nodes),) * 2)
+    return connected_components(graph, directed=False)[1]
+
+
+def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0,
+            largest: bool = False) -> Prepared:
     """Points and topology from what a reader returned.
 
     A closed surface or a cloud is an organ (sphere topology); a surface open along
     two boundary loops is a gut segment cut at both ends (cylinder topology).
     """
     if isinstance(data, Cloud):
-        return Prepared(np.asarray(data.points), topology or "sphere", None, "points")
+        return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
     loops = _boundary_components(data.triangles, len(data.points))
@@ -140,7 +189,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if len(points) < MIN_SURFACE_SAMPLES:
         extra = sample_cloud(data, MIN_SURFACE_SAMPLES, noise=0.0, outliers=0.0, seed=seed).points
         points = np.concatenate([points, extra])
-    return Prepared(points, topology, rims, "surface")
+    return Prepared(check_points(points), topology, rims, "surface")
 
 
 def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=None) -> FitStage:

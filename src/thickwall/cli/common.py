@@ -76,7 +76,7 @@ def parse_exports(text: str) -> list[str]:
 def read_prepared(args, seed: int = 0):
     """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
     data = io.read(Path(args.input), label=args.label, largest=args.largest)
-    return prepare(data, args.topology, seed)
+    return prepare(data, args.topology, seed, largest=args.largest)
 
 
 @contextmanager
