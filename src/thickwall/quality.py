@@ -17,9 +17,28 @@ __all__ = ["scaled_jacobians", "thickness_table", "intersections", "wall_quality
 #: A cell whose scaled Jacobian is below this (but not negative) is degenerate.
 DEGENERATE = 1e-3
 
-# For each corner of a VTK hexahedron, its three neighbours forming a right-handed frame.
+# The 12 edges of a VTK hexahedron, and for each corner its three neighbours forming a
+# right-handed frame, as (edge, sign) pairs.
+_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
+                   [0, 4], [1, 5], [2, 6], [3, 7]])
 _CORNER_FRAMES = np.array([[1, 3, 4], [2, 0, 5], [3, 1, 6], [0, 2, 7],
                            [7, 5, 0], [4, 6, 1], [5, 7, 2], [6, 4, 3]])
+
+
+def _frame_tables():
+    index = np.zeros((8, 3), int)
+    sign = np.zeros((8, 3))
+    for c, frame in enumerate(_CORNER_FRAMES):
+        for k, n in enumerate(frame):
+            for e, (a, b) in enumerate(_EDGES):
+                if (a, b) == (c, n):
+                    index[c, k], sign[c, k] = e, 1.0
+                elif (a, b) == (n, c):
+                    index[c, k], sign[c, k] = e, -1.0
+    return index, sign
+
+
+_FRAME_EDGE, _FRAME_SIGN = _frame_tables()
 
 
 def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
@@ -35,13 +54,11 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     (m,) float array in [-1, 1]: 1 for a cube, <= 0 for an inverted cell.
     """
     p = points[hexahedra]  # (m, 8, 3)
-    corner = p[:, :, None, :]
-    edges = p[:, _CORNER_FRAMES, :] - corner  # (m, 8, 3, 3)
-    lengths = np.linalg.norm(edges, axis=3)
-    a, b, c = edges[:, :, 0], edges[:, :, 1], edges[:, :, 2]
-    det = np.einsum("mck,mck->mc", a, np.cross(b, c))
-    scaled = det / np.maximum(np.prod(lengths, axis=2), 1e-300)
-    return scaled.min(axis=1)
+    edges = p[:, _EDGES[:, 1]] - p[:, _EDGES[:, 0]]  # (m, 12, 3)
+    edges /= np.maximum(np.linalg.norm(edges, axis=2, keepdims=True), 1e-300)
+    frames = edges[:, _FRAME_EDGE] * _FRAME_SIGN[None, :, :, None]  # (m, 8, 3, 3)
+    a, b, c = frames[:, :, 0], frames[:, :, 1], frames[:, :, 2]
+    return np.einsum("mck,mck->mc", a, np.cross(b, c)).min(axis=1)
 
 
 def thickness_table(distances: np.ndarray, nominal: float) -> dict:
