@@ -32,7 +32,7 @@ def build_hexmesh(outer: QuadSurface, inner: QuadSurface, layers: int) -> HexMes
     -------
     HexMesh
     """
-    if not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
+    if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
         raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers!r}")
     if outer.points.shape != inner.points.shape or not np.array_equal(outer.quads, inner.quads):
         raise GeometryError("outer and inner surfaces must share their grid")

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 from ..offset import METHODS
 from ..pipeline import build_wall, check_wall_options, fit_stage
 from ..report import write_report
-from .common import Progress, add_input, add_output, add_wall, base_report, output_directory, parse_exports, \
+from .common import Progress, check_output, check_spacing, add_input, add_output, add_wall, base_report, output_directory, parse_exports, \
     read_prepared, require_valid, write_json, write_wall_files
 from .fit import fit_summary
 
@@ -47,6 +47,8 @@ def write_html(directory, stage, walls: dict, chosen, tables: dict) -> None:
 def run(args) -> int:
     check_wall_options(args.thickness, args.layers, args.method)
     exports = parse_exports(args.export)
+    check_output(args.output, args.overwrite)
+    check_spacing(args.spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
     log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)

@@ -79,14 +79,32 @@ def read_prepared(args, seed: int = 0):
     return prepare(data, args.topology, seed, largest=args.largest)
 
 
+def check_output(path, overwrite: bool) -> None:
+    """Refuse, before any long work, an output directory that exists or cannot be made."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"output path {path} is a file, not a directory")
+    if path.exists() and not overwrite:
+        raise InputError(f"output directory {path} exists; pass --overwrite to replace it")
+    for ancestor in path.resolve().parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise InputError(f"cannot write the output directory {path}: {ancestor} is a file")
+            if not os.access(ancestor, os.W_OK | os.X_OK):
+                raise InputError(f"cannot write the output directory {path}: {ancestor} is not writable")
+            break
+
+
+def check_spacing(spacing: float) -> None:
+    if not np.isfinite(spacing) or spacing <= 0:
+        raise InputError(f"--spacing must be a positive length in mm, got {spacing}")
+
+
 @contextmanager
 def output_directory(path, overwrite: bool):
     """Yield a temporary directory that becomes ``path`` only if the block succeeds."""
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise InputError(f"output directory {path} exists; pass --overwrite to replace it")
-    if path.exists() and not path.is_dir():
-        raise InputError(f"output path {path} is a file, not a directory")
+    check_output(path, overwrite)
     parent = path.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)

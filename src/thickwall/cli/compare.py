@@ -7,7 +7,7 @@ import logging
 from ..offset import METHODS
 from ..pipeline import build_wall, check_wall_options, fit_stage
 from .build import write_html
-from .common import Progress, add_input, add_output, add_wall, base_report, output_directory, read_prepared, \
+from .common import Progress, check_output, check_spacing, add_input, add_output, add_wall, base_report, output_directory, read_prepared, \
     write_json
 from .fit import fit_summary
 
@@ -50,6 +50,8 @@ def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str
 
 def run(args) -> int:
     check_wall_options(args.thickness, args.layers, "mss")
+    check_output(args.output, args.overwrite)
+    check_spacing(args.spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
     stage = fit_stage(prepared, args.spacing, progress)

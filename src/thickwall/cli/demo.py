@@ -10,7 +10,7 @@ from ..export import FORMATS
 from ..phantoms import rectum, sample_cloud
 from ..pipeline import Prepared, fit_stage
 from .build import write_html
-from .common import Progress, add_output, base_report, output_directory, wall_problems, write_json, \
+from .common import Progress, add_output, check_output, base_report, output_directory, wall_problems, write_json, \
     write_wall_files
 from .compare import compare_walls, table_markdown
 from .fit import fit_summary
@@ -28,6 +28,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    check_output(args.output, args.overwrite)
     start = time.perf_counter()
     progress = Progress(not args.quiet)
     phantom = rectum()

@@ -6,7 +6,7 @@ import logging
 
 from ..pipeline import fit_stage
 from ..sample import quad_angles
-from .common import Progress, add_input, add_output, base_report, output_directory, read_prepared, write_fit_files, \
+from .common import Progress, check_output, check_spacing, add_input, add_output, base_report, output_directory, read_prepared, write_fit_files, \
     write_json
 
 HELP = "fit a closed B-spline to an organ and sample its all-quad outer surface"
@@ -30,6 +30,8 @@ def fit_summary(stage) -> dict:
 
 
 def run(args) -> int:
+    check_output(args.output, args.overwrite)
+    check_spacing(args.spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
     log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)

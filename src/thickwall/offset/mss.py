@@ -78,11 +78,23 @@ class MSSOptions:
     start_depth: float = 0.02
 
     def __post_init__(self):
-        for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance"):
-            if not getattr(self, name) > 0:
-                raise GeometryError(f"MSS option {name} must be positive")
+        for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance",
+                     "max_move", "own_point", "drag", "contact"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise GeometryError(f"MSS option {name} must be a positive number, got {value!r}")
+        for name in ("orthogonal", "min_corner_angle", "min_jacobian", "start_depth", "tightening"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise GeometryError(f"MSS option {name} must not be negative, got {value!r}")
+        for name in ("max_steps", "check_every", "projection_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise GeometryError(f"MSS option {name} must be a whole number >= 1, got {value!r}")
         if not 0 < self.min_ratio <= 1 or not 0 <= self.pretension < 0.5 or not 0 < self.spread < 1:
             raise GeometryError("MSS options min_ratio, pretension or spread out of range")
+        if self.min_jacobian >= 1 or self.min_corner_angle >= 90:
+            raise GeometryError("MSS options min_jacobian (< 1) or min_corner_angle (< 90) out of range")
 
 
 @dataclass(frozen=True)
@@ -291,7 +303,8 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
                 multiplier = np.maximum(multiplier, _spread(hit, springs, options.spread, 2))
                 k_e, c_e, mass, dt, node_stiffness = edge_parameters()
                 blocked[:] = False
-            if moved < options.tolerance * float(np.mean(t)):
+            # Never before the particles could have crossed the wall twice at full speed.
+            if moved < options.tolerance * float(np.mean(t)) and steps >= 2.0 / options.max_move:
                 converged = True
                 break
     n_inverted = int(np.sum(~quads_keep_orientation(x, quads, reference_quad_normals, 0.0)))

@@ -1,0 +1,380 @@
+"""The command line, run in-process through thickwall.cli.main in temporary directories.
+
+Small clouds (3000 points of the sphere phantom, 3 mm quads) keep the whole file fast.
+Bad input must give exit code 2, one line on stderr starting with ``thickwall: error:``,
+no traceback, and no output directory (nor a half-written temporary one).
+"""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+
+from thickwall import io
+from thickwall.cli import COMMANDS, main
+from thickwall.mesh import Cloud
+
+N_POINTS = 3000
+SPACING = "3"
+THICKNESS_KEYS = {"min", "max", "mean", "std", "share_ge_d", "share_ge_0.9d", "share_within_5pct",
+                  "share_within_10pct"}
+FIT_KEYS = {"topology", "control_net", "data_to_surface_inliers", "data_to_surface_all", "surface_to_data",
+            "erroneous_points", "points", "outer_surface"}
+
+
+def run(argv) -> int:
+    """main(argv), with argparse's SystemExit turned into its exit code."""
+    try:
+        return main([str(a) for a in argv])
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+
+
+def stderr_lines(capsys) -> list[str]:
+    return [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+
+
+def listing(directory: Path) -> dict:
+    """Every file under ``directory`` with its size and mtime (to tell that nothing changed)."""
+    return {str(p.relative_to(directory)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(directory.rglob("*"))}
+
+
+# ----------------------------------------------------------------------------- shared runs
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("cli")
+
+
+@pytest.fixture(scope="module")
+def cloud(work):
+    path = work / "x.xyz"
+    assert run(["phantom", "sphere", "-o", path, "--points", N_POINTS, "-q"]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def fitted(work, cloud):
+    out = work / "out"
+    assert run(["fit", cloud, "-o", out, "--spacing", SPACING, "-q"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def built(work, cloud):
+    out = work / "wall"
+    assert run(["build", cloud, "-t", "2", "-l", "2", "-o", out, "--export", "vtu,inp,msh,feb",
+                "--spacing", SPACING, "-q"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def compared(work, cloud):
+    out = work / "cmp"
+    assert run(["compare", cloud, "-t", "2", "-l", "2", "-o", out, "--spacing", SPACING, "--no-report",
+                "-q"]) == 0
+    return out
+
+
+# ----------------------------------------------------------------------------- phantom
+
+def test_phantom_writes_a_readable_cloud(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert run(["phantom", "sphere", "-o", "x.xyz", "--points", N_POINTS]) == 0
+    data = np.loadtxt(tmp_path / "x.xyz")
+    assert data.shape == (N_POINTS, 3) and np.all(np.isfinite(data))
+    # noisy points of the sphere of radius 20, a few outliers up to 4 mm off
+    r = np.linalg.norm(data, axis=1)
+    assert abs(np.median(r) - 20.0) < 0.1 and r.max() < 26 and r.min() > 14
+    cloud = io.read(tmp_path / "x.xyz")
+    assert isinstance(cloud, Cloud) and len(cloud.points) == N_POINTS
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.xyz"]  # no temporary left over
+    assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("suffix", [".npy", ".csv", ".txt"])
+def test_phantom_other_formats(tmp_path, suffix):
+    path = tmp_path / f"p{suffix}"
+    assert run(["phantom", "bladder", "-o", path, "--points", 1000, "--seed", 3, "-q"]) == 0
+    assert len(io.read(path).points) == 1000
+
+
+def test_phantom_is_reproducible(tmp_path):
+    a, b = tmp_path / "a.xyz", tmp_path / "b.xyz"
+    for path in (a, b):
+        assert run(["phantom", "sphere", "-o", path, "--points", 500, "--seed", 7, "-q"]) == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+# ----------------------------------------------------------------------------- fit
+
+def test_fit_writes_its_files(fitted):
+    assert sorted(p.name for p in fitted.iterdir()) == ["outer.vtu", "report.json", "surface.json"]
+    report = json.loads((fitted / "report.json").read_text())
+    assert report["command"] == "fit" and report["units"] == "mm"
+    assert FIT_KEYS <= set(report["fit"])
+    assert report["fit"]["points"] == N_POINTS
+    assert report["fit"]["outer_surface"]["spacing_mm"] == 3.0
+    mesh = meshio.read(fitted / "outer.vtu")
+    quads = mesh.cells_dict["quad"]
+    assert quads.shape == (report["fit"]["outer_surface"]["quads"], 4)
+    assert len(mesh.points) == report["fit"]["outer_surface"]["nodes"]
+    np.testing.assert_allclose(np.linalg.norm(mesh.points, axis=1), 20.0, atol=0.3)
+    json.loads((fitted / "surface.json").read_text())  # valid JSON
+
+
+# ----------------------------------------------------------------------------- build
+
+def test_build_writes_every_export(built):
+    names = {p.name for p in built.iterdir()}
+    assert {"surface.json", "outer.vtu", "inner.vtu", "wall.vtu", "wall.inp", "wall.msh", "wall.feb",
+            "report.json", "report.html"} <= names
+    assert not any(n.startswith(".") for n in names)
+    for name in names:
+        assert (built / name).stat().st_size > 0, name
+
+
+def test_build_report_thickness(built):
+    report = json.loads((built / "report.json").read_text())
+    assert report["command"] == "build"
+    t = report["thickness"]
+    assert THICKNESS_KEYS <= set(t)
+    assert t["nominal_mm"] == 2.0
+    assert t["min"] <= t["mean"] <= t["max"] and t["std"] >= 0
+    for key in ("share_ge_d", "share_ge_0.9d", "share_within_5pct", "share_within_10pct"):
+        assert 0.0 <= t[key] <= 1.0
+    assert t["share_within_5pct"] <= t["share_within_10pct"]
+    assert t["share_within_10pct"] >= 0.95
+    assert report["wall"]["valid"] is True and report["wall"]["layers"] == 2
+    assert FIT_KEYS <= set(report["fit"])
+
+
+def test_build_wall_reread_by_meshio(built):
+    report = json.loads((built / "report.json").read_text())
+    cells = report["wall"]["cells"]
+    assert cells == 2 * report["fit"]["outer_surface"]["quads"]
+    for name in ("wall.vtu", "wall.inp", "wall.msh"):
+        mesh = meshio.read(built / name)
+        assert mesh.cells_dict["hexahedron"].shape == (cells, 8), name
+        assert len(mesh.points) == report["wall"]["nodes"], name
+    elements = [e for e in ET.parse(built / "wall.feb").getroot().iter("elem")]
+    assert len(elements) == cells
+    inner = meshio.read(built / "inner.vtu")
+    assert inner.cells_dict["quad"].shape == (report["fit"]["outer_surface"]["quads"], 4)
+
+
+def test_existing_output_without_overwrite(work, fitted, cloud, capsys):
+    before = listing(fitted)
+    capsys.readouterr()
+    assert run(["fit", cloud, "-o", fitted, "--spacing", SPACING, "-q"]) == 2
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+    assert listing(fitted) == before
+    assert not [p for p in work.iterdir() if p.name.startswith(".out.")]  # no temporary left over
+
+
+def test_existing_output_without_overwrite_build(tmp_path, cloud, capsys):
+    out = tmp_path / "wall"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    before = listing(out)
+    capsys.readouterr()
+    assert run(["build", cloud, "-t", "2", "-l", "1", "-o", out, "--spacing", SPACING, "--no-report",
+                "-q"]) == 2
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+    assert listing(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wall"]
+
+
+def test_overwrite_replaces_the_directory(tmp_path, cloud):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "stale.txt").write_text("old")
+    assert run(["fit", cloud, "-o", out, "--spacing", SPACING, "--overwrite", "-q"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["outer.vtu", "report.json", "surface.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no .old or temporary left
+
+
+def test_output_directory_created_with_parents(tmp_path, cloud):
+    out = tmp_path / "a" / "b" / "out"
+    assert run(["fit", cloud, "-o", out, "--spacing", SPACING, "-q"]) == 0
+    assert (out / "report.json").is_file()
+
+
+# ----------------------------------------------------------------------------- bad input
+
+@pytest.fixture(scope="module")
+def bad_files(work, cloud):
+    d = work / "bad"
+    d.mkdir()
+    points = np.loadtxt(cloud)
+    (d / "empty.xyz").write_text("")
+    (d / "garbage.xyz").write_text("hello world\nthis is not a cloud\n")
+    (d / "cloud.foo").write_text("1 2 3\n4 5 6\n")
+    with_nan = points[:2000].copy()
+    with_nan[10, 1] = np.nan
+    np.savetxt(d / "nan.xyz", with_nan)
+    np.savetxt(d / "few.xyz", points[:100])
+    (d / "afile").write_text("not a directory")
+    return d
+
+
+BAD = {
+    "missing file": ["build", "{bad}/missing.xyz", "-t", "2"],
+    "empty file": ["build", "{bad}/empty.xyz", "-t", "2"],
+    "garbage text": ["build", "{bad}/garbage.xyz", "-t", "2"],
+    "unknown extension": ["build", "{bad}/cloud.foo", "-t", "2"],
+    "nan coordinates": ["build", "{bad}/nan.xyz", "-t", "2"],
+    "too few points": ["build", "{bad}/few.xyz", "-t", "2"],
+    "thickness 0": ["build", "{cloud}", "-t", "0"],
+    "thickness -1": ["build", "{cloud}", "-t", "-1"],
+    "thickness nan": ["build", "{cloud}", "-t", "nan"],
+    "thickness not a number": ["build", "{cloud}", "-t", "abc"],
+    "layers 0": ["build", "{cloud}", "-t", "2", "-l", "0"],
+    "layers 65": ["build", "{cloud}", "-t", "2", "-l", "65"],
+    "unknown export": ["build", "{cloud}", "-t", "2", "--export", "vtu,stl"],
+    "unknown method": ["build", "{cloud}", "-t", "2", "--method", "laplace"],
+    "fit nan": ["fit", "{bad}/nan.xyz"],
+    "fit missing": ["fit", "{bad}/missing.xyz"],
+    "compare thickness 0": ["compare", "{cloud}", "-t", "0"],
+    "compare layers 65": ["compare", "{cloud}", "-t", "2", "-l", "65"],
+}
+
+
+def _argv(template, bad, cloud, out):
+    return [a.format(bad=bad, cloud=cloud) for a in template] + ["-o", str(out), "--spacing", SPACING]
+
+
+def _check_refused(capsys, code, out, quiet):
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert "Traceback" not in err, err
+    errors = [line for line in lines if line.startswith("thickwall: error:")]
+    assert len(errors) == 1, lines
+    if quiet:
+        assert lines == errors, lines
+    else:
+        assert lines[-1] == errors[0], lines
+    assert not Path(out).exists()
+    leftovers = [p for p in Path(out).parent.iterdir() if p.name.startswith(f".{Path(out).name}.")]
+    assert not leftovers, leftovers
+
+
+@pytest.mark.parametrize("quiet", [True, False], ids=["quiet", "verbose"])
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_refused(case, quiet, bad_files, cloud, tmp_path, capsys):
+    out = tmp_path / "result"
+    argv = _argv(BAD[case], bad_files, cloud, out) + (["-q"] if quiet else [])
+    capsys.readouterr()
+    _check_refused(capsys, run(argv), out, quiet)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["fit", "build"])
+def test_unwritable_output_under_a_file(command, bad_files, cloud, capsys):
+    out = bad_files / "afile" / "out"
+    argv = [command, cloud, "-o", out, "--spacing", SPACING, "-q"] + (["-t", "2", "-l", "1", "--no-report"]
+                                                                     if command == "build" else [])
+    capsys.readouterr()
+    code = run(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:") and "Traceback" not in err, lines
+    assert (bad_files / "afile").is_file() and (bad_files / "afile").read_text() == "not a directory"
+
+
+def test_unwritable_output_under_proc(cloud, capsys):
+    capsys.readouterr()
+    code = run(["fit", cloud, "-o", "/proc/thickwall-test/out", "--spacing", SPACING, "-q"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+    assert not Path("/proc/thickwall-test").exists()
+
+
+def test_output_path_is_a_file(bad_files, cloud, capsys):
+    capsys.readouterr()
+    code = run(["fit", cloud, "-o", bad_files / "afile", "--spacing", SPACING, "--overwrite", "-q"])
+    lines = stderr_lines(capsys)
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+    assert (bad_files / "afile").read_text() == "not a directory"
+
+
+@pytest.mark.parametrize("argv", [
+    ["phantom", "sphere", "-o", "{tmp}/nodir/x.xyz"],
+    ["phantom", "sphere", "-o", "{tmp}/x.bad"],
+    ["phantom", "sphere", "-o", "{tmp}/x.xyz", "--points", "0"],
+    ["phantom", "sphere", "-o", "{tmp}/x.xyz", "--noise", "-1"],
+    ["phantom", "nosuchorgan", "-o", "{tmp}/x.xyz"],
+])
+def test_phantom_bad_input(argv, tmp_path, capsys):
+    capsys.readouterr()
+    code = run([a.format(tmp=tmp_path) for a in argv] + ["-q"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and "Traceback" not in err, err
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- compare
+
+def test_compare_writes_table_and_json(compared):
+    assert {"compare.md", "compare.json"} <= {p.name for p in compared.iterdir()}
+    table = (compared / "compare.md").read_text().splitlines()
+    header = [line for line in table if line.startswith("| |")][0]
+    assert [c.strip() for c in header.strip("|").split("|")][1:] == ["mss", "bspline", "normal"]
+    for name in ("Min (mm)", "Max (mm)", "Mean (mm)", "St. dev. (mm)", "within +-5 % (%)", "within +-10 % (%)"):
+        row = [line for line in table if line.startswith(f"| {name} |")]
+        assert len(row) == 1, name
+        values = [c.strip() for c in row[0].strip("|").split("|")][1:]
+        assert len(values) == 3 and all(float(v) >= 0 for v in values), row
+    report = json.loads((compared / "compare.json").read_text())
+    assert report["command"] == "compare"
+    assert set(report["methods"]) == {"mss", "bspline", "normal"}
+    for method, wall in report["methods"].items():
+        assert THICKNESS_KEYS <= set(wall["thickness"]), method
+        assert wall["method"] == method
+        assert wall["thickness"]["nominal_mm"] == 2.0
+
+
+def test_compare_table_matches_json(compared):
+    report = json.loads((compared / "compare.json").read_text())
+    table = (compared / "compare.md").read_text().splitlines()
+    row = [line for line in table if line.startswith("| Mean (mm) |")][0]
+    values = [float(c) for c in row.strip("|").split("|")[1:]]
+    for value, method in zip(values, ["mss", "bspline", "normal"]):
+        assert value == pytest.approx(report["methods"][method]["thickness"]["mean"], abs=5e-4)
+
+
+# ----------------------------------------------------------------------------- help
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_subcommand_help(command, capsys):
+    assert main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage:") and command in out
+
+
+def test_top_level_help_and_version(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(c in out for c in COMMANDS), out
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("thickwall ")
+
+
+def test_no_command_is_an_error(capsys):
+    assert run([]) == 2
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
