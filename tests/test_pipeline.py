@@ -1,0 +1,89 @@
+"""The pipeline on shapes the phantoms do not cover: a gut segment winding through 240 degrees."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from thickwall.errors import GeometryError
+from thickwall.mesh import Cloud, TriangleSurface
+from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare
+from thickwall.sample import quad_angles
+
+BEND, TUBE, SPAN, RISE = 40.0, 10.0, np.radians(240), 8.0
+
+
+def _frame(s):
+    centre = np.stack([BEND * np.cos(s), BEND * np.sin(s), RISE * s], axis=-1)
+    tangent = np.stack([-BEND * np.sin(s), BEND * np.cos(s), RISE * np.ones_like(s)], axis=-1)
+    tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
+    normal = np.stack([np.cos(s), np.sin(s), 0 * s], axis=-1)
+    return centre, normal, np.cross(tangent, normal)
+
+
+def _tube_points(s, theta):
+    centre, normal, binormal = _frame(s)
+    return centre + TUBE * (np.cos(theta)[:, None] * normal + np.sin(theta)[:, None] * binormal)
+
+
+@pytest.fixture(scope="module")
+def winding():
+    rng = np.random.default_rng(0)
+    n = 40_000
+    points = _tube_points(rng.random(n) * SPAN, rng.random(n) * 2 * np.pi) + rng.normal(size=(n, 3)) * 0.3
+    theta = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    rims = tuple(_tube_points(np.full(200, s), theta) for s in (0.0, SPAN))
+    return fit_stage(Prepared(points, "cylinder", rims), 2.0)
+
+
+def _distance_to_tube(points):
+    grid = np.linspace(0, SPAN, 8000)
+    centre = _frame(grid)[0]
+    _, i = cKDTree(centre).query(points)
+    return np.abs(np.linalg.norm(points - centre[i], axis=1) - TUBE)
+
+
+@pytest.mark.slow
+def test_winding_segment_is_fitted(winding):
+    """A sigmoid-like segment turning through 240 degrees (and rising): the geodesic parameterisation follows it."""
+    d = _distance_to_tube(winding.outer.points)
+    assert np.sqrt(np.mean(d**2)) <= 0.15 and d.max() <= 1.0, (np.sqrt(np.mean(d**2)), d.max())
+    assert quad_angles(winding.outer.points, winding.outer.quads).min() >= 30
+
+
+@pytest.mark.slow
+def test_winding_segment_wall_is_valid(winding):
+    wall = build_wall(winding, 2.0, 2, "mss")
+    r = wall.report
+    assert r["inverted_cells"] == r["degenerate_cells"] == r["overlapping_cells"] == 0
+    assert r["scaled_jacobian"]["min"] >= 0.3
+    assert r["thickness"]["share_within_5pct"] >= 0.9
+
+
+def _open_cylinder(touching: bool):
+    n_u, n_v = 24, 12
+    u, v = np.meshgrid(np.arange(n_u) / n_u * 2 * np.pi, np.linspace(0, 30, n_v), indexing="ij")
+    points = np.stack([10 * np.cos(u), 10 * np.sin(u), v], -1).reshape(-1, 3)
+    ids = np.arange(n_u * n_v).reshape(n_u, n_v)
+    a, b = ids, np.roll(ids, -1, axis=0)
+    tris = np.concatenate([np.stack([a[:, :-1], b[:, :-1], b[:, 1:]], -1).reshape(-1, 3),
+                           np.stack([a[:, :-1], b[:, 1:], a[:, 1:]], -1).reshape(-1, 3)])
+    if touching:  # glue one vertex of the top rim onto one of the bottom rim
+        top = ids[0, -1]
+        tris = np.where(tris == top, ids[0, 0], tris)
+        points[top] = points[ids[0, 0]]
+    return TriangleSurface(points, tris)
+
+
+@pytest.mark.parametrize("touching", [False, True])
+def test_open_surface_gives_two_rims(touching):
+    prepared = prepare(_open_cylinder(touching))
+    assert prepared.topology == "cylinder"
+    assert len(prepared.rims) == 2 and all(len(r) >= 20 for r in prepared.rims)
+
+
+def test_clouds_that_are_no_organ_are_refused():
+    rng = np.random.default_rng(1)
+    with pytest.raises(GeometryError, match="coplanar"):
+        prepare(Cloud(np.c_[rng.random((2000, 2)) * 50, np.zeros(2000)]))
+    with pytest.raises(GeometryError, match="500"):
+        prepare(Cloud(rng.random((100, 3))))
