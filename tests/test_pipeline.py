@@ -87,3 +87,21 @@ def test_clouds_that_are_no_organ_are_refused():
         prepare(Cloud(np.c_[rng.random((2000, 2)) * 50, np.zeros(2000)]))
     with pytest.raises(GeometryError, match="500"):
         prepare(Cloud(rng.random((100, 3))))
+
+
+@pytest.mark.slow
+def test_pinched_rectum_keeps_its_lumen_open():
+    """A sphincter-like pinch narrower than two walls: a valid closed wall, thickness capped, cavity open."""
+    from thickwall import phantoms
+
+    ph = phantoms.pinched_rectum()
+    stage = fit_stage(Prepared(phantoms.sample_cloud(ph, 40_000, 0.3, 0.01, 4.0, seed=1).points, "sphere"), 2.0)
+    wall = build_wall(stage, 5.5, 3, "mss")
+    r = wall.report
+    assert r["inverted_cells"] == r["degenerate_cells"] == r["overlapping_cells"] == 0
+    assert r["intersections"]["global_self_intersections"] == 0
+    assert r["capped"]["capped_share"] > 0 and r["capped"]["largest_shortfall_mm"] > 0
+    assert wall.mesh.cell_data["capped"].any() and not wall.mesh.cell_data["capped"].all()
+    # Where it was not capped the wall keeps its thickness.
+    free = ~(wall.node_thickness < 5.5)
+    assert np.mean(np.abs(wall.measured_thickness[free] / 5.5 - 1) <= 0.1) >= 0.95

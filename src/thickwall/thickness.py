@@ -23,10 +23,12 @@ from .mesh import QuadSurface, TriangleSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ThicknessPlan", "lumen_width", "plan_thickness", "DEFAULT_GAP"]
+__all__ = ["ThicknessPlan", "lumen_width", "deepest_reach", "plan_thickness", "DEFAULT_GAP"]
 
 #: Default smallest lumen kept open, as a share of the wall thickness.
 DEFAULT_GAP = 0.2
+#: Sections whose deepest point is below this share of the wall are too thin for it.
+THIN_SECTION = 0.8
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,25 @@ def lumen_width(outer: QuadSurface, reference: TriangleSurface, max_distance: fl
     return hits + start
 
 
+def deepest_reach(outer: QuadSurface, reference: TriangleSurface, length: np.ndarray,
+                  samples: int = 16) -> np.ndarray:
+    """Largest distance to the outer surface met along each inward normal, up to ``length``.
+
+    No point of the wall under a node can be deeper than this: across a narrow lumen it
+    is half the lumen's width, and at the thin edge of a pinched section the half-height
+    of the section, where a ray along the section would see a wide lumen.
+
+    Returns
+    -------
+    (n,) float array (mm)
+    """
+    fractions = (np.arange(samples) + 1) / samples
+    steps = length[:, None] * fractions[None, :]
+    probes = outer.points[:, None, :] - steps[:, :, None] * outer.normals[:, None, :]
+    distance = geometry.closest_points(probes.reshape(-1, 3), reference.points, reference.triangles)[0]
+    return distance.reshape(len(outer.points), samples).max(axis=1)
+
+
 def _neighbour_matrix(quads: np.ndarray, n: int) -> sp.csr_matrix:
     e = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
     a = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
@@ -106,6 +127,12 @@ def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: floa
         raise GeometryError("the lumen gap must not be negative")
     width = lumen_width(outer, reference, 2 * nominal + gap + 4 * nominal)
     target = np.minimum(nominal, np.maximum(width - gap, 0.0) / 2)
+    depth = deepest_reach(outer, reference, np.minimum(width, 2 * nominal + gap))
+    # Where even the deepest point under a node is well short of the wall (a pinched
+    # section seen along its length), cap there too; a little short of the wall is what
+    # a sharp edge looks like, and the contact springs keep its two sides apart.
+    thin = depth < THIN_SECTION * nominal
+    target[thin] = np.minimum(target[thin], np.maximum(depth[thin] - gap / 2, 0.0))
     if np.all(target < 0.05 * nominal):
         raise GeometryError(f"a wall of {nominal:g} mm leaves no lumen anywhere: the organ is at most "
                             f"{np.nanmax(np.where(np.isfinite(width), width, np.nan)):.2f} mm across")
