@@ -160,7 +160,6 @@ def _fairing_matrix(n_u: int, n_v: int, row_weights: np.ndarray) -> sp.csr_matri
     Near a pole the control points of a row crowd together, so the same data noise
     makes them jitter; ``row_weights`` (n_v,) restores a physical scale there.
     """
-    eye_v = sp.identity(n_v)
     d2u = sp.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(n_u, n_u)).tolil()
     d2u[0, n_u - 1] = 1
     d2u[n_u - 1, 0] = 1

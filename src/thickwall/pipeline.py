@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import geometry
 from .bspline import BSplineSurface
 from .errors import GeometryError, InputError
 from .fit import MIN_POINTS, FitResult, fit_surface

@@ -8,10 +8,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..offset import METHODS
-from ..pipeline import build_wall, check_wall_options, fit_stage
+from ..pipeline import build_wall, check_wall_options
 from ..report import write_report
-from .common import Progress, check_output, check_spacing, add_input, add_output, add_wall, base_report, output_directory, parse_exports, \
-    read_prepared, require_valid, write_json, write_wall_files
+from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, \
+    parse_exports, require_valid, write_json, write_wall_files
 from .fit import fit_summary
 
 HELP = "build the thick-walled hexahedral mesh of an organ"
@@ -47,13 +47,7 @@ def write_html(directory, stage, walls: dict, chosen, tables: dict) -> None:
 def run(args) -> int:
     check_wall_options(args.thickness, args.layers, args.method)
     exports = parse_exports(args.export)
-    check_output(args.output, args.overwrite)
-    check_spacing(args.spacing)
-    progress = Progress(not args.quiet)
-    prepared = read_prepared(args)
-    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
-    stage = fit_stage(prepared, args.spacing, progress)
-    progress.done()
+    stage, progress = fit_from_args(args, log)
     log.info("offsetting by %s: d = %g mm, %d layers", args.method, args.thickness, args.layers)
     wall = build_wall(stage, args.thickness, args.layers, args.method, progress=progress)
     progress.done()

@@ -16,7 +16,7 @@ import numpy as np
 from .. import __version__, io
 from ..errors import InputError, InvalidWallError
 from ..export import FORMATS, write, write_surface_vtu
-from ..pipeline import FitStage, Wall, prepare
+from ..pipeline import FitStage, Wall, fit_stage, prepare
 
 __all__ = ["Progress", "output_directory", "read_prepared", "write_json", "write_wall_files",
            "add_input", "add_output", "add_wall", "parse_exports", "wall_problems"]
@@ -71,6 +71,18 @@ def parse_exports(text: str) -> list[str]:
     if bad or not formats:
         raise InputError(f"unknown export format {', '.join(bad) or text!r}; choose from {', '.join(FORMATS)}")
     return list(dict.fromkeys(formats))
+
+
+def fit_from_args(args, log):
+    """Check the output and spacing, read the input and fit it: (FitStage, Progress)."""
+    check_output(args.output, args.overwrite)
+    check_spacing(args.spacing)
+    progress = Progress(not args.quiet)
+    prepared = read_prepared(args)
+    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    stage = fit_stage(prepared, args.spacing, progress)
+    progress.done()
+    return stage, progress
 
 
 def read_prepared(args, seed: int = 0):

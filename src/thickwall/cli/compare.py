@@ -5,10 +5,9 @@ from __future__ import annotations
 import logging
 
 from ..offset import METHODS
-from ..pipeline import build_wall, check_wall_options, fit_stage
+from ..pipeline import build_wall, check_wall_options
 from .build import write_html
-from .common import Progress, check_output, check_spacing, add_input, add_output, add_wall, base_report, output_directory, read_prepared, \
-    write_json
+from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, write_json
 from .fit import fit_summary
 
 HELP = "run every offset method on one fit and tabulate them like the paper's Tables 1 and 2"
@@ -50,12 +49,7 @@ def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str
 
 def run(args) -> int:
     check_wall_options(args.thickness, args.layers, "mss")
-    check_output(args.output, args.overwrite)
-    check_spacing(args.spacing)
-    progress = Progress(not args.quiet)
-    prepared = read_prepared(args)
-    stage = fit_stage(prepared, args.spacing, progress)
-    progress.done()
+    stage, progress = fit_from_args(args, log)
     walls = compare_walls(stage, args.thickness, args.layers, progress)
     progress.done()
     report = base_report(args, "compare")

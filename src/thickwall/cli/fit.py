@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import logging
 
-from ..pipeline import fit_stage
 from ..sample import quad_angles
-from .common import Progress, check_output, check_spacing, add_input, add_output, base_report, output_directory, read_prepared, write_fit_files, \
-    write_json
+from .common import add_input, add_output, base_report, fit_from_args, output_directory, write_fit_files, write_json
 
 HELP = "fit a closed B-spline to an organ and sample its all-quad outer surface"
 log = logging.getLogger("thickwall")
@@ -30,13 +28,7 @@ def fit_summary(stage) -> dict:
 
 
 def run(args) -> int:
-    check_output(args.output, args.overwrite)
-    check_spacing(args.spacing)
-    progress = Progress(not args.quiet)
-    prepared = read_prepared(args)
-    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
-    stage = fit_stage(prepared, args.spacing, progress)
-    progress.done()
+    stage, _ = fit_from_args(args, log)
     report = base_report(args, "fit")
     report["fit"] = fit_summary(stage)
     with output_directory(args.output, args.overwrite) as tmp:

@@ -185,13 +185,12 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     anchor = K * (2.0 + options.external)
     c_anchor = 2.0 * options.damping_ratio * np.sqrt(anchor)
     multiplier = np.ones(n_nodes)
-    global_slack = slack = np.ones(len(springs))
 
     def edge_parameters():
         # Stiffened springs are also made shorter: a taut patch smooths a fold away
         # (a membrane under pure tension has no folded equilibrium).
         mean_multiplier = 0.5 * (multiplier[i] + multiplier[j])
-        global_slack[:] = mean_multiplier ** options.tightening
+        slack = mean_multiplier ** options.tightening
         k_e = options.lattice * K * mean_multiplier
         c_e = 2.0 * options.lattice_damping * np.sqrt(k_e)
         k_node = np.bincount(springs.ravel(), np.r_[k_e, k_e], n_nodes)
@@ -203,9 +202,9 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         # Gershgorin bounds of the mass-scaled stiffness and damping matrices.
         omega = np.sqrt(np.max((2 * k_node + anchor) / mass))
         damp = np.max((2 * c_node + c_anchor) / mass + options.drag)
-        return k_e, c_e, mass, 0.9 * 2.0 / (omega + damp), 2 * k_node + anchor
+        return k_e, c_e, mass, 0.9 * 2.0 / (omega + damp), slack
 
-    k_e, c_e, mass, dt, node_stiffness = edge_parameters()
+    k_e, c_e, mass, dt, slack = edge_parameters()
     min_sine = np.sin(np.radians(options.min_corner_angle))
     blocked = np.zeros(n_nodes, bool)
     x = o - options.start_depth * t[:, None] * n
@@ -301,7 +300,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
                 multiplier[blocked] = np.minimum(multiplier[blocked] * options.stiffening, options.max_stiffening)
                 hit[blocked] = multiplier[blocked]
                 multiplier = np.maximum(multiplier, _spread(hit, springs, options.spread, 2))
-                k_e, c_e, mass, dt, node_stiffness = edge_parameters()
+                k_e, c_e, mass, dt, slack = edge_parameters()
                 blocked[:] = False
             # Never before the particles could have crossed the wall twice at full speed.
             if moved < options.tolerance * float(np.mean(t)) and steps >= 2.0 / options.max_move:
