@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from . import geometry
 from .errors import GeometryError
@@ -76,7 +77,7 @@ def lumen_width(outer: QuadSurface, reference: TriangleSurface, max_distance: fl
 
 
 def deepest_reach(outer: QuadSurface, reference: TriangleSurface, length: np.ndarray,
-                  samples: int = 16) -> np.ndarray:
+                  samples: int = 12) -> np.ndarray:
     """Largest distance to the outer surface met along each inward normal, up to ``length``.
 
     No point of the wall under a node can be deeper than this: across a narrow lumen it
@@ -90,7 +91,9 @@ def deepest_reach(outer: QuadSurface, reference: TriangleSurface, length: np.nda
     fractions = (np.arange(samples) + 1) / samples
     steps = length[:, None] * fractions[None, :]
     probes = outer.points[:, None, :] - steps[:, :, None] * outer.normals[:, None, :]
-    distance = geometry.closest_points(probes.reshape(-1, 3), reference.points, reference.triangles)[0]
+    # The nearest vertex of the fine reference is close enough for a cap decision
+    # (it overestimates by at most half its spacing) and far cheaper than exact distances.
+    distance = cKDTree(reference.points).query(probes.reshape(-1, 3))[0]
     return distance.reshape(len(outer.points), samples).max(axis=1)
 
 
@@ -125,7 +128,7 @@ def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: floa
     gap = DEFAULT_GAP * nominal if gap is None else float(gap)
     if gap < 0:
         raise GeometryError("the lumen gap must not be negative")
-    width = lumen_width(outer, reference, 2 * nominal + gap + 4 * nominal)
+    width = lumen_width(outer, reference, 2 * nominal + gap)
     target = np.minimum(nominal, np.maximum(width - gap, 0.0) / 2)
     depth = deepest_reach(outer, reference, np.minimum(width, 2 * nominal + gap))
     # Where even the deepest point under a node is well short of the wall (a pinched
