@@ -1,7 +1,8 @@
 """The paper's second method: a discrete offset grown by a mass-spring system.
 
 One particle per outer node starts just inside the outer surface and is driven
-inwards until the forces balance (the paper's Section 4, with unit masses):
+inwards until the forces balance (the paper's Section 4; unit masses, scaled up
+where the lattice is stiffened):
 
 * lattice springs (Hooke) along every quad edge and both diagonals, with rest
   lengths *calibrated from the outer surface's curvature*: an edge of length
@@ -16,14 +17,23 @@ inwards until the forces balance (the paper's Section 4, with unit masses):
   wall thickness right;
 * an external force along the outer normal, proportional to the depth still
   missing (it vanishes at the target, so it biases nothing);
-* Kelvin-Voigt dampers on every spring and a light drag.
+* Kelvin-Voigt dampers on every spring, and a drag proportional to the mass;
+* a weak spring keeping each column (outer node -> particle) near the outer normal;
+* contact springs between particles that come from distant parts of the outer
+  surface (the two sides of a sharp edge, or of a narrow lumen) and come closer than
+  ``contact`` times the quad size: the paper's open problem of global intersections.
 
 Integration is symplectic Euler with a time step below the Gershgorin bound of the
-stiffness and damping matrices. Every ``check_every`` steps the inner quads are
-tested by oriented angles; the lattice stiffness at an inverted quad's nodes is
-raised by ``stiffening``, spread over the 2-neighbourhood with factor ``q**e`` and
-capped at ``max_stiffening``. The run stops when the largest particle step falls
-below ``tolerance`` times the thickness over ``check_every`` steps.
+mass-scaled stiffness and damping matrices. Every step is guarded: a particle whose
+move would fold a cell, judged by oriented angles (the paper's Figure 5) and by the
+corner Jacobians of the full-wall hexahedron, first tries half the move and is
+otherwise held where it is. Every ``check_every`` steps the lattice stiffness at the
+held particles is raised by ``stiffening``, spread over the 2-neighbourhood with
+factor ``q**e`` and capped at ``max_stiffening`` (the paper's correction); stiffened
+particles get a proportional mass, so the stable time step does not shrink and the
+equilibrium is unchanged. The run stops when the wall has settled: 99 % of the
+particles moved less than ``tolerance`` times the thickness over ``check_every``
+steps (and the largest move less than ten times that).
 """
 
 from __future__ import annotations
