@@ -36,6 +36,7 @@ from skfem.models.elasticity import lame_parameters, linear_elasticity  # noqa: 
 
 from thickwall import io, pipeline  # noqa: E402
 from thickwall.pipeline import Prepared, build_wall, fit_stage  # noqa: E402
+from thickwall.quality import hex_volumes
 
 slow = pytest.mark.slow
 
@@ -45,15 +46,8 @@ A_IN, B_OUT = 17.0, 20.0
 LAME_TOLERANCE = 0.02
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 MASK = DATA / "bladder_ct_mask.nii.gz"
-TETS = [(0, 1, 2, 6), (0, 2, 3, 6), (0, 3, 7, 6), (0, 7, 4, 6), (0, 4, 5, 6), (0, 5, 1, 6)]
 
 
-def hex_volumes(points, hexahedra):
-    p = np.asarray(points)[np.asarray(hexahedra)]
-    vol = np.zeros(len(p))
-    for a, b, c, d in TETS:
-        vol += np.einsum("mk,mk->m", p[:, b] - p[:, a], np.cross(p[:, c] - p[:, a], p[:, d] - p[:, a])) / 6.0
-    return vol
 
 
 def lame_radial(r, a=A_IN, b=B_OUT, p=PRESSURE, e=E, nu=NU):

@@ -23,6 +23,7 @@ from thickwall.errors import GeometryError
 from thickwall.hexmesh import MAX_LAYERS, build_hexmesh
 from thickwall.mesh import QuadSurface
 from thickwall.sample import sample_quads
+from thickwall.quality import hex_volumes as tet_volumes
 
 R_OUT, R_IN = 20.0, 17.0
 SHELL_VOLUME = 4.0 / 3.0 * math.pi * (R_OUT**3 - R_IN**3)
@@ -30,19 +31,10 @@ SHELL_VOLUME = 4.0 / 3.0 * math.pi * (R_OUT**3 - R_IN**3)
 # Reference coordinates of the VTK_HEXAHEDRON corners (mesh.HEX_VTK_ORDER).
 VTK_CORNERS = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
                         [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
-# Six tetrahedra about the diagonal 0-6, each positively oriented in VTK order.
-TETS = [(0, 1, 2, 6), (0, 2, 3, 6), (0, 3, 7, 6), (0, 7, 4, 6), (0, 4, 5, 6), (0, 5, 1, 6)]
 
 
 # ----------------------------------------------------------------------------- helpers
 
-def tet_volumes(points, hexahedra):
-    """Signed volume of each VTK hexahedron, as 6 tetrahedra about its 0-6 diagonal."""
-    p = np.asarray(points)[np.asarray(hexahedra)]
-    vol = np.zeros(len(p))
-    for a, b, c, d in TETS:
-        vol += np.einsum("mk,mk->m", p[:, b] - p[:, a], np.cross(p[:, c] - p[:, a], p[:, d] - p[:, a])) / 6.0
-    return vol
 
 
 def _shape_gradients(xi):

@@ -30,6 +30,7 @@ from thickwall.offset import METHODS, MSSOptions, offset_normal
 from thickwall.pipeline import Prepared, build_wall, fit_stage
 from thickwall.quality import DEGENERATE
 from thickwall.sample import sample_quads
+from thickwall.quality import hex_volumes
 
 slow = pytest.mark.slow
 
@@ -44,16 +45,8 @@ SHARE_5PCT = 0.90
 
 CASES = {"rectum": (5.5, 3), "bladder": (3.5, 2)}
 CLOUD = dict(n_points=40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1)
-TETS = [(0, 1, 2, 6), (0, 2, 3, 6), (0, 3, 7, 6), (0, 7, 4, 6), (0, 4, 5, 6), (0, 5, 1, 6)]
 
 
-def hex_volumes(points, hexahedra):
-    """Signed volume of each VTK hexahedron, as 6 tetrahedra about its 0-6 diagonal."""
-    p = np.asarray(points)[np.asarray(hexahedra)]
-    vol = np.zeros(len(p))
-    for a, b, c, d in TETS:
-        vol += np.einsum("mk,mk->m", p[:, b] - p[:, a], np.cross(p[:, c] - p[:, a], p[:, d] - p[:, a])) / 6.0
-    return vol
 
 
 def sphere_points(n, radius=R_OUT, seed=0):

@@ -12,7 +12,7 @@ import numpy as np
 from . import geometry
 from .mesh import HexMesh, QuadSurface, TriangleSurface
 
-__all__ = ["scaled_jacobians", "thickness_table", "intersections", "wall_quality", "DEGENERATE"]
+__all__ = ["scaled_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE"]
 
 #: A cell whose scaled Jacobian is below this (but not negative) is degenerate.
 DEGENERATE = 1e-3
@@ -59,6 +59,22 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     frames = edges[:, _FRAME_EDGE] * _FRAME_SIGN[None, :, :, None]  # (m, 8, 3, 3)
     a, b, c = frames[:, :, 0], frames[:, :, 1], frames[:, :, 2]
     return np.einsum("mck,mck->mc", a, np.cross(b, c)).min(axis=1)
+
+
+# Six tetrahedra about the diagonal 0-6, each positively oriented in VTK order.
+_TETS = np.array([[0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6], [0, 5, 1, 6]])
+
+
+def hex_volumes(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
+    """Signed volume of each VTK hexahedron, as 6 tetrahedra about its 0-6 diagonal.
+
+    Returns
+    -------
+    (m,) float array (mm^3); negative for an inverted cell.
+    """
+    p = np.asarray(points)[np.asarray(hexahedra)]
+    a, b, c, d = (p[:, _TETS[:, k]] for k in range(4))
+    return np.einsum("mtk,mtk->m", b - a, np.cross(c - a, d - a)) / 6.0
 
 
 def thickness_table(distances: np.ndarray, nominal: float) -> dict:
