@@ -23,6 +23,9 @@ __all__ = ["closest_points", "signed_distances", "ray_hits", "self_intersections
            "connected_components"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
+#: Leaf size of the k-d trees of triangle centres: queries far from the surface (inner
+#: wall nodes, probes inside the lumen) visit many small leaves; big ones answer 2x faster.
+_LEAF = 64
 _BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
 _LOCAL_EDGES = np.array([[1, 2], [2, 0], [0, 1]])  # local edge k is opposite corner k, oriented
 
@@ -179,7 +182,7 @@ def _closest(q, v, t):
         raise GeometryError("the mesh has no triangles")
     n, m, k = len(q), len(t), min(8, len(t))
     cent, rad = _spheres(v, t)
-    normals, vt, tree = triangle_normals(v, t), v.T, cKDTree(cent)
+    normals, vt, tree = triangle_normals(v, t), v.T, cKDTree(cent, leafsize=_LEAF)
     dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
     pending = [np.zeros(0, dtype=np.int64)]
     for s in range(0, n, _BUDGET // k):
@@ -192,7 +195,7 @@ def _closest(q, v, t):
             pending.append(idx[dist[idx] > dd[:, -1] - rad.max()])
     pending = np.concatenate(pending)
     for group in _radius_groups(rad) if len(pending) else []:
-        gtree = tree if len(group) == m else cKDTree(cent[group])
+        gtree = tree if len(group) == m else cKDTree(cent[group], leafsize=_LEAF)
         radius = dist[pending] + rad[group].max()
         counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=-1)
         for idx in _chunks(counts, 4 * _BUDGET):

@@ -77,24 +77,48 @@ def lumen_width(outer: QuadSurface, reference: TriangleSurface, max_distance: fl
 
 
 def deepest_reach(outer: QuadSurface, reference: TriangleSurface, length: np.ndarray,
-                  samples: int = 12) -> np.ndarray:
+                  samples: int = 12, enough: float = np.inf) -> np.ndarray:
     """Largest distance to the outer surface met along each inward normal, up to ``length``.
 
     No point of the wall under a node can be deeper than this: across a narrow lumen it
     is half the lumen's width, and at the thin edge of a pinched section the half-height
     of the section, where a ray along the section would see a wide lumen.
 
+    Parameters
+    ----------
+    outer : QuadSurface
+    reference : TriangleSurface
+        A fine triangulation of the same surface.
+    length : (n,) float array
+        How far to probe along each inward normal (mm).
+    samples : int
+        Probes per normal.
+    enough : float
+        Depths of at least this much are all alike to the caller: they are reported as
+        ``enough`` (the search stops there, which is what makes it fast).
+
     Returns
     -------
     (n,) float array (mm)
     """
-    fractions = (np.arange(samples) + 1) / samples
-    steps = length[:, None] * fractions[None, :]
-    probes = outer.points[:, None, :] - steps[:, :, None] * outer.normals[:, None, :]
     # The nearest vertex of the fine reference is close enough for a cap decision
     # (it overestimates by at most half its spacing) and far cheaper than exact distances.
-    distance = cKDTree(reference.points).query(probes.reshape(-1, 3))[0]
-    return distance.reshape(len(outer.points), samples).max(axis=1)
+    # Probes far from every vertex are slow to answer in a k-d tree; big leaves and an
+    # upper bound on the distance keep it fast.
+    tree = cKDTree(reference.points, leafsize=64)
+
+    def reach(nodes, fractions):
+        probes = outer.points[nodes, None, :] - (length[nodes, None] * fractions)[:, :, None] \
+            * outer.normals[nodes, None, :]
+        distance = tree.query(probes.reshape(-1, 3), distance_upper_bound=enough)[0]
+        return np.minimum(distance, enough).reshape(len(nodes), len(fractions)).max(axis=1)
+
+    # Half-way down is the deepest point of an open lumen: most nodes are settled there.
+    depth = reach(np.arange(len(outer.points)), np.array([0.5]))
+    rest = np.flatnonzero(depth < enough)
+    if len(rest):
+        depth[rest] = np.maximum(depth[rest], reach(rest, (np.arange(samples) + 1) / samples))
+    return depth
 
 
 def _neighbour_matrix(quads: np.ndarray, n: int) -> sp.csr_matrix:
@@ -130,7 +154,7 @@ def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: floa
         raise GeometryError("the lumen gap must not be negative")
     width = lumen_width(outer, reference, 2 * nominal + gap)
     target = np.minimum(nominal, np.maximum(width - gap, 0.0) / 2)
-    depth = deepest_reach(outer, reference, np.minimum(width, 2 * nominal + gap))
+    depth = deepest_reach(outer, reference, np.minimum(width, 2 * nominal + gap), enough=THIN_SECTION * nominal)
     # Where even the deepest point under a node is well short of the wall (a pinched
     # section seen along its length), cap there too; a little short of the wall is what
     # a sharp edge looks like, and the contact springs keep its two sides apart.

@@ -34,6 +34,14 @@ particles get a proportional mass, so the stable time step does not shrink and t
 equilibrium is unchanged. The run stops when the wall has settled: 99 % of the
 particles moved less than ``tolerance`` times the thickness over ``check_every``
 steps (and the largest move less than ten times that).
+
+The steps themselves run in compiled loops (:mod:`thickwall.offset.kernels`). Each
+particle's nearest dense sample is followed by a walk downhill on the samples'
+neighbour graph every step, and searched globally every ``projection_every`` steps (a
+particle near the medial axis can have a nearer sample on another branch). Contact
+candidates are kept in a Verlet list: all pairs within the contact distance plus a
+margin, searched again once some particle has moved half the margin, so no contact is
+missed between searches.
 """
 
 from __future__ import annotations
@@ -43,12 +51,11 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface
-from ..quality import scaled_jacobians
+from . import kernels
 from .common import inner_normals, quad_normals, quads_keep_orientation
 
 log = logging.getLogger(__name__)
@@ -76,7 +83,7 @@ class MSSOptions:
     tolerance: float = 2e-3
     max_steps: int = 800
     check_every: int = 10
-    projection_every: int = 5
+    projection_every: int = 50
     max_move: float = 0.02
     tightening: float = 0.5
     min_corner_angle: float = 5.0
@@ -141,13 +148,11 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
     return out
 
 
-def _cell_jacobians(inner, outer, quads, reference_normals, min_sine):
-    """Scaled Jacobian of each full-wall hexahedron; -1 where an inner corner turns the wrong way."""
-    cells = np.concatenate([quads, quads + len(inner)], axis=1)
-    sj = scaled_jacobians(np.concatenate([inner, outer]), cells)
-    if min_sine > 0:
-        sj[~quads_keep_orientation(inner, quads, reference_normals, min_sine)] = -1.0
-    return sj
+def _node_quads(quads: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The quads of each node as CSR arrays (start (n + 1,), index (4 m,))."""
+    order = np.argsort(quads.ravel(), kind="stable")
+    start = np.searchsorted(quads.ravel()[order], np.arange(n_nodes + 1))
+    return start.astype(np.int64), (order // 4).astype(np.int64)
 
 
 def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.ndarray,
@@ -172,26 +177,31 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     report : MSSReport
     """
     t0 = time.perf_counter()
-    o, n, quads = outer.points, outer.normals, outer.quads
-    t = np.asarray(thickness, dtype=float)
+    o, n = np.ascontiguousarray(outer.points, float), np.ascontiguousarray(outer.normals, float)
+    quads = np.ascontiguousarray(outer.quads, np.int64)
+    t = np.ascontiguousarray(thickness, dtype=float)
     n_nodes = len(o)
     springs = lattice_springs(quads)
     i, j = springs[:, 0], springs[:, 1]
-    incidence = sp.csr_matrix((np.r_[-np.ones(len(springs)), np.ones(len(springs))],
-                               (np.r_[np.arange(len(springs)), np.arange(len(springs))], np.r_[i, j])),
-                              shape=(len(springs), n_nodes))
-    incidence_t = incidence.T.tocsr()
     outer_vec = o[j] - o[i]
     outer_len = np.linalg.norm(outer_vec, axis=1)
     curvature = np.einsum("ek,ek->e", n[j] - n[i], outer_vec) / outer_len**2
-    t_edge = 0.5 * (t[i] + t[j])
+    edge_curvature = 0.5 * (t[i] + t[j]) * curvature
     reference_quad_normals = quad_normals(o, quads)
+    reference_points = np.ascontiguousarray(reference_points, dtype=float)
+    reference_normals = np.ascontiguousarray(reference_normals, dtype=float)
     tree = cKDTree(reference_points)
+    # Particles deep below the surface are far from every sample: big leaves search faster.
+    deep_tree = cKDTree(reference_points, leafsize=64)
+    # Between full nearest-sample searches each particle walks downhill on the samples'
+    # neighbour graph: it moves a small share of the thickness per step.
+    neighbours = tree.query(reference_points, k=min(9, len(reference_points)))[1][:, 1:].astype(np.int64)
 
     K = 1.0
     spacing = float(np.median(outer_len))
     contact = options.contact * spacing
-    pairs = np.zeros((0, 2), int)
+    contact_margin = contact
+    pairs = np.zeros((0, 2), np.int64)
     anchor = K * (2.0 + options.external)
     c_anchor = 2.0 * options.damping_ratio * np.sqrt(anchor)
     multiplier = np.ones(n_nodes)
@@ -212,86 +222,53 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         # Gershgorin bounds of the mass-scaled stiffness and damping matrices.
         omega = np.sqrt(np.max((2 * k_node + anchor) / mass))
         damp = np.max((2 * c_node + c_anchor) / mass + options.drag)
-        return k_e, c_e, mass, 0.9 * 2.0 / (omega + damp), slack
+        rest = outer_len * (1.0 - options.pretension) / slack
+        return k_e, c_e, mass, 0.9 * 2.0 / (omega + damp), rest
 
-    k_e, c_e, mass, dt, slack = edge_parameters()
-    min_sine = np.sin(np.radians(options.min_corner_angle))
-    blocked = np.zeros(n_nodes, bool)
+    k_e, c_e, mass, dt, rest = edge_parameters()
+    min_sine = float(np.sin(np.radians(options.min_corner_angle)))
+    held = np.zeros(n_nodes, bool)
     x = o - options.start_depth * t[:, None] * n
     # Quads that start folded (a bad outer surface) cannot be held to a state they never had.
     x_checked = x.copy()
-    was_fine = _cell_jacobians(x, o, quads, reference_quad_normals, min_sine) >= options.min_jacobian
-    quads_of_node = sp.csr_matrix((np.ones(quads.size), (quads.ravel(), np.repeat(np.arange(len(quads)), 4))),
-                                  shape=(n_nodes, len(quads)))
-
-    def node_quads(nodes):
-        return np.unique(quads_of_node[nodes].indices)
+    was_fine = kernels.cells_ok(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian)
     v = np.zeros_like(x)
-    steps, converged, n_inverted = 0, False, 0
-    for steps in range(1, options.max_steps + 1):
-        if steps % options.projection_every == 1 or options.projection_every == 1:
-            # The tangent plane of the nearest sample stays a good projection between updates.
-            _, nearest = tree.query(x)
-            q, nq = reference_points[nearest], reference_normals[nearest]
-            # Particles of distant parts of the wall (two sides of a crease or of a narrow
-            # lumen) that come close push each other apart: no global intersection.
-            pairs = cKDTree(x).query_pairs(contact, output_type="ndarray")
-            if len(pairs):
-                pairs = pairs[np.linalg.norm(o[pairs[:, 0]] - o[pairs[:, 1]], axis=1) > 2.5 * spacing]
-        depth = np.einsum("nk,nk->n", q - x, nq)
-        force = (K * (t - depth))[:, None] * -nq
-        force -= (c_anchor * 0.5 * np.einsum("nk,nk->n", v, nq))[:, None] * nq
-        r = x - o
-        dist = np.linalg.norm(r, axis=1)
-        e_r = r / np.maximum(dist, 1e-12)[:, None]
-        force += (options.own_point * K * (t - dist))[:, None] * e_r
-        force -= (c_anchor * 0.5 * options.own_point * np.einsum("nk,nk->n", v, e_r))[:, None] * e_r
-        force -= (options.external * K * np.maximum(t - depth, 0.0))[:, None] * n
-        # Keep the columns (outer node -> particle) near the outer normal, so the
-        # hexahedra stay square; weak, so it yields where the organ is too sharp.
-        force -= options.orthogonal * K * (r - np.einsum("nk,nk->n", r, n)[:, None] * n)
-        progress_edge = np.clip(0.5 * (depth[i] / t[i] + depth[j] / t[j]), 0.0, 1.0)
-        ratio = np.maximum(1.0 - progress_edge * t_edge * curvature, options.min_ratio)
-        rest = outer_len * (1.0 - options.pretension) * ratio / slack
-        d = incidence @ x
-        length = np.linalg.norm(d, axis=1)
-        e = d / np.maximum(length, 1e-12)[:, None]
-        rel = np.einsum("ek,ek->e", incidence @ v, e)
-        g = (k_e * (length - rest) + c_e * rel)[:, None] * e
-        force -= incidence_t @ g
-        if len(pairs):
-            sep = x[pairs[:, 1]] - x[pairs[:, 0]]
-            dist_p = np.linalg.norm(sep, axis=1)
-            push = (anchor * np.maximum(contact - dist_p, 0.0) / np.maximum(dist_p, 1e-12))[:, None] * sep
-            np.subtract.at(force, pairs[:, 0], push)
-            np.add.at(force, pairs[:, 1], push)
-        force -= (options.drag * mass)[:, None] * v  # mass-proportional: slow modes of heavy nodes settle
-        v += dt * force / mass[:, None]
-        # A particle never moves more than a small share of the thickness per step: the
-        # springs are non-linear, and this keeps a stiffened patch from blowing up.
-        speed = np.linalg.norm(v, axis=1) * dt
-        limit = options.max_move * t
-        fast = speed > limit
-        v[fast] *= (limit[fast] / speed[fast])[:, None]
-        # Guarded step: a particle whose move would fold a cell (oriented angles, the
-        # paper's Figure 5, and the hexahedron's corner Jacobians) first tries half the
-        # move, then stays where it is this step; its stiffness is raised at the check.
-        trial = x + dt * v
-        risky = np.arange(len(quads))
-        for round_ in range(8):  # holding particles back can fold a neighbouring cell: repeat
-            sj = _cell_jacobians(trial, o, quads[risky], reference_quad_normals[risky], min_sine)
-            folded = risky[(sj < options.min_jacobian) & was_fine[risky]]
-            if not len(folded):
-                break
-            stuck = np.unique(quads[folded])
-            trial[stuck] = x[stuck] + (0.5 * dt * v[stuck] if round_ == 0 else 0.0)
-            if round_:
-                v[stuck] = 0.0
-            blocked[stuck] = True
-            risky = node_quads(stuck)
-        else:
-            trial, v = x.copy(), np.zeros_like(v)
-        x = trial
+    cells = kernels.Cells(quads, reference_quad_normals, was_fine, *_node_quads(quads, n_nodes))
+
+    def step_constants():
+        return (kernels.Lattice(springs, k_e, c_e, rest, edge_curvature),
+                kernels.Constants(dt, options.own_point * K, options.external * K, options.orthogonal * K,
+                                  options.drag, c_anchor, contact, anchor, options.max_move, options.min_ratio,
+                                  min_sine, options.min_jacobian))
+
+    def contact_candidates():
+        # Particles of distant parts of the wall (two sides of a crease or of a narrow
+        # lumen) that come close push each other apart: no global intersection. The
+        # candidates lie within contact + margin; the kernel stops for a new search once
+        # some particle has moved half the margin (a Verlet list), so no contact is missed.
+        return kernels.close_pairs(x, o, contact + contact_margin, 2.5 * spacing), x.copy()
+
+    lattice, constants = step_constants()
+    pairs, x_searched = contact_candidates()
+    nearest = tree.query(x)[1].astype(np.int64)
+    depth = np.zeros(n_nodes)
+    steps, converged = 0, False
+    while steps < options.max_steps:
+        # Run to the next check or full nearest-sample search, whichever comes first.
+        stop = min(options.max_steps, (steps // options.check_every + 1) * options.check_every,
+                   (steps // options.projection_every + 1) * options.projection_every)
+        done, last_depth = kernels.mss_steps(stop - steps, x, v, o, n, reference_points, reference_normals,
+                                             nearest, neighbours, t, mass, lattice, cells, pairs, constants,
+                                             held, x_searched, contact_margin)
+        if done:
+            steps, depth = steps + done, last_depth
+        if steps < stop:
+            pairs, x_searched = contact_candidates()
+            continue
+        if steps % options.projection_every == 0:
+            # The walk downhill finds the nearest sample of a moving particle; this global
+            # search makes sure it is not a local one.
+            nearest = deep_tree.query(x)[1].astype(np.int64)
         if steps % options.check_every == 0:
             # Converged when nothing moves any more: free particles balance, held ones
             # stay held (their force points into a fold and will not change).
@@ -300,18 +277,19 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
             # micrometre level; the wall has settled when nearly all are still.
             moved = max(float(np.percentile(step_moves, 99)), float(step_moves.max()) / 10)
             x_checked = x.copy()
-            n_blocked = int(blocked.sum())
-            log.debug("MSS step %d: %d blocked, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
-                      steps, n_blocked, moved, dt, multiplier.max(), depth.min(), depth.max())
+            n_held = int(held.sum())
+            log.debug("MSS step %d: %d held, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
+                      steps, n_held, moved, dt, multiplier.max(), depth.min(), depth.max())
             if progress is not None:
-                progress(steps, options.max_steps, f"MSS step {steps}: {n_blocked} particles held")
-            if n_blocked:
+                progress(steps, options.max_steps, f"MSS step {steps}: {n_held} particles held")
+            if n_held:
                 hit = np.zeros(n_nodes)
-                multiplier[blocked] = np.minimum(multiplier[blocked] * options.stiffening, options.max_stiffening)
-                hit[blocked] = multiplier[blocked]
+                multiplier[held] = np.minimum(multiplier[held] * options.stiffening, options.max_stiffening)
+                hit[held] = multiplier[held]
                 multiplier = np.maximum(multiplier, _spread(hit, springs, options.spread, 2))
-                k_e, c_e, mass, dt, slack = edge_parameters()
-                blocked[:] = False
+                k_e, c_e, mass, dt, rest = edge_parameters()
+                lattice, constants = step_constants()
+                held[:] = False
             # Never before the particles could have crossed the wall twice at full speed.
             if moved < options.tolerance * float(np.mean(t)) and steps >= 2.0 / options.max_move:
                 converged = True

@@ -1,0 +1,331 @@
+"""Compiled inner loops of the mass-spring offset (numba).
+
+The mass-spring system moves a few thousand particles through a few hundred steps;
+written as numpy array expressions, one step is some eighty small array operations
+and the guard's hexahedron Jacobians, ten milliseconds on 3.5K particles. Here one step
+is one pass over the nodes, the springs and the cells, which is what the profile asked
+for. The physics is described in :mod:`thickwall.offset.mss`; these functions only
+evaluate it. They are compiled on first use and cached on disk by numba (a compile
+cache, not a data cache: results never depend on it).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+__all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest", "cell_ok", "cells_ok"]
+
+
+@njit(cache=True, inline="always")
+def _sub(a, i, b, j):
+    """``a[i] - b[j]`` for (n, 3) arrays, as three floats."""
+    return a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], a[i, 2] - b[j, 2]
+
+
+@njit(cache=True, inline="always")
+def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
+    """Is the full-wall hexahedron over ``quad`` unfolded?
+
+    Its inner face (points of ``inner``) must turn the same way as ``reference_normal``
+    at every corner, by at least ``asin(min_sine)`` (the paper's oriented angles), and
+    the hexahedron (inner face = VTK nodes 0-3, outer face = 4-7) must have a scaled
+    Jacobian of at least ``min_jacobian`` at all 8 corners. ``p`` is an (8, 3) scratch
+    array (allocating it here would cost more than the test).
+    """
+    for c in range(4):
+        for k in range(3):
+            p[c, k] = inner[quad[c], k]
+            p[c + 4, k] = outer[quad[c], k]
+    if min_sine > 0.0:
+        nx, ny, nz = reference_normal[0], reference_normal[1], reference_normal[2]
+        rn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        for c in range(4):
+            a, b = (c + 1) % 4, (c + 3) % 4
+            ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
+            bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
+            turn = ((ay * bz - az * by) * nx + (az * bx - ax * bz) * ny + (ax * by - ay * bx) * nz) / rn
+            if not turn > min_sine * np.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)):
+                return False
+    for c in range(8):
+        # The three neighbours of corner c, ordered so that a cube gives +1 (VTK order).
+        if c < 4:
+            a, b, d = (c + 1) % 4, (c + 3) % 4, c + 4
+        else:
+            a, b, d = 4 + (c + 3) % 4, 4 + (c + 1) % 4, c - 4
+        ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
+        bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
+        dx, dy, dz = p[d, 0] - p[c, 0], p[d, 1] - p[c, 1], p[d, 2] - p[c, 2]
+        scale = np.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)
+                        * (dx * dx + dy * dy + dz * dz))
+        det = ax * (by * dz - bz * dy) + ay * (bz * dx - bx * dz) + az * (bx * dy - by * dx)
+        if not det >= min_jacobian * max(scale, 1e-300):
+            return False
+    return True
+
+
+@njit(cache=True)
+def cells_ok(inner, outer, quads, reference_normals, min_sine, min_jacobian):
+    """:func:`cell_ok` for every quad: (m,) bool array."""
+    out = np.empty(len(quads), np.bool_)
+    p = np.empty((8, 3))
+    for m in range(len(quads)):
+        out[m] = cell_ok(inner, outer, quads[m], reference_normals[m], min_sine, min_jacobian, p)
+    return out
+
+
+@njit(cache=True)
+def track_nearest(x, nearest, samples, neighbours):
+    """Walk each particle's nearest sample downhill on the samples' neighbour graph.
+
+    Parameters
+    ----------
+    x : (n, 3) float array
+    nearest : (n,) int array
+        Current nearest sample of each particle; updated in place.
+    samples : (r, 3) float array
+    neighbours : (r, k) int array
+        The k nearest other samples of each sample.
+    """
+    for p in range(len(x)):
+        best = nearest[p]
+        dx, dy, dz = _sub(samples, best, x, p)
+        best_d = dx * dx + dy * dy + dz * dz
+        moved = True
+        while moved:
+            moved = False
+            here = best
+            for s in neighbours[here]:
+                dx, dy, dz = _sub(samples, s, x, p)
+                d = dx * dx + dy * dy + dz * dz
+                if d < best_d:
+                    best, best_d, moved = s, d, True
+        nearest[p] = best
+
+
+@njit(cache=True)
+def close_pairs(x, outer, radius, min_outer_distance):
+    """Pairs of particles closer than ``radius`` whose outer points are farther apart
+    than ``min_outer_distance``, by a cell list: (k, 2) int array, i < j in each row."""
+    n = len(x)
+    lo = np.empty(3)
+    extent = np.empty(3)
+    for k in range(3):
+        lo[k] = x[:, k].min()
+        extent[k] = x[:, k].max() - lo[k]
+    # Cells at least ``radius`` wide, and not many more of them than particles.
+    size = max(radius, (extent[0] * extent[1] * extent[2] / (4.0 * n + 64)) ** (1.0 / 3.0))
+    dims = np.empty(3, np.int64)
+    for k in range(3):
+        dims[k] = int(extent[k] / size) + 1
+    cell = np.empty((n, 3), np.int64)
+    start = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
+    keys = np.empty(n, np.int64)
+    for p in range(n):
+        for k in range(3):
+            cell[p, k] = min(int((x[p, k] - lo[k]) / size), dims[k] - 1)
+        keys[p] = (cell[p, 0] * dims[1] + cell[p, 1]) * dims[2] + cell[p, 2]
+        start[keys[p] + 1] += 1
+    for c in range(1, len(start)):
+        start[c] += start[c - 1]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for p in range(n):
+        members[fill[keys[p]]] = p
+        fill[keys[p]] += 1
+    out = np.empty((max(16, n), 2), np.int64)
+    count = 0
+    r2, m2 = radius * radius, min_outer_distance * min_outer_distance
+    for p in range(n):
+        for ax in range(max(cell[p, 0] - 1, 0), min(cell[p, 0] + 2, dims[0])):
+            for ay in range(max(cell[p, 1] - 1, 0), min(cell[p, 1] + 2, dims[1])):
+                for az in range(max(cell[p, 2] - 1, 0), min(cell[p, 2] + 2, dims[2])):
+                    key = (ax * dims[1] + ay) * dims[2] + az
+                    for s in range(start[key], start[key + 1]):
+                        q = members[s]
+                        if q <= p:
+                            continue
+                        dx, dy, dz = _sub(x, q, x, p)
+                        if dx * dx + dy * dy + dz * dz >= r2:
+                            continue
+                        dx, dy, dz = _sub(outer, q, outer, p)
+                        if dx * dx + dy * dy + dz * dz <= m2:
+                            continue
+                        if count == len(out):
+                            grown = np.empty((2 * len(out), 2), np.int64)
+                            grown[:count] = out
+                            out = grown
+                        out[count, 0], out[count, 1] = p, q
+                        count += 1
+    return out[:count].copy()
+
+
+#: What the springs and the guard need, as arrays of the lattice, fixed between stiffenings.
+Lattice = namedtuple("Lattice", "springs k_e c_e rest_length edge_curvature")
+Cells = namedtuple("Cells", "quads reference_normals was_fine quad_start quad_index")
+#: Scalars of one run: stiffnesses relative to the distance springs, which have 1.
+Constants = namedtuple("Constants", "dt own_point external orthogonal drag damping contact contact_stiffness "
+                                    "max_move min_ratio min_sine min_jacobian")
+
+
+@njit(cache=True)
+def mss_steps(count, x, v, outer, normals, samples, sample_normals, nearest, neighbours, thickness, mass,
+              lattice, cells, pairs, constants, held, searched, margin):
+    """Up to ``count`` guarded steps of the mass-spring system, in place.
+
+    Each step first walks every particle's ``nearest`` sample downhill (see
+    :func:`track_nearest`), then calls :func:`mss_step`. Stops early, before a step, once
+    some particle is more than ``margin / 2`` away from where it was in ``searched``
+    (the contact candidates ``pairs`` must then be searched again). Returns the number
+    of steps done and the depth of each particle before the last one.
+    """
+    depth = np.zeros(len(x))
+    half2 = 0.25 * margin * margin
+    for done in range(count):
+        for p in range(len(x)):
+            dx, dy, dz = _sub(x, p, searched, p)
+            if dx * dx + dy * dy + dz * dz > half2:
+                return done, depth
+        track_nearest(x, nearest, samples, neighbours)
+        depth = mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, mass, lattice, cells,
+                         pairs, constants, held)
+    return count, depth
+
+
+@njit(cache=True)
+def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, mass, lattice, cells, pairs,
+             constants, held):
+    """One guarded symplectic Euler step of the mass-spring system, in place.
+
+    ``x`` and ``v`` (n, 3) are updated, ``held`` (n,) bool is set for particles that the
+    guard held back. ``samples[nearest]`` and ``sample_normals[nearest]`` are each
+    particle's nearest sample of the outer surface and its normal (the tangent plane is
+    the orthogonal projection). ``lattice.rest_length`` is the rest length of each spring
+    on the outer surface (pretension and slack applied), ``lattice.edge_curvature`` the
+    curvature across it times the mean thickness. ``cells.quad_start`` and
+    ``cells.quad_index`` list the quads of each node (CSR). Returns the depth of each
+    particle below the outer surface, (n,) float array, measured before the step.
+    """
+    springs, k_e, c_e, rest_length, edge_curvature = lattice
+    quads, reference_quad_normals, was_fine, quad_start, quad_index = cells
+    (dt, own_point, external, orthogonal, drag, damping, contact, contact_stiffness, max_move, min_ratio,
+     min_sine, min_jacobian) = constants
+    n = len(x)
+    force = np.zeros((n, 3))
+    depth = np.empty(n)
+    for p in range(n):
+        f = nearest[p]
+        fx, fy, fz = _sub(samples, f, x, p)
+        nx, ny, nz = sample_normals[f, 0], sample_normals[f, 1], sample_normals[f, 2]
+        dep = fx * nx + fy * ny + fz * nz
+        depth[p] = dep
+        t = thickness[p]
+        vn = v[p, 0] * nx + v[p, 1] * ny + v[p, 2] * nz
+        s = -(t - dep) - 0.5 * damping * vn  # distance spring to the tangent plane
+        force[p, 0] += s * nx
+        force[p, 1] += s * ny
+        force[p, 2] += s * nz
+        rx, ry, rz = _sub(x, p, outer, p)
+        dist = np.sqrt(rx * rx + ry * ry + rz * rz)
+        inv = 1.0 / max(dist, 1e-12)
+        ex, ey, ez = rx * inv, ry * inv, rz * inv
+        ve = v[p, 0] * ex + v[p, 1] * ey + v[p, 2] * ez
+        s = own_point * (t - dist) - 0.5 * damping * own_point * ve  # spring to S(u, v)
+        force[p, 0] += s * ex
+        force[p, 1] += s * ey
+        force[p, 2] += s * ez
+        ox, oy, oz = normals[p, 0], normals[p, 1], normals[p, 2]
+        push = external * max(t - dep, 0.0)
+        rn = rx * ox + ry * oy + rz * oz
+        force[p, 0] -= push * ox + orthogonal * (rx - rn * ox)
+        force[p, 1] -= push * oy + orthogonal * (ry - rn * oy)
+        force[p, 2] -= push * oz + orthogonal * (rz - rn * oz)
+    for e in range(len(springs)):
+        i, j = springs[e, 0], springs[e, 1]
+        progress = min(max(0.5 * (depth[i] / thickness[i] + depth[j] / thickness[j]), 0.0), 1.0)
+        rest = rest_length[e] * max(1.0 - progress * edge_curvature[e], min_ratio)
+        dx, dy, dz = _sub(x, j, x, i)
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        inv = 1.0 / max(length, 1e-12)
+        ex, ey, ez = dx * inv, dy * inv, dz * inv
+        rel = (v[j, 0] - v[i, 0]) * ex + (v[j, 1] - v[i, 1]) * ey + (v[j, 2] - v[i, 2]) * ez
+        g = k_e[e] * (length - rest) + c_e[e] * rel
+        force[i, 0] += g * ex
+        force[i, 1] += g * ey
+        force[i, 2] += g * ez
+        force[j, 0] -= g * ex
+        force[j, 1] -= g * ey
+        force[j, 2] -= g * ez
+    for c in range(len(pairs)):
+        i, j = pairs[c, 0], pairs[c, 1]
+        dx, dy, dz = _sub(x, j, x, i)
+        dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if dist < contact:
+            g = contact_stiffness * (contact - dist) / max(dist, 1e-12)
+            force[i, 0] -= g * dx
+            force[i, 1] -= g * dy
+            force[i, 2] -= g * dz
+            force[j, 0] += g * dx
+            force[j, 1] += g * dy
+            force[j, 2] += g * dz
+    trial = np.empty_like(x)
+    for p in range(n):
+        m = mass[p]
+        for k in range(3):
+            v[p, k] += dt * (force[p, k] - drag * m * v[p, k]) / m
+        # No particle moves more than a small share of the thickness per step: the
+        # springs are non-linear, and this keeps a stiffened patch from blowing up.
+        speed = dt * np.sqrt(v[p, 0] ** 2 + v[p, 1] ** 2 + v[p, 2] ** 2)
+        limit = max_move * thickness[p]
+        if speed > limit:
+            for k in range(3):
+                v[p, k] *= limit / speed
+        for k in range(3):
+            trial[p, k] = x[p, k] + dt * v[p, k]
+    # The guard: particles of a cell that the move would fold first try half the move,
+    # then stay where they are; holding them back can fold a neighbouring cell, so the
+    # cells around them are checked again, up to 8 rounds.
+    risky = np.arange(len(quads))
+    n_risky = len(quads)
+    stamp = np.full(n, -1)
+    quad_stamp = np.full(len(quads), -1)
+    stuck = np.empty(n, np.int64)
+    scratch = np.empty((8, 3))
+    settled = False
+    for round_ in range(8):
+        n_stuck = 0
+        for r in range(n_risky):
+            m = risky[r]
+            if was_fine[m] and not cell_ok(trial, outer, quads[m], reference_quad_normals[m], min_sine,
+                                           min_jacobian, scratch):
+                for c in range(4):
+                    node = quads[m, c]
+                    if stamp[node] != round_:
+                        stamp[node] = round_
+                        stuck[n_stuck] = node
+                        n_stuck += 1
+        if n_stuck == 0:
+            settled = True
+            break
+        n_risky = 0
+        for s in range(n_stuck):
+            node = stuck[s]
+            share = 0.5 * dt if round_ == 0 else 0.0
+            for k in range(3):
+                trial[node, k] = x[node, k] + share * v[node, k]
+                if round_ > 0:
+                    v[node, k] = 0.0
+            held[node] = True
+            for a in range(quad_start[node], quad_start[node + 1]):
+                m = quad_index[a]
+                if quad_stamp[m] != round_:
+                    quad_stamp[m] = round_
+                    risky[n_risky] = m
+                    n_risky += 1
+    if settled:
+        x[:] = trial
+    else:
+        v[:] = 0.0
+    return depth
