@@ -285,16 +285,18 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
         for k in range(3):
             trial[p, k] = x[p, k] + dt * v[p, k]
     # The guard: particles of a cell that the move would fold first try half the move,
-    # then stay where they are; holding them back can fold a neighbouring cell, so the
-    # cells around them are checked again, up to 8 rounds.
+    # then stay where they are. Holding them back can fold a neighbouring cell, so the
+    # cells around them are checked again, round after round until none folds. This
+    # ends: every cell was unfolded at ``x``, so a folded one has a corner not yet put
+    # back at ``x``, and each round from the second puts at least that one back.
     risky = np.arange(len(quads))
     n_risky = len(quads)
     stamp = np.full(n, -1)
     quad_stamp = np.full(len(quads), -1)
     stuck = np.empty(n, np.int64)
     scratch = np.empty((8, 3))
-    settled = False
-    for round_ in range(8):
+    round_ = 0
+    while True:
         n_stuck = 0
         for r in range(n_risky):
             m = risky[r]
@@ -306,8 +308,21 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
                         stamp[node] = round_
                         stuck[n_stuck] = node
                         n_stuck += 1
+        # Two particles of distant parts of the wall may not come closer than half the
+        # contact distance (where the contact springs push them apart), unless they are
+        # moving apart.
+        for c in range(len(pairs)):
+            i, j = pairs[c, 0], pairs[c, 1]
+            dx, dy, dz = _sub(trial, j, trial, i)
+            near = dx * dx + dy * dy + dz * dz
+            dx, dy, dz = _sub(x, j, x, i)
+            if near < 0.25 * contact * contact and near < dx * dx + dy * dy + dz * dz:
+                for node in (i, j):
+                    if stamp[node] != round_:
+                        stamp[node] = round_
+                        stuck[n_stuck] = node
+                        n_stuck += 1
         if n_stuck == 0:
-            settled = True
             break
         n_risky = 0
         for s in range(n_stuck):
@@ -324,8 +339,6 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
                     quad_stamp[m] = round_
                     risky[n_risky] = m
                     n_risky += 1
-    if settled:
-        x[:] = trial
-    else:
-        v[:] = 0.0
+        round_ += 1
+    x[:] = trial
     return depth

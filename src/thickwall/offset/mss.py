@@ -21,13 +21,16 @@ where the lattice is stiffened):
 * a weak spring keeping each column (outer node -> particle) near the outer normal;
 * contact springs between particles that come from distant parts of the outer
   surface (the two sides of a sharp edge, or of a narrow lumen) and come closer than
-  ``contact`` times the quad size: the paper's open problem of global intersections.
+  ``contact`` times the quad size (or a fifth of the thickness if that is larger); they
+  may not come closer than half that: the paper's open problem of global intersections.
 
 Integration is symplectic Euler with a time step below the Gershgorin bound of the
 mass-scaled stiffness and damping matrices. Every step is guarded: a particle whose
 move would fold a cell, judged by oriented angles (the paper's Figure 5) and by the
-corner Jacobians of the full-wall hexahedron, first tries half the move and is
-otherwise held where it is. Every ``check_every`` steps the lattice stiffness at the
+corner Jacobians of the full-wall hexahedron, or bring it closer than half the contact
+distance to a particle of a distant part of the wall, first tries half the move and is
+otherwise held where it is; the cells around held particles are checked again until
+none folds (holding a particle back can fold its neighbour's cell). Every ``check_every`` steps the lattice stiffness at the
 held particles is raised by ``stiffening``, spread over the 2-neighbourhood with
 factor ``q**e`` and capped at ``max_stiffening`` (the paper's correction); stiffened
 particles get a proportional mass, so the stable time step does not shrink and the
@@ -37,8 +40,9 @@ steps (and the largest move less than ten times that).
 
 The steps themselves run in compiled loops (:mod:`thickwall.offset.kernels`). Each
 particle's nearest dense sample is followed by a walk downhill on the samples'
-neighbour graph every step, and searched globally every ``projection_every`` steps (a
-particle near the medial axis can have a nearer sample on another branch). Contact
+neighbour graph every step; every ``projection_every`` steps a global search (the
+nearest of every 4th sample, then the walk) catches particles near the medial axis,
+whose nearest sample can jump to another branch of the surface. Contact
 candidates are kept in a Verlet list: all pairs within the contact distance plus a
 margin, searched again once some particle has moved half the margin, so no contact is
 missed between searches.
@@ -191,15 +195,21 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     reference_points = np.ascontiguousarray(reference_points, dtype=float)
     reference_normals = np.ascontiguousarray(reference_normals, dtype=float)
     tree = cKDTree(reference_points)
-    # Particles deep below the surface are far from every sample: big leaves search faster.
-    deep_tree = cKDTree(reference_points, leafsize=64)
+    # The global search for particles deep below the surface: far from every sample, so
+    # slow in a k-d tree; every 4th sample (big leaves) gives a start for the walk.
+    coarse = np.arange(0, len(reference_points), 4)
+    coarse_tree = cKDTree(reference_points[coarse], leafsize=64)
     # Between full nearest-sample searches each particle walks downhill on the samples'
     # neighbour graph: it moves a small share of the thickness per step.
     neighbours = tree.query(reference_points, k=min(9, len(reference_points)))[1][:, 1:].astype(np.int64)
 
     K = 1.0
-    spacing = float(np.median(outer_len))
-    contact = options.contact * spacing
+    # Contacts act between particles of parts of the wall farther apart than a few times
+    # this length, at a distance in proportion to it: the quad size, but no less than a
+    # fifth of the thickness (the inner surface folds over a few quads where the organ
+    # is sharper than the wall is thick, and on fine lattices a few quads are little).
+    contact_scale = max(float(np.median(outer_len)), 0.2 * float(np.mean(t)))
+    contact = options.contact * contact_scale
     contact_margin = contact
     pairs = np.zeros((0, 2), np.int64)
     anchor = K * (2.0 + options.external)
@@ -246,7 +256,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         # lumen) that come close push each other apart: no global intersection. The
         # candidates lie within contact + margin; the kernel stops for a new search once
         # some particle has moved half the margin (a Verlet list), so no contact is missed.
-        return kernels.close_pairs(x, o, contact + contact_margin, 2.5 * spacing), x.copy()
+        return kernels.close_pairs(x, o, contact + contact_margin, 2.5 * contact_scale), x.copy()
 
     lattice, constants = step_constants()
     pairs, x_searched = contact_candidates()
@@ -268,7 +278,11 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         if steps % options.projection_every == 0:
             # The walk downhill finds the nearest sample of a moving particle; this global
             # search makes sure it is not a local one.
-            nearest = deep_tree.query(x)[1].astype(np.int64)
+            start = coarse[coarse_tree.query(x)[1]].astype(np.int64)
+            kernels.track_nearest(x, start, reference_points, neighbours)
+            closer = np.sum((reference_points[start] - x) ** 2, axis=1) \
+                < np.sum((reference_points[nearest] - x) ** 2, axis=1)
+            nearest[closer] = start[closer]
         if steps % options.check_every == 0:
             # Converged when nothing moves any more: free particles balance, held ones
             # stay held (their force points into a fold and will not change).
