@@ -120,7 +120,12 @@ class MSSOptions:
 
 @dataclass(frozen=True)
 class MSSReport:
-    """What the mass-spring run did."""
+    """What the mass-spring run did.
+
+    ``seconds`` is the whole call, ``step_seconds`` the stepping loop alone (with its
+    nearest-sample and contact searches, without the set-up), over which
+    ``particle_updates_per_second`` (particles x steps / s) is measured.
+    """
 
     steps: int
     converged: bool
@@ -128,6 +133,7 @@ class MSSReport:
     stiffened_nodes: int
     time_step: float
     seconds: float
+    step_seconds: float
     particle_updates_per_second: float
     options: dict = field(default_factory=dict)
 
@@ -263,6 +269,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     nearest = tree.query(x)[1].astype(np.int64)
     depth = np.zeros(n_nodes)
     steps, converged = 0, False
+    t_loop = time.perf_counter()
     while steps < options.max_steps:
         # Run to the next check or full nearest-sample search, whichever comes first.
         stop = min(options.max_steps, (steps // options.check_every + 1) * options.check_every,
@@ -309,10 +316,11 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
                 converged = True
                 break
     n_inverted = int(np.sum(~quads_keep_orientation(x, quads, reference_quad_normals, 0.0)))
-    seconds = time.perf_counter() - t0
+    t_end = time.perf_counter()
+    seconds, step_seconds = t_end - t0, t_end - t_loop
     if not converged:
         log.warning("MSS stopped after %d steps without converging (%d inverted quads)", steps, n_inverted)
     report = MSSReport(steps, converged, n_inverted, int(np.sum(multiplier > 1)), float(dt), seconds,
-                       n_nodes * steps / max(seconds, 1e-9), asdict(options))
+                       step_seconds, n_nodes * steps / max(step_seconds, 1e-9), asdict(options))
     log.info("MSS: %d particles, %d steps, %.2f s, %d inverted quads", n_nodes, steps, seconds, n_inverted)
     return outer.with_points(x, inner_normals(x, quads, n)), report
