@@ -15,7 +15,7 @@ import meshio
 import numpy as np
 import pytest
 
-from thickwall import io
+from thickwall import io, phantoms
 from thickwall.cli import COMMANDS, main
 from thickwall.mesh import Cloud
 
@@ -253,6 +253,7 @@ def _argv(template, bad, cloud, out):
 
 
 def _check_refused(capsys, code, out, quiet):
+    """Assert a clean refusal (exit 2, one error line, nothing written); return the error line."""
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 2, err
@@ -266,6 +267,7 @@ def _check_refused(capsys, code, out, quiet):
     assert not Path(out).exists()
     leftovers = [p for p in Path(out).parent.iterdir() if p.name.startswith(f".{Path(out).name}.")]
     assert not leftovers, leftovers
+    return errors[0]
 
 
 @pytest.mark.parametrize("quiet", [True, False], ids=["quiet", "verbose"])
@@ -276,6 +278,55 @@ def test_bad_input_refused(case, quiet, bad_files, cloud, tmp_path, capsys):
     capsys.readouterr()
     _check_refused(capsys, run(argv), out, quiet)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def _write_obj(path, points, triangles):
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in points]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def broken_surfaces(work):
+    """Small surface files, each broken in one way, and the words their refusal must contain."""
+    d = work / "broken"
+    d.mkdir()
+    tet = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]
+    corners = np.array([[0, 0, 0], [20, 0, 0], [0, 20, 0], [0, 0, 20], [0, -20, 0], [0, 0, -20.0]])
+    two_tets = np.array(tet + [[1, 5, 0], [1, 0, 4], [0, 5, 4], [5, 1, 4]])       # glued along edge 0-1
+    meshio.write_points_cells(d / "edge.stl", corners, [("triangle", two_tets)])
+    pinched = np.array(tet + [[0, 4, 6], [0, 6, 5], [6, 4, 5], [4, 0, 5]])       # touching at vertex 0
+    meshio.write_points_cells(d / "pinched.ply", np.r_[corners, [[-20.0, 0, 0]]], [("triangle", pinched)])
+    v, f = phantoms._icosphere(3)
+    flipped = f.copy()
+    flipped[5] = flipped[5, ::-1]
+    _write_obj(d / "flipped.obj", 20 * v, flipped)
+    pushed = 20 * v
+    pushed[np.argmax(pushed[:, 2])] = [0.3, 0.5, -25.0]                           # one piece, folded through
+    _write_obj(d / "folded.obj", pushed, f)
+    both = np.concatenate([20 * v, 15 * v + [25.0, 0, 0]])                        # two overlapping spheres
+    meshio.write_points_cells(d / "overlap.stl", both, [("triangle", np.concatenate([f, f + len(v)]))])
+    return d
+
+
+BROKEN = {
+    "edge.stl": "not a manifold: 1 edge shared by more than two triangles",
+    "pinched.ply": "not a manifold: 1 pinched vertex",
+    "flipped.obj": "not a manifold: 3 edges between triangles of opposite orientation",
+    "folded.obj": "the surface intersects itself",
+    "overlap.stl": "the surface intersects itself",
+}
+
+
+@pytest.mark.parametrize("command", ["fit", "build"])
+@pytest.mark.parametrize("name", list(BROKEN))
+def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsys):
+    out = tmp_path / "result"
+    argv = [command, broken_surfaces / name, "-o", out, "--spacing", SPACING] + (["-t", "2"] if command == "build"
+                                                                                else [])
+    capsys.readouterr()
+    error = _check_refused(capsys, run(argv), out, quiet=False)
+    assert BROKEN[name] in error, error
 
 
 @pytest.mark.parametrize("command", ["fit", "build"])

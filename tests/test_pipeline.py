@@ -1,15 +1,22 @@
 """The pipeline on shapes the phantoms do not cover: a gut segment winding through 240 degrees."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import scipy.ndimage as ndi
 from scipy.spatial import cKDTree
 
+from thickwall import io, phantoms
 from thickwall.errors import GeometryError
-from thickwall.mesh import Cloud, TriangleSurface
+from thickwall.geometry import self_intersections
+from thickwall.io.volumes import label_surface
+from thickwall.mesh import Cloud, LabelSurface, TriangleSurface
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare
 from thickwall.sample import quad_angles
 
 BEND, TUBE, SPAN, RISE = 40.0, 10.0, np.radians(240), 8.0
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def _frame(s):
@@ -105,3 +112,46 @@ def test_pinched_rectum_keeps_its_lumen_open():
     # Where it was not capped the wall keeps its thickness.
     free = ~(wall.node_thickness < 5.5)
     assert np.mean(np.abs(wall.measured_thickness[free] / 5.5 - 1) <= 0.1) >= 0.95
+
+
+def _pushed_through_sphere():
+    """The sphere phantom's icosphere (radius 20) with one vertex pushed through the far side."""
+    v, f = phantoms._icosphere(4)
+    v = 20.0 * v
+    v[np.argmax(v[:, 2])] = [0.3, 0.5, -25.0]
+    return v, f
+
+
+def test_broken_surfaces_are_refused():
+    v, f = _pushed_through_sphere()
+    with pytest.raises(GeometryError, match="intersects itself"):
+        prepare(TriangleSurface(v, f))
+    # two overlapping spheres in one mesh: the crossing is named, not the two pieces
+    w, g = phantoms._icosphere(4)
+    both = TriangleSurface(np.concatenate([20 * w, 15 * w + [25.0, 0, 0]]), np.concatenate([g, g + len(w)]))
+    with pytest.raises(GeometryError, match="intersects itself"):
+        prepare(both)
+    glued = np.concatenate([g, g[:40]])                            # triangles given twice
+    with pytest.raises(GeometryError, match="not a manifold: .* shared by more than two triangles"):
+        prepare(TriangleSurface(20 * w, glued))
+
+
+def test_label_surfaces_are_taken_as_they_are():
+    """Marching cubes and smoothing of a thin mask can cross two sheets: no reason to refuse the organ."""
+    v, f = _pushed_through_sphere()
+    assert prepare(LabelSurface(v, f)).topology == "sphere"
+    field = ndi.gaussian_filter(np.random.default_rng(1).standard_normal((28, 28, 28)), 1.5)
+    mask = np.pad(field[2:-2, 2:-2, 2:-2] > 0.05, 2).astype(np.int32)
+    surface = label_surface(mask, np.diag([2.0, 2.0, 2.0, 1.0]))
+    assert isinstance(surface, LabelSurface)
+    assert len(self_intersections(surface.points, surface.triangles)) > 0   # the smoothing folded it
+    assert prepare(surface).topology == "sphere"
+
+
+@pytest.mark.parametrize("name, topology", [("colon_segment_open.vtk", "cylinder"),
+                                            ("bladder_ct_mask.nii.gz", "sphere")])
+def test_real_data_is_prepared(name, topology):
+    path = DATA / name
+    if not path.exists():
+        pytest.skip(f"real data not found at {path}")
+    assert prepare(io.read(path)).topology == topology

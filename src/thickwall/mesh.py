@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Cloud", "TriangleSurface", "QuadSurface", "HexMesh", "HEX_VTK_ORDER"]
+__all__ = ["Cloud", "TriangleSurface", "LabelSurface", "QuadSurface", "HexMesh", "HEX_VTK_ORDER"]
 
 
 def _as_array(value, dtype, shape_tail: tuple, name: str) -> np.ndarray:
@@ -74,6 +74,18 @@ class TriangleSurface:
         object.__setattr__(self, "points", _as_array(self.points, np.float64, (3,), "points"))
         object.__setattr__(self, "triangles", _as_array(self.triangles, np.int64, (3,), "triangles"))
         _check_indices(self.triangles, len(self.points), "triangles")
+
+
+@dataclass(frozen=True)
+class LabelSurface(TriangleSurface):
+    """A closed surface thickwall made from a label volume (marching cubes, then smoothing).
+
+    Its points are the organ's, but its triangles need not be a clean manifold: where
+    the mask is about a voxel thin, marching cubes may share an edge between four
+    triangles and the smoothing may push two sheets through each other. So
+    :func:`thickwall.pipeline.prepare`, which refuses such surfaces from files, takes
+    this one as it is.
+    """
 
 
 @dataclass(frozen=True)

@@ -17,13 +17,14 @@ from .bspline import BSplineSurface
 from .errors import GeometryError, InputError
 from .fit import MIN_POINTS, FitResult, fit_surface
 from .hexmesh import MAX_LAYERS, build_hexmesh
-from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
+from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .parameterise import graph_nodes
 from .phantoms import sample_cloud
 from .quality import wall_quality
 from .sample import DEFAULT_SPACING, dense_samples, sample_quads
 from .thickness import plan_thickness
+from .validate import check_surface
 
 log = logging.getLogger(__name__)
 
@@ -165,11 +166,21 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
 
     A closed surface or a cloud is an organ (sphere topology); a surface open along
     two boundary loops is a gut segment cut at both ends (cylinder topology).
+
+    Raises
+    ------
+    GeometryError
+        For clouds and surfaces no organ can come from (:func:`check_points`), and for
+        triangle surfaces that are not a manifold or intersect themselves
+        (:func:`thickwall.validate.check_surface`; not for a :class:`LabelSurface`,
+        which thickwall made itself from a label volume).
     """
     if isinstance(data, Cloud):
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
+    if not isinstance(data, LabelSurface):
+        check_surface(data)
     loops = _boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:

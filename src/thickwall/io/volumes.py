@@ -28,7 +28,7 @@ import scipy.ndimage as ndi
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..mesh import TriangleSurface
+from ..mesh import LabelSurface
 from .points import check_file
 
 __all__ = ["VOLUME_SUFFIXES", "read_volume", "read_nifti", "read_nrrd", "read_metaimage",
@@ -288,7 +288,7 @@ def taubin_smooth(points, triangles, iterations: int = 30, lam: float = 0.5, mu:
 
 
 def label_surface(volume, affine, label=None, largest: bool = True, iterations: int = 30,
-                  name: str = "the volume") -> TriangleSurface:
+                  name: str = "the volume") -> LabelSurface:
     """Closed, smoothed outer surface of one label of a label volume.
 
     The binary mask of ``label`` (6-connected components; enclosed cavities
@@ -317,7 +317,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
 
     Returns
     -------
-    TriangleSurface
+    LabelSurface
         Counter-clockwise seen from outside, in the world frame of ``affine``.
     """
     from skimage.measure import marching_cubes
@@ -372,7 +372,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     points = centre + (points - centre) * (target / current) ** (1.0 / 3.0)
     log.info("%s: label %d -> %d vertices, %d triangles, %.1f mm^3 (%d voxels)", name, label,
              len(points), len(faces), target, n_voxels)
-    return TriangleSurface(points, faces)
+    return LabelSurface(points, faces)
 
 
 def _list(values, limit: int = 10) -> str:
@@ -380,7 +380,7 @@ def _list(values, limit: int = 10) -> str:
     return text + (f", ... ({len(values)} in all)" if len(values) > limit else "")
 
 
-def read_label_surface(path, label=None, largest: bool = True, iterations: int = 30) -> TriangleSurface:
+def read_label_surface(path, label=None, largest: bool = True, iterations: int = 30) -> LabelSurface:
     """Read a label volume and return the surface of ``label`` (see :func:`label_surface`)."""
     volume, affine = read_volume(path)
     return label_surface(volume, affine, label=label, largest=largest, iterations=iterations, name=str(path))
