@@ -8,6 +8,7 @@ no traceback, and no output directory (nor a half-written temporary one).
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -327,6 +328,17 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=False)
     assert BROKEN[name] in error, error
+
+
+def test_wall_thicker_than_the_organ_refused(work, tmp_path, capsys):
+    """The thin ellipsoid (semi-axes 15, 10, 3.5 mm) has no room for a 5 mm wall anywhere."""
+    cloud = work / "thin.xyz"
+    assert run(["phantom", "thin_ellipsoid", "-o", cloud, "--points", 8000, "-q"]) == 0
+    out = tmp_path / "wall"
+    capsys.readouterr()
+    error = _check_refused(capsys, run(["build", cloud, "-t", "5", "-l", "2", "-o", out, "-q"]), out, quiet=True)
+    found = re.search(r"a wall of 5 mm leaves no lumen anywhere: .* radius of about ([0-9.]+) mm", error)
+    assert found and 3.3 <= float(found.group(1)) <= 3.7, error
 
 
 @pytest.mark.parametrize("command", ["fit", "build"])

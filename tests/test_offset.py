@@ -183,6 +183,12 @@ def test_mss_converged(walls, name):
     assert offset["inverted_quads"] == 0, offset
 
 
+@slow
+def test_inscribed_radius_of_the_rectum(walls):
+    """The largest sphere inside the rectum is that of its round parts and caps (radius 15 mm)."""
+    assert 14.5 <= walls("rectum", "mss").report["capped"]["inscribed_radius_mm"] <= 15.2
+
+
 # ----------------------------------------------------------------------------- rectum, baselines
 
 @slow

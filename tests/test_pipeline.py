@@ -108,6 +108,7 @@ def test_pinched_rectum_keeps_its_lumen_open():
     assert r["inverted_cells"] == r["degenerate_cells"] == r["overlapping_cells"] == 0
     assert r["intersections"]["global_self_intersections"] == 0
     assert r["capped"]["capped_share"] > 0 and r["capped"]["largest_shortfall_mm"] > 0
+    assert 14.5 <= r["capped"]["inscribed_radius_mm"] <= 15.2      # the round parts, radius 15 mm
     assert wall.mesh.cell_data["capped"].any() and not wall.mesh.cell_data["capped"].all()
     # Where it was not capped the wall keeps its thickness.
     free = ~(wall.node_thickness < 5.5)
