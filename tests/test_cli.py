@@ -223,6 +223,7 @@ def bad_files(work, cloud):
     with_nan[10, 1] = np.nan
     np.savetxt(d / "nan.xyz", with_nan)
     np.savetxt(d / "few.xyz", points[:100])
+    np.savetxt(d / "huge.xyz", points * 1000)            # micrometres: 40 m across in mm
     (d / "afile").write_text("not a directory")
     return d
 
@@ -235,6 +236,7 @@ BAD = {
     "nan coordinates": ["build", "{bad}/nan.xyz", "-t", "2"],
     "too few points": ["build", "{bad}/few.xyz", "-t", "2"],
     "thickness 0": ["build", "{cloud}", "-t", "0"],
+    "thickness 1e-4": ["build", "{cloud}", "-t", "1e-4"],
     "thickness -1": ["build", "{cloud}", "-t", "-1"],
     "thickness nan": ["build", "{cloud}", "-t", "nan"],
     "thickness not a number": ["build", "{cloud}", "-t", "abc"],
@@ -328,6 +330,24 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=False)
     assert BROKEN[name] in error, error
+
+
+@pytest.mark.parametrize("command", ["fit", "build"])
+def test_spacing_too_fine_refused(command, cloud, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [command, cloud, "-o", out, "--spacing", "0.05", "-q"] + (["-t", "2"] if command == "build" else [])
+    capsys.readouterr()
+    error = _check_refused(capsys, run(argv), out, quiet=True)
+    assert "quads of 0.05 mm" in error and "choose a coarser spacing" in error, error
+
+
+def test_organ_in_micrometres_refused(bad_files, tmp_path, capsys):
+    """40 m across in mm: far too many quads of 3 mm."""
+    out = tmp_path / "out"
+    capsys.readouterr()
+    error = _check_refused(capsys, run(["build", bad_files / "huge.xyz", "-t", "2", "-o", out, "--spacing", SPACING]),
+                           out, quiet=False)
+    assert "quads of 3 mm" in error and "choose a coarser spacing" in error, error
 
 
 def test_wall_thicker_than_the_organ_refused(work, tmp_path, capsys):

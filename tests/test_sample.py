@@ -11,7 +11,8 @@ from thickwall import fit, geometry, phantoms
 from thickwall.bspline import BSplineSurface
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
-from thickwall.sample import DEFAULT_SPACING, dense_samples, quad_angles, sample_quads
+from thickwall.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, quad_angles, \
+    sample_quads
 
 PHANTOM_NAMES = ["sphere", "bladder", "rectum"]
 CYLINDER_RADIUS, CYLINDER_LENGTH = 10.0, 50.0
@@ -223,6 +224,19 @@ def test_bad_spacing(spacing):
 def test_spacing_too_coarse():
     with pytest.raises(GeometryError):
         sample_quads(cylinder_surface(), 1000.0)
+
+
+def test_spacing_too_fine_is_refused_before_allocating():
+    """The cylinder is 63 x 50 mm: 0.01 mm would be 3e7 points, far beyond MAX_SAMPLES."""
+    surface = cylinder_surface()
+    assert MAX_SAMPLES < 63 * 50 / 0.01**2
+    for sampler in (sample_quads, dense_samples):
+        with pytest.raises(GeometryError, match=r"sampling every 0\.01 mm would take about .* points"):
+            sampler(surface, 0.01)
+    with pytest.raises(GeometryError, match="a 1 micrometre wall would take about .*; choose a thicker wall"):
+        check_sample_count(surface, 0.0002, "a 1 micrometre wall", "choose a thicker wall")
+    check_sample_count(surface, 0.5)                  # 126 x 100 points: fine
+    assert len(dense_samples(surface, 0.1)[0]) <= MAX_SAMPLES
 
 
 # ----------------------------------------------------------------------------- dense samples

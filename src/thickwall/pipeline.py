@@ -22,7 +22,7 @@ from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_norm
 from .parameterise import graph_nodes
 from .phantoms import sample_cloud
 from .quality import wall_quality
-from .sample import DEFAULT_SPACING, dense_samples, sample_quads
+from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .thickness import plan_thickness
 from .validate import check_surface
 
@@ -207,6 +207,7 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     t0 = time.perf_counter()
     fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
     t1 = time.perf_counter()
+    check_sample_count(fitted.surface, spacing / 4, f"quads of {spacing:g} mm (on a reference 4 times finer)")
     outer = sample_quads(fitted.surface, spacing)
     fine = sample_quads(fitted.surface, spacing / 4)
     reference = TriangleSurface(fine.points, fine.triangles())
@@ -247,6 +248,10 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     Wall
     """
     check_wall_options(thickness, layers, method)
+    dense = min(stage.spacing / 2, thickness / 5)
+    if method == "mss":
+        check_sample_count(stage.surface, dense, f"a wall of {thickness:g} mm (sampled every {dense:.2g} mm)",
+                           "choose a thicker wall")
     t0 = time.perf_counter()
     outer = stage.outer
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap)
@@ -257,7 +262,7 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     elif method == "bspline":
         inner, _ = offset_bspline(outer, node_thickness, stage.surface, layers)
     else:
-        samples, normals, _ = dense_samples(stage.surface, min(stage.spacing / 2, thickness / 5))
+        samples, normals, _ = dense_samples(stage.surface, dense)
         inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
         offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
         offset_report["options"] = mss.options

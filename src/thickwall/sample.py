@@ -29,9 +29,11 @@ from .mesh import QuadSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["sample_quads", "dense_samples", "quad_angles", "DEFAULT_SPACING"]
+__all__ = ["sample_quads", "dense_samples", "quad_angles", "check_sample_count", "DEFAULT_SPACING", "MAX_SAMPLES"]
 
 DEFAULT_SPACING = 2.0
+#: Most points one sampling of a surface may have (each costs about 100 bytes, more downstream).
+MAX_SAMPLES = 4_000_000
 CAP_CIRCUMFERENCE = 0.7  # a cap starts where a row's spacing would shrink below this share of the wanted one
 SQUARE = 0.55  # half-size of the middle block, as a share of the cap radius
 ROUNDING = 0.5  # 0: a square middle block, 1: a disc
@@ -47,6 +49,23 @@ def _profiles(surface: BSplineSurface, n_u: int = 64, n_v: int = 801):
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     ring = np.linalg.norm(grid - np.roll(grid, -1, axis=0), axis=2).sum(axis=0)
     return v, arc, ring
+
+
+def check_sample_count(surface: BSplineSurface, spacing: float, what: str | None = None,
+                       advice: str = "choose a coarser spacing") -> None:
+    """Raise GeometryError if sampling ``surface`` every ``spacing`` mm takes over ``MAX_SAMPLES`` points.
+
+    ``what`` names the sampling in the message (default: ``"sampling every <spacing> mm"``).
+    """
+    _, arc, ring = _profiles(surface)
+    _check_count(arc, ring, spacing, what, advice)
+
+
+def _check_count(arc, ring, spacing, what=None, advice="choose a coarser spacing"):
+    count = (ring.max() / spacing + 1) * (arc[-1] / spacing + 1)
+    if not count <= MAX_SAMPLES:
+        raise GeometryError(f"{what or f'sampling every {spacing:.3g} mm'} would take about {count:.2g} points on an "
+                            f"organ {arc[-1]:.0f} mm long, more than {MAX_SAMPLES:.2g}; {advice}")
 
 
 def _grid_rows(v_table, arc, v_start, v_end, spacing):
@@ -122,6 +141,7 @@ def sample_quads(surface: BSplineSurface, spacing: float = DEFAULT_SPACING) -> Q
     v_table, arc, ring = _profiles(surface)
     if arc[-1] < 4 * spacing:
         raise GeometryError(f"spacing {spacing} mm is too coarse for an organ {arc[-1]:.1f} mm long")
+    _check_count(arc, ring, spacing)
     closed = surface.topology == "sphere"
     n_u = int(round(ring.max() / spacing))
     n_u = max(8, 4 * int(round(n_u / 4))) if closed else max(8, n_u)
@@ -190,6 +210,7 @@ def dense_samples(surface: BSplineSurface, spacing: float) -> tuple[np.ndarray, 
     uv : (r, 2) float array
     """
     v_table, arc, ring = _profiles(surface)
+    _check_count(arc, ring, spacing)
     n_u = max(16, int(np.ceil(ring.max() / spacing)))
     rows = _grid_rows(v_table, arc, 0.0, 1.0, spacing)
     uu, vv = np.meshgrid(np.arange(n_u) / n_u, rows, indexing="ij")
