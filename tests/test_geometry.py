@@ -343,6 +343,21 @@ def test_ray_hits_analytic():
     assert np.all(np.isinf(g.ray_hits(o + 20.0, o, vs, fs, 20.0)))               # away, outside
 
 
+def test_ray_hits_exits_only():
+    """Only the triangles a ray leaves through: from a hair outside the sphere, inwards, the far side."""
+    vs, fs = icosphere(4, radius=5.0)
+    centres = vs[fs].mean(axis=1)
+    outward = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+    o = 5.0 * outward[:100] + 1e-3 * outward[:100]                 # just outside the chord of each face
+    near = g.ray_hits(o, -outward[:100], vs, fs, 20.0)
+    far = g.ray_hits(o, -outward[:100], vs, fs, 20.0, exits_only=True)
+    assert np.all(near < 0.1) and np.all(np.abs(far - 10.0) < 0.1)
+    d = RNG.normal(size=(300, 3))                                    # from inside, every hit is an exit
+    np.testing.assert_array_equal(g.ray_hits(np.zeros((300, 3)), d, vs, fs, 20.0, exits_only=True),
+                                  g.ray_hits(np.zeros((300, 3)), d, vs, fs, 20.0))
+    assert np.all(np.isinf(g.ray_hits(o + 20.0 * outward[:100], -outward[:100], vs, fs, 10.0, exits_only=True)))
+
+
 # ----------------------------------------------------------------- intersections
 
 

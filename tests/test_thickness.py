@@ -12,7 +12,9 @@ import pytest
 
 from thickwall import phantoms
 from thickwall.errors import GeometryError
+from thickwall.mesh import TriangleSurface
 from thickwall.pipeline import Prepared, build_wall, fit_stage
+from thickwall.sample import sample_quads
 from thickwall.thickness import inscribed_radius, plan_thickness
 
 
@@ -36,6 +38,16 @@ def test_inscribed_radius_of_the_sphere(sphere_stage):
     assert plan.inscribed_radius == pytest.approx(radius, abs=0.1)
     assert plan.summary()["inscribed_radius_mm"] == plan.inscribed_radius
     assert not plan.capped.any()
+
+
+@pytest.mark.parametrize("spacing", [2.0, 3.0, 4.0, 6.0])
+def test_coarse_quads_see_no_narrow_lumen(sphere_stage, spacing):
+    """Where the reference's chords pass a hair inside the outer nodes the rays enter them first:
+    that is no opposite wall (it capped the whole sphere to 5 % of the wall at 4 mm quads)."""
+    outer, fine = sample_quads(sphere_stage.surface, spacing), sample_quads(sphere_stage.surface, spacing / 4)
+    plan = plan_thickness(outer, TriangleSurface(fine.points, fine.triangles()), 1.5)
+    assert not plan.capped.any()
+    assert np.all(np.isinf(plan.width))        # no opposite wall within two walls and the gap
 
 
 def test_inscribed_radius_of_the_thin_ellipsoid(ellipsoid_stage):

@@ -258,7 +258,8 @@ def signed_distances(queries, vertices, triangles) -> np.ndarray:
     return np.where(np.einsum("nd,nd->n", q - x, normal) < 0, -dist, dist)
 
 
-def ray_hits(origins, directions, vertices, triangles, max_distance, ignore_within=1e-6) -> np.ndarray:
+def ray_hits(origins, directions, vertices, triangles, max_distance, ignore_within=1e-6,
+             exits_only=False) -> np.ndarray:
     """Distance along each ray to the first triangle hit (Moeller-Trumbore).
 
     Parameters
@@ -269,6 +270,10 @@ def ray_hits(origins, directions, vertices, triangles, max_distance, ignore_with
     max_distance : float or (n,) float array
     ignore_within : float
         Hits at distances <= this are ignored (e.g. the surface a ray starts on).
+    exits_only : bool
+        Count only the triangles a ray leaves through (``direction . normal > 0``, the
+        normal by the right-hand rule): on an outward closed mesh, the wall a ray from
+        inside meets, not one it enters through (as where it starts a hair outside).
 
     Returns
     -------
@@ -310,20 +315,25 @@ def ray_hits(origins, directions, vertices, triangles, max_distance, ignore_with
         pairs = _overlap_pairs(centres, 0.5 * length * (1 + 1e-12) + pad, cent, rad)
         key = np.unique(owner[pairs[:, 0]] * len(t) + pairs[:, 1])
         ray, tri = key // len(t), key % len(t)
-        hit = _moller_trumbore(o[ray].T, d[ray].T, *(v[t[tri, k]].T for k in range(3)))
+        hit = _moller_trumbore(o[ray].T, d[ray].T, *(v[t[tri, k]].T for k in range(3)), exits_only=exits_only)
         ok = (hit > ignore_within) & (hit <= lmax[ray])
         np.minimum.at(out, ray[ok], hit[ok])
     return out
 
 
-def _moller_trumbore(o, d, a, b, c, eps=1e-10):
-    """Ray parameter of the hit of rays (3, N) with triangles (3, N); nan where none."""
+def _moller_trumbore(o, d, a, b, c, eps=1e-10, exits_only=False):
+    """Ray parameter of the hit of rays (3, N) with triangles (3, N); nan where none.
+
+    ``det = -d . (e1 x e2)`` is negative where the ray leaves through the triangle.
+    """
     e1, e2, s = b - a, c - a, o - a
     p, qv = _cross(d, e2), _cross(s, e1)
     det = _dot(e1, p)
     with np.errstate(divide="ignore", invalid="ignore"):
         u, w, hit = _dot(s, p) / det, _dot(d, qv) / det, _dot(e2, qv) / det
     ok = (np.abs(det) > 1e-12 * np.sqrt(_dot(e1, e1) * _dot(e2, e2))) & (u >= -eps) & (w >= -eps)
+    if exits_only:
+        ok &= det < 0
     return np.where(ok & (u + w <= 1 + eps), hit, np.nan)
 
 

@@ -87,8 +87,10 @@ def _inward_hits(points, normals, reference, max_distance):
     # that the start a little inside the surface stays little for a huge max_distance.
     max_distance = min(max_distance, float(np.linalg.norm(np.ptp(reference.points, axis=0))))
     start = 1e-3 * max_distance
+    # Only the wall a ray leaves through counts: where the reference's chords pass inside
+    # the node (convex parts, coarse quads), the ray enters through them first.
     hits = geometry.ray_hits(points - start * normals, -normals, reference.points, reference.triangles,
-                             max_distance, ignore_within=start)
+                             max_distance, ignore_within=start, exits_only=True)
     return hits + start
 
 
