@@ -224,6 +224,7 @@ def bad_files(work, cloud):
     np.savetxt(d / "nan.xyz", with_nan)
     np.savetxt(d / "few.xyz", points[:100])
     np.savetxt(d / "huge.xyz", points * 1000)            # micrometres: 40 m across in mm
+    np.save(d / "absurd.npy", points * 1e305)            # garbage bytes read as floats
     (d / "afile").write_text("not a directory")
     return d
 
@@ -235,6 +236,7 @@ BAD = {
     "unknown extension": ["build", "{bad}/cloud.foo", "-t", "2"],
     "nan coordinates": ["build", "{bad}/nan.xyz", "-t", "2"],
     "too few points": ["build", "{bad}/few.xyz", "-t", "2"],
+    "absurd coordinates": ["build", "{bad}/absurd.npy", "-t", "2"],
     "thickness 0": ["build", "{cloud}", "-t", "0"],
     "thickness 1e-4": ["build", "{cloud}", "-t", "1e-4"],
     "thickness -1": ["build", "{cloud}", "-t", "-1"],

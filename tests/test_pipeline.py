@@ -94,6 +94,10 @@ def test_clouds_that_are_no_organ_are_refused():
         prepare(Cloud(np.c_[rng.random((2000, 2)) * 50, np.zeros(2000)]))
     with pytest.raises(GeometryError, match="500"):
         prepare(Cloud(rng.random((100, 3))))
+    v, f = phantoms._icosphere(2)
+    for huge in (Cloud(rng.random((2000, 3)) * 1e300), TriangleSurface(v * 1e300, f)):   # garbage read as floats
+        with pytest.raises(GeometryError, match="no organ is that large"):
+            prepare(huge)
 
 
 @pytest.mark.slow

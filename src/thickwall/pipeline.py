@@ -33,6 +33,8 @@ __all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall",
 
 #: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
 MIN_SURFACE_SAMPLES = 20_000
+#: Clouds wider than this (in mm, or whatever the file's units are) are refused.
+MAX_SIZE = 1e6
 
 
 @dataclass(frozen=True)
@@ -120,12 +122,12 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     """
     if len(points) < MIN_POINTS:
         raise GeometryError(f"only {len(points)} points; at least {MIN_POINTS} are needed for a surface fit")
+    size = _check_size(points)
     extent = np.linalg.svd(points - points.mean(axis=0), compute_uv=False) / np.sqrt(len(points))
     if extent[1] < 1e-6 * max(extent[0], 1e-300):
         raise GeometryError("the points are collinear; an organ surface needs points spread in 3D")
     if extent[2] < 1e-3 * extent[0]:
         raise GeometryError("the points are coplanar; an organ surface needs points spread in 3D")
-    size = float(np.ptp(points, axis=0).max())
     if size < 5.0:
         log.warning("the organ is only %.3g units across: are the coordinates in metres, not millimetres?", size)
     elif size > 1000.0:
@@ -145,6 +147,16 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
         log.warning("kept the largest of %d separate pieces (%d of %d points)", len(big), sizes[order[0]], len(points))
         points = points[pieces[owner] == order[0]]
     return points
+
+
+def _check_size(points: np.ndarray) -> float:
+    """The largest extent of ``points`` along an axis; GeometryError beyond ``MAX_SIZE``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        size = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
+    if not size <= MAX_SIZE:
+        raise GeometryError(f"the points are {size:.3g} units across: no organ is that large (corrupted "
+                            "coordinates?)")
+    return size
 
 
 def _pieces(nodes: np.ndarray) -> np.ndarray:
@@ -179,6 +191,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
+    _check_size(np.asarray(data.points))
     if not isinstance(data, LabelSurface):
         check_surface(data)
     loops = _boundary_components(data.triangles, len(data.points))
