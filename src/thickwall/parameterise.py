@@ -31,7 +31,7 @@ from .errors import GeometryError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Parameterisation", "parameterise", "graph_nodes"]
+__all__ = ["Parameterisation", "parameterise", "graph_nodes", "principal_axes"]
 
 GRAPH_NODES = 4000
 NEIGHBOURS = 10
@@ -61,6 +61,18 @@ class Parameterisation:
     length: float
 
 
+def principal_axes(points: np.ndarray) -> np.ndarray:
+    """The cloud's principal axes (rows, largest spread first), each pointing to its heavier tail.
+
+    An SVD gives each axis an arbitrary sign, which may flip when the cloud is turned;
+    signed by the third moment of the points along it, the frame turns with the cloud.
+    """
+    centred = points - points.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    third = np.sum((centred @ axes.T) ** 3, axis=0)
+    return axes * np.where(third < 0, -1.0, 1.0)[:, None]
+
+
 def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voxel-grid down-sampling: centroids of occupied cells.
 
@@ -81,8 +93,7 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndar
     # The grid is laid in the cloud's principal frame, centred on its centroid, so the
     # nodes (and all that follows) turn with the cloud rather than with the axes.
     centroid = points.mean(axis=0)
-    _, _, axes = np.linalg.svd(points - centroid, full_matrices=False)
-    local = (points - centroid) @ axes.T
+    local = (points - centroid) @ principal_axes(points).T
     lo, hi = local.min(axis=0), local.max(axis=0)
     extent = np.maximum(hi - lo, 1e-9)
     # A surface of bounding-box size s holds about area / cell^2 cells.
@@ -121,12 +132,16 @@ def _knn_graph(nodes: np.ndarray) -> csr_matrix:
     return graph.maximum(graph.T)
 
 
-def _rotation_minimising_frames(curve: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Tangents, normals and binormals along a polyline, by double reflection."""
+def _rotation_minimising_frames(curve: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tangents, normals and binormals along a polyline, by double reflection.
+
+    The first normal is square to the first tangent and to the one of ``axes`` (rows) most
+    square to it, so the frames turn with the axes.
+    """
     tangent = np.gradient(curve, axis=0)
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1), 1e-12)[:, None]
     t0 = tangent[0]
-    axis = np.eye(3)[np.argmin(np.abs(t0))]
+    axis = axes[np.argmin(np.abs(axes @ t0))]
     normal = np.empty_like(curve)
     normal[0] = np.cross(t0, axis)
     normal[0] /= np.linalg.norm(normal[0])
@@ -179,7 +194,11 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
         tree = cKDTree(nodes)
         sources = [np.unique(tree.query(rim)[1]) for rim in rims]
     else:
-        start = np.flatnonzero(labels == main)[0]
+        # The double sweep for the geodesic diameter starts from an end of the cloud's long
+        # axis (its poles then lie near the two ends), chosen so that it moves with the
+        # cloud rather than with the axes or the order of the points.
+        candidates = np.flatnonzero(labels == main)
+        start = candidates[np.argmax((nodes[candidates] - points.mean(axis=0)) @ principal_axes(points)[0])]
         d0 = dijkstra(graph, indices=start)
         a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
         da = dijkstra(graph, indices=a)
@@ -206,7 +225,7 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
     centre_v = (np.bincount(which, v_node, n_bins)[filled]) / counts[filled]
     for _ in range(2):  # light smoothing of the level-set centroids, ends kept
         centres[1:-1] = 0.25 * centres[:-2] + 0.5 * centres[1:-1] + 0.25 * centres[2:]
-    tangent, normal, binormal = _rotation_minimising_frames(centres)
+    tangent, normal, binormal = _rotation_minimising_frames(centres, principal_axes(points))
 
     def interp(table):
         return np.stack([np.interp(v, centre_v, table[:, k]) for k in range(3)], axis=1)
