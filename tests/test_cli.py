@@ -170,6 +170,33 @@ def test_build_wall_reread_by_meshio(built):
     assert inner.cells_dict["quad"].shape == (report["fit"]["outer_surface"]["quads"], 4)
 
 
+def _without_timings(value):
+    """A report without the keys that hold timings (and so differ from run to run)."""
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if "second" not in k}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def test_build_is_reproducible_bit_for_bit(built, cloud, tmp_path):
+    """The same phantom seed and options again: every file the same byte for byte, the report but for timings."""
+    again_cloud, again = tmp_path / "x.xyz", tmp_path / "wall"
+    assert run(["phantom", "sphere", "-o", again_cloud, "--points", N_POINTS, "--seed", 0, "-q"]) == 0
+    assert again_cloud.read_bytes() == cloud.read_bytes()
+    assert run(["build", again_cloud, "-t", "2", "-l", "2", "-o", again, "--export", "vtu,inp,msh,feb",
+                "--spacing", SPACING, "-q"]) == 0
+    names = sorted(p.name for p in built.iterdir())
+    assert names == sorted(p.name for p in again.iterdir())
+    for name in names:
+        if not name.startswith("report."):
+            assert (built / name).read_bytes() == (again / name).read_bytes(), name
+    first, second = (json.loads((d / "report.json").read_text()) for d in (built, again))
+    assert first["fit"]["seconds_total"] > 0                      # timings there, and dropped below
+    first.pop("input"), second.pop("input")
+    assert _without_timings(first) == _without_timings(second)
+
+
 def test_existing_output_without_overwrite(work, fitted, cloud, capsys):
     before = listing(fitted)
     capsys.readouterr()
