@@ -27,7 +27,7 @@ from thickwall import fit, phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import QuadSurface
 from thickwall.offset import METHODS, MSSOptions, offset_normal
-from thickwall.pipeline import Prepared, build_wall, fit_stage
+from thickwall.pipeline import Prepared, build_wall, check_wall_options, fit_stage
 from thickwall.quality import DEGENERATE
 from thickwall.sample import sample_quads
 from thickwall.quality import hex_volumes
@@ -279,6 +279,14 @@ def test_build_wall_is_deterministic(sphere_stage, sphere_wall, method):
 def test_build_wall_rejects_bad_options(sphere_stage, thickness, layers, method):
     with pytest.raises(GeometryError):
         build_wall(sphere_stage, thickness, layers, method)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_build_wall_rejects_flat_cells(sphere_stage, method):
+    """2 mm quads: a wall of 0.004 mm in 2 layers makes cells 1000 times wider than thick; 0.003 mm more."""
+    with pytest.raises(GeometryError, match=r"cells 1\.33e\+03 times wider than thick \(at most 1000\)"):
+        build_wall(sphere_stage, 0.003, 2, method)
+    check_wall_options(0.004, 2, method, sphere_stage.spacing)
 
 
 def test_every_method_on_the_shell(sphere_stage):

@@ -29,12 +29,14 @@ from .validate import check_surface
 log = logging.getLogger(__name__)
 
 __all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall", "check_wall_options",
-           "MIN_SURFACE_SAMPLES"]
+           "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS"]
 
 #: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
 MIN_SURFACE_SAMPLES = 20_000
 #: Clouds wider than this (in mm, or whatever the file's units are) are refused.
 MAX_SIZE = 1e6
+#: Hexahedra wider than thick by more than this are refused (no use, and numerically void).
+MAX_FLATNESS = 1000
 
 
 @dataclass(frozen=True)
@@ -228,14 +230,22 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
 
 
-def check_wall_options(thickness: float, layers: int, method: str) -> None:
-    """Raise GeometryError for a thickness, layer count or method no wall can have."""
+def check_wall_options(thickness: float, layers: int, method: str, spacing: float | None = None) -> None:
+    """Raise GeometryError for a thickness, layer count or method no wall can have.
+
+    With ``spacing`` (the outer quads' edge, mm), also for cells more than
+    ``MAX_FLATNESS`` times wider than thick.
+    """
     if not np.isfinite(thickness) or thickness <= 0:
         raise GeometryError(f"the wall thickness must be a positive length in mm, got {thickness}")
     if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
         raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers}")
     if method not in METHODS:
         raise GeometryError(f"unknown offset method {method!r}; choose one of {', '.join(METHODS)}")
+    if spacing is not None and 0 < spacing < np.inf and spacing * layers > MAX_FLATNESS * thickness:
+        raise GeometryError(f"a wall of {thickness:g} mm in {layers} layers under quads of {spacing:g} mm makes cells "
+                            f"{spacing * layers / thickness:.3g} times wider than thick (at most {MAX_FLATNESS}); "
+                            "choose a thicker wall, fewer layers or a finer spacing")
 
 
 def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str = "mss",
@@ -260,7 +270,7 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     -------
     Wall
     """
-    check_wall_options(thickness, layers, method)
+    check_wall_options(thickness, layers, method, stage.spacing)
     dense = min(stage.spacing / 2, thickness / 5)
     if method == "mss":
         check_sample_count(stage.surface, dense, f"a wall of {thickness:g} mm (sampled every {dense:.2g} mm)",

@@ -45,7 +45,7 @@ def write_html(directory, stage, walls: dict, chosen, tables: dict) -> None:
 
 
 def run(args) -> int:
-    check_wall_options(args.thickness, args.layers, args.method)
+    check_wall_options(args.thickness, args.layers, args.method, args.spacing)
     exports = parse_exports(args.export)
     stage, progress = fit_from_args(args, log)
     log.info("offsetting by %s: d = %g mm, %d layers", args.method, args.thickness, args.layers)

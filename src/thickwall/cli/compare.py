@@ -48,7 +48,7 @@ def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str
 
 
 def run(args) -> int:
-    check_wall_options(args.thickness, args.layers, "mss")
+    check_wall_options(args.thickness, args.layers, "mss", args.spacing)
     stage, progress = fit_from_args(args, log)
     walls = compare_walls(stage, args.thickness, args.layers, progress)
     progress.done()
