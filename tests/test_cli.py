@@ -8,6 +8,7 @@ no traceback, and no output directory (nor a half-written temporary one).
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import meshio
 import numpy as np
 import pytest
 
-from thickwall import io
+from thickwall import io, phantoms
 from thickwall.cli import COMMANDS, main
 from thickwall.mesh import Cloud
 
@@ -169,6 +170,33 @@ def test_build_wall_reread_by_meshio(built):
     assert inner.cells_dict["quad"].shape == (report["fit"]["outer_surface"]["quads"], 4)
 
 
+def _without_timings(value):
+    """A report without the keys that hold timings (and so differ from run to run)."""
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if "second" not in k}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def test_build_is_reproducible_bit_for_bit(built, cloud, tmp_path):
+    """The same phantom seed and options again: every file the same byte for byte, the report but for timings."""
+    again_cloud, again = tmp_path / "x.xyz", tmp_path / "wall"
+    assert run(["phantom", "sphere", "-o", again_cloud, "--points", N_POINTS, "--seed", 0, "-q"]) == 0
+    assert again_cloud.read_bytes() == cloud.read_bytes()
+    assert run(["build", again_cloud, "-t", "2", "-l", "2", "-o", again, "--export", "vtu,inp,msh,feb",
+                "--spacing", SPACING, "-q"]) == 0
+    names = sorted(p.name for p in built.iterdir())
+    assert names == sorted(p.name for p in again.iterdir())
+    for name in names:
+        if not name.startswith("report."):
+            assert (built / name).read_bytes() == (again / name).read_bytes(), name
+    first, second = (json.loads((d / "report.json").read_text()) for d in (built, again))
+    assert first["fit"]["seconds_total"] > 0                      # timings there, and dropped below
+    first.pop("input"), second.pop("input")
+    assert _without_timings(first) == _without_timings(second)
+
+
 def test_existing_output_without_overwrite(work, fitted, cloud, capsys):
     before = listing(fitted)
     capsys.readouterr()
@@ -222,6 +250,8 @@ def bad_files(work, cloud):
     with_nan[10, 1] = np.nan
     np.savetxt(d / "nan.xyz", with_nan)
     np.savetxt(d / "few.xyz", points[:100])
+    np.savetxt(d / "huge.xyz", points * 1000)            # micrometres: 40 m across in mm
+    np.save(d / "absurd.npy", points * 1e305)            # garbage bytes read as floats
     (d / "afile").write_text("not a directory")
     return d
 
@@ -233,7 +263,9 @@ BAD = {
     "unknown extension": ["build", "{bad}/cloud.foo", "-t", "2"],
     "nan coordinates": ["build", "{bad}/nan.xyz", "-t", "2"],
     "too few points": ["build", "{bad}/few.xyz", "-t", "2"],
+    "absurd coordinates": ["build", "{bad}/absurd.npy", "-t", "2"],
     "thickness 0": ["build", "{cloud}", "-t", "0"],
+    "thickness 1e-4": ["build", "{cloud}", "-t", "1e-4"],
     "thickness -1": ["build", "{cloud}", "-t", "-1"],
     "thickness nan": ["build", "{cloud}", "-t", "nan"],
     "thickness not a number": ["build", "{cloud}", "-t", "abc"],
@@ -253,6 +285,7 @@ def _argv(template, bad, cloud, out):
 
 
 def _check_refused(capsys, code, out, quiet):
+    """Assert a clean refusal (exit 2, one error line, nothing written); return the error line."""
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 2, err
@@ -266,6 +299,7 @@ def _check_refused(capsys, code, out, quiet):
     assert not Path(out).exists()
     leftovers = [p for p in Path(out).parent.iterdir() if p.name.startswith(f".{Path(out).name}.")]
     assert not leftovers, leftovers
+    return errors[0]
 
 
 @pytest.mark.parametrize("quiet", [True, False], ids=["quiet", "verbose"])
@@ -276,6 +310,84 @@ def test_bad_input_refused(case, quiet, bad_files, cloud, tmp_path, capsys):
     capsys.readouterr()
     _check_refused(capsys, run(argv), out, quiet)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def _write_obj(path, points, triangles):
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in points]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def broken_surfaces(work):
+    """Small surface files, each broken in one way, and the words their refusal must contain."""
+    d = work / "broken"
+    d.mkdir()
+    tet = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]
+    corners = np.array([[0, 0, 0], [20, 0, 0], [0, 20, 0], [0, 0, 20], [0, -20, 0], [0, 0, -20.0]])
+    two_tets = np.array(tet + [[1, 5, 0], [1, 0, 4], [0, 5, 4], [5, 1, 4]])       # glued along edge 0-1
+    meshio.write_points_cells(d / "edge.stl", corners, [("triangle", two_tets)])
+    pinched = np.array(tet + [[0, 4, 6], [0, 6, 5], [6, 4, 5], [4, 0, 5]])       # touching at vertex 0
+    meshio.write_points_cells(d / "pinched.ply", np.r_[corners, [[-20.0, 0, 0]]], [("triangle", pinched)])
+    v, f = phantoms._icosphere(3)
+    flipped = f.copy()
+    flipped[5] = flipped[5, ::-1]
+    _write_obj(d / "flipped.obj", 20 * v, flipped)
+    pushed = 20 * v
+    pushed[np.argmax(pushed[:, 2])] = [0.3, 0.5, -25.0]                           # one piece, folded through
+    _write_obj(d / "folded.obj", pushed, f)
+    both = np.concatenate([20 * v, 15 * v + [25.0, 0, 0]])                        # two overlapping spheres
+    meshio.write_points_cells(d / "overlap.stl", both, [("triangle", np.concatenate([f, f + len(v)]))])
+    return d
+
+
+BROKEN = {
+    "edge.stl": "not a manifold: 1 edge shared by more than two triangles",
+    "pinched.ply": "not a manifold: 1 pinched vertex",
+    "flipped.obj": "not a manifold: 3 edges between triangles of opposite orientation",
+    "folded.obj": "the surface intersects itself",
+    "overlap.stl": "the surface intersects itself",
+}
+
+
+@pytest.mark.parametrize("command", ["fit", "build"])
+@pytest.mark.parametrize("name", list(BROKEN))
+def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsys):
+    out = tmp_path / "result"
+    argv = [command, broken_surfaces / name, "-o", out, "--spacing", SPACING] + (["-t", "2"] if command == "build"
+                                                                                else [])
+    capsys.readouterr()
+    error = _check_refused(capsys, run(argv), out, quiet=False)
+    assert BROKEN[name] in error, error
+
+
+@pytest.mark.parametrize("command", ["fit", "build"])
+def test_spacing_too_fine_refused(command, cloud, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [command, cloud, "-o", out, "--spacing", "0.05", "-q"] + (["-t", "2"] if command == "build" else [])
+    capsys.readouterr()
+    error = _check_refused(capsys, run(argv), out, quiet=True)
+    assert "quads of 0.05 mm" in error and "choose a coarser spacing" in error, error
+
+
+def test_organ_in_micrometres_refused(bad_files, tmp_path, capsys):
+    """40 m across in mm: far too many quads of 3 mm."""
+    out = tmp_path / "out"
+    capsys.readouterr()
+    error = _check_refused(capsys, run(["build", bad_files / "huge.xyz", "-t", "2", "-o", out, "--spacing", SPACING]),
+                           out, quiet=False)
+    assert "quads of 3 mm" in error and "choose a coarser spacing" in error, error
+
+
+def test_wall_thicker_than_the_organ_refused(work, tmp_path, capsys):
+    """The thin ellipsoid (semi-axes 15, 10, 3.5 mm) has no room for a 5 mm wall anywhere."""
+    cloud = work / "thin.xyz"
+    assert run(["phantom", "thin_ellipsoid", "-o", cloud, "--points", 8000, "-q"]) == 0
+    out = tmp_path / "wall"
+    capsys.readouterr()
+    error = _check_refused(capsys, run(["build", cloud, "-t", "5", "-l", "2", "-o", out, "-q"]), out, quiet=True)
+    found = re.search(r"a wall of 5 mm leaves no lumen anywhere: .* radius of about ([0-9.]+) mm", error)
+    assert found and 3.3 <= float(found.group(1)) <= 3.7, error
 
 
 @pytest.mark.parametrize("command", ["fit", "build"])

@@ -17,21 +17,26 @@ from .bspline import BSplineSurface
 from .errors import GeometryError, InputError
 from .fit import MIN_POINTS, FitResult, fit_surface
 from .hexmesh import MAX_LAYERS, build_hexmesh
-from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
+from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .parameterise import graph_nodes
 from .phantoms import sample_cloud
 from .quality import wall_quality
-from .sample import DEFAULT_SPACING, dense_samples, sample_quads
+from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .thickness import plan_thickness
+from .validate import check_surface
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall", "check_wall_options",
-           "MIN_SURFACE_SAMPLES"]
+           "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS"]
 
 #: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
 MIN_SURFACE_SAMPLES = 20_000
+#: Clouds wider than this (in mm, or whatever the file's units are) are refused.
+MAX_SIZE = 1e6
+#: Hexahedra wider than thick by more than this are refused (no use, and numerically void).
+MAX_FLATNESS = 1000
 
 
 @dataclass(frozen=True)
@@ -119,12 +124,12 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     """
     if len(points) < MIN_POINTS:
         raise GeometryError(f"only {len(points)} points; at least {MIN_POINTS} are needed for a surface fit")
+    size = _check_size(points)
     extent = np.linalg.svd(points - points.mean(axis=0), compute_uv=False) / np.sqrt(len(points))
     if extent[1] < 1e-6 * max(extent[0], 1e-300):
         raise GeometryError("the points are collinear; an organ surface needs points spread in 3D")
     if extent[2] < 1e-3 * extent[0]:
         raise GeometryError("the points are coplanar; an organ surface needs points spread in 3D")
-    size = float(np.ptp(points, axis=0).max())
     if size < 5.0:
         log.warning("the organ is only %.3g units across: are the coordinates in metres, not millimetres?", size)
     elif size > 1000.0:
@@ -146,6 +151,16 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     return points
 
 
+def _check_size(points: np.ndarray) -> float:
+    """The largest extent of ``points`` along an axis; GeometryError beyond ``MAX_SIZE``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        size = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
+    if not size <= MAX_SIZE:
+        raise GeometryError(f"the points are {size:.3g} units across: no organ is that large (corrupted "
+                            "coordinates?)")
+    return size
+
+
 def _pieces(nodes: np.ndarray) -> np.ndarray:
     """Connected pieces of graph nodes closer than a few node spacings."""
     from scipy.sparse.csgraph import connected_components
@@ -165,11 +180,22 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
 
     A closed surface or a cloud is an organ (sphere topology); a surface open along
     two boundary loops is a gut segment cut at both ends (cylinder topology).
+
+    Raises
+    ------
+    GeometryError
+        For clouds and surfaces no organ can come from (:func:`check_points`), and for
+        triangle surfaces that are not a manifold or intersect themselves
+        (:func:`thickwall.validate.check_surface`; not for a :class:`LabelSurface`,
+        which thickwall made itself from a label volume).
     """
     if isinstance(data, Cloud):
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
+    _check_size(np.asarray(data.points))
+    if not isinstance(data, LabelSurface):
+        check_surface(data)
     loops = _boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
@@ -196,6 +222,7 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     t0 = time.perf_counter()
     fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
     t1 = time.perf_counter()
+    check_sample_count(fitted.surface, spacing / 4, f"quads of {spacing:g} mm (on a reference 4 times finer)")
     outer = sample_quads(fitted.surface, spacing)
     fine = sample_quads(fitted.surface, spacing / 4)
     reference = TriangleSurface(fine.points, fine.triangles())
@@ -203,14 +230,22 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
 
 
-def check_wall_options(thickness: float, layers: int, method: str) -> None:
-    """Raise GeometryError for a thickness, layer count or method no wall can have."""
+def check_wall_options(thickness: float, layers: int, method: str, spacing: float | None = None) -> None:
+    """Raise GeometryError for a thickness, layer count or method no wall can have.
+
+    With ``spacing`` (the outer quads' edge, mm), also for cells more than
+    ``MAX_FLATNESS`` times wider than thick.
+    """
     if not np.isfinite(thickness) or thickness <= 0:
         raise GeometryError(f"the wall thickness must be a positive length in mm, got {thickness}")
     if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
         raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers}")
     if method not in METHODS:
         raise GeometryError(f"unknown offset method {method!r}; choose one of {', '.join(METHODS)}")
+    if spacing is not None and 0 < spacing < np.inf and spacing * layers > MAX_FLATNESS * thickness:
+        raise GeometryError(f"a wall of {thickness:g} mm in {layers} layers under quads of {spacing:g} mm makes cells "
+                            f"{spacing * layers / thickness:.3g} times wider than thick (at most {MAX_FLATNESS}); "
+                            "choose a thicker wall, fewer layers or a finer spacing")
 
 
 def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str = "mss",
@@ -235,7 +270,11 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     -------
     Wall
     """
-    check_wall_options(thickness, layers, method)
+    check_wall_options(thickness, layers, method, stage.spacing)
+    dense = min(stage.spacing / 2, thickness / 5)
+    if method == "mss":
+        check_sample_count(stage.surface, dense, f"a wall of {thickness:g} mm (sampled every {dense:.2g} mm)",
+                           "choose a thicker wall")
     t0 = time.perf_counter()
     outer = stage.outer
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap)
@@ -246,7 +285,7 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     elif method == "bspline":
         inner, _ = offset_bspline(outer, node_thickness, stage.surface, layers)
     else:
-        samples, normals, _ = dense_samples(stage.surface, min(stage.spacing / 2, thickness / 5))
+        samples, normals, _ = dense_samples(stage.surface, dense)
         inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
         offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
         offset_report["options"] = mss.options
