@@ -16,11 +16,18 @@ organ on a uniform *clamped* knot vector.
   keeps these constraints; :func:`pole_constraint_matrix` expresses them.
 
 Orientation: ``S_u x S_v`` points out of the organ (the fit guarantees it).
+
+Both knot vectors are uniform, so on every knot span each basis function is one cubic
+polynomial (:func:`span_polynomials`). A surface converts its net once into the power
+form of every patch and evaluates points and derivatives from it with small batched
+matrix products (no sparse matrices, no recursion per point).
 """
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,9 +97,9 @@ def basis(knots: np.ndarray, x: np.ndarray, n_derivatives: int, periodic_ctrl: i
     x = np.asarray(x, dtype=np.float64)
     if degree == 3 and n_derivatives <= 2:
         if periodic_ctrl is not None:
-            return _uniform_cubic(x, n_derivatives, periodic_ctrl)
+            return _cubic_from_table(x, n_derivatives, periodic_ctrl, True)
         if _is_uniform_clamped(knots):
-            return _clamped_cubic(knots, x, n_derivatives)
+            return _cubic_from_table(x, n_derivatives, len(knots) - 4, False)
     return _general(knots, x, n_derivatives, periodic_ctrl, degree)
 
 
@@ -160,44 +167,71 @@ def _general(knots, x, n_derivatives, periodic_ctrl, degree):
     return values, indices
 
 
-def _uniform_cubic(x: np.ndarray, n_derivatives: int, n_ctrl: int) -> tuple[np.ndarray, np.ndarray]:
-    """Closed form of :func:`basis` for the uniform periodic cubic case (the ``u`` direction)."""
-    t = np.mod(x, 1.0) * n_ctrl
-    first = np.minimum(np.floor(t).astype(np.int64), n_ctrl - 1)
-    s = t - first
-    s2, s3 = s * s, s * s * s
-    values = np.empty((len(x), n_derivatives + 1, 4))
-    values[:, 0] = np.stack([(1 - s) ** 3, 3 * s3 - 6 * s2 + 4, -3 * s3 + 3 * s2 + 3 * s + 1, s3], axis=1) / 6
-    if n_derivatives >= 1:
-        values[:, 1] = np.stack([-(1 - s) ** 2, 3 * s2 - 4 * s, -3 * s2 + 2 * s + 1, s2], axis=1) * (n_ctrl / 2)
-    if n_derivatives >= 2:
-        values[:, 2] = np.stack([1 - s, 3 * s - 2, 1 - 3 * s, s], axis=1) * n_ctrl**2
-    indices = np.mod(first[:, None] + np.arange(4)[None, :], n_ctrl)
-    return values, indices
+def _cubic_from_table(x: np.ndarray, n_derivatives: int, n_ctrl: int, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Closed form of :func:`basis` for the uniform cubic cases, from :func:`span_polynomials`."""
+    coef, first = span_polynomials(n_ctrl, periodic)
+    span, s = locate(x, len(first), periodic)
+    values = np.matmul(_powers(s, n_derivatives, len(first)), coef[span])
+    indices = first[span, None] + np.arange(4)[None, :]
+    return values, (np.mod(indices, n_ctrl) if periodic else indices)
 
 
 def _is_uniform_clamped(knots: np.ndarray) -> bool:
     n_ctrl = len(knots) - 4
-    return n_ctrl >= 7 and np.allclose(knots, clamped_knots(n_ctrl))
+    return n_ctrl >= 4 and np.allclose(knots, clamped_knots(n_ctrl))
 
 
-def _clamped_cubic(knots: np.ndarray, x: np.ndarray, n_derivatives: int) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform clamped cubic basis: the closed form on interior spans, the general recursion near the ends."""
-    n_ctrl = len(knots) - 4
-    spans = n_ctrl - 3
-    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
-    first = np.minimum(np.floor(x * spans).astype(np.int64), spans - 1)
-    interior = (first >= 2) & (first <= spans - 3)
-    values = np.empty((len(x), n_derivatives + 1, 4))
-    indices = np.empty((len(x), 4), dtype=np.int64)
-    # On an interior span the four basis functions are the uniform ones, shifted.
-    vi, _ = _uniform_cubic((x[interior] * spans - first[interior]) / spans, n_derivatives, spans)
-    values[interior] = vi
-    indices[interior] = first[interior, None] + np.arange(4)[None, :]
-    ends = ~interior
-    if np.any(ends):
-        values[ends], indices[ends] = _general(knots, x[ends], n_derivatives, None, 3)
-    return values, indices
+@functools.lru_cache(maxsize=64)
+def span_polynomials(n_ctrl: int, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Power form of the uniform cubic basis on every knot span.
+
+    On span ``k`` (of ``n_spans = n_ctrl`` periodic or ``n_ctrl - 3`` clamped ones) with
+    local parameter ``s`` in [0, 1], the ``r``-th non-zero basis function is
+    ``sum_a coef[k, a, r] s**a``; it belongs to control point ``first[k] + r``
+    (modulo ``n_ctrl`` when periodic).
+
+    Returns
+    -------
+    coef : (n_spans, 4, 4) float array, read-only
+    first : (n_spans,) int array, read-only
+    """
+    n_spans = n_ctrl if periodic else n_ctrl - 3
+    knots = periodic_knots(n_ctrl) if periodic else clamped_knots(n_ctrl)
+    h = 1.0 / n_spans
+    # Taylor coefficients about each span's midpoint (exact in the recursion), shifted to its start.
+    values, indices = _general(knots, (np.arange(n_spans) + 0.5) * h, 3, n_ctrl if periodic else None, DEGREE)
+    taylor = values * (h ** np.arange(4) / np.array([1.0, 1.0, 2.0, 6.0]))[None, :, None]
+    shift = np.array([[math.comb(a, k) * (-0.5) ** (a - k) for a in range(4)] for k in range(4)])
+    coef = np.einsum("ka,nar->nkr", shift, taylor)
+    first = indices[:, 0].copy()
+    coef.setflags(write=False)
+    first.setflags(write=False)
+    return coef, first
+
+
+def locate(x: np.ndarray, n_spans: int, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Knot span (int array) and local parameter in [0, 1] of ``x`` on ``n_spans`` uniform spans of [0, 1].
+
+    ``x`` is wrapped into [0, 1) when ``periodic``, else clipped to [0, 1] (1 is the end of the last span).
+    """
+    x = np.mod(x, 1.0) if periodic else np.clip(x, 0.0, 1.0)
+    t = x * n_spans
+    span = np.minimum(t.astype(np.int64), n_spans - 1)
+    return span, t - span
+
+
+def _powers(s: np.ndarray, n_derivatives: int, n_spans: int) -> np.ndarray:
+    """``d^k/dx^k`` of ``(1, s, s^2, s^3)`` with ``s = x n_spans - span``: (n, n_derivatives + 1, 4) float array."""
+    out = np.zeros((len(s), n_derivatives + 1, 4))
+    s2 = s * s
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2], out[:, 0, 3] = 1.0, s, s2, s2 * s
+    if n_derivatives >= 1:
+        out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = n_spans, (2.0 * n_spans) * s, (3.0 * n_spans) * s2
+    if n_derivatives >= 2:
+        out[:, 2, 2], out[:, 2, 3] = 2.0 * n_spans**2, (6.0 * n_spans**2) * s
+    if n_derivatives >= 3:
+        out[:, 3, 3] = 6.0 * n_spans**3
+    return out
 
 
 @dataclass(frozen=True)
@@ -250,6 +284,21 @@ class BSplineSurface:
         bv, iv = basis(self.knots_v, v, n_derivatives)
         return bu, iu, bv, iv
 
+    @functools.cached_property
+    def _patches(self) -> np.ndarray:
+        """Power form of every patch: (n_u * (n_v - 3), 4, 12) float array.
+
+        On the patch of spans ``(i, j)`` (row ``i * (n_v - 3) + j``) with local parameters
+        ``(s, t)`` in [0, 1]^2, ``S = sum_ab s^a t^b patches[row, a, 3 b + c]`` (coordinate ``c``).
+        """
+        cu, fu = span_polynomials(self.n_u, True)
+        cv, fv = span_polynomials(self.n_v, False)
+        iu = np.mod(fu[:, None] + np.arange(4), self.n_u)
+        iv = fv[:, None] + np.arange(4)
+        net = self.control[iu[:, None, :, None], iv[None, :, None, :]]  # (n_u, n_v - 3, 4, 4, 3)
+        patches = np.einsum("iar,ijrqc,jbq->ijabc", cu, net, cv, optimize=True)
+        return np.ascontiguousarray(patches.reshape(len(fu) * len(fv), 4, 12))
+
     def derivatives(self, u: np.ndarray, v: np.ndarray, order: int = 1) -> dict:
         """Point and partial derivatives up to ``order`` (0, 1 or 2).
 
@@ -265,30 +314,34 @@ class BSplineSurface:
         """
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
         v = np.atleast_1d(np.asarray(v, dtype=np.float64))
-        bu, iu, bv, iv = self._bases(u, v, order)
-        cols = (iu[:, :, None] * self.n_v + iv[:, None, :]).ravel()
-        indptr = np.arange(0, cols.size + 1, 16)
-        net = self.control.reshape(-1, 3)
+        spans_v = self.n_v - 3
+        iu, s = locate(u, self.n_u, True)
+        iv, t = locate(v, spans_v, False)
+        patch = self._patches[iu * spans_v + iv]
+        # Contract the powers of s first (to 4 coefficients in t per coordinate and u-derivative),
+        # then those of t: small batched matrix products.
+        along = np.matmul(_powers(s, order, self.n_u), patch).reshape(len(u), order + 1, 4, 3)
+        pt = _powers(t, order, spans_v)
+        values = [np.matmul(pt[:, : order + 1 - du], along[:, du]) for du in range(order + 1)]
         wanted = [("S", 0, 0)]
         if order >= 1:
             wanted += [("Su", 1, 0), ("Sv", 0, 1)]
         if order >= 2:
             wanted += [("Suu", 2, 0), ("Suv", 1, 1), ("Svv", 0, 2)]
-        out = {}
-        for name, du, dv in wanted:
-            weights = (bu[:, du, :, None] * bv[:, dv, None, :]).ravel()
-            out[name] = sp.csr_matrix((weights, cols, indptr), shape=(len(u), len(net))) @ net
-        return out
+        return {name: values[du][:, dv] for name, du, dv in wanted}
 
     def evaluate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Surface points: (n, 3) float array at parameters ``u``, ``v`` of shape (n,)."""
         return self.derivatives(u, v, order=0)["S"]
 
-    def normals(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Outward unit normals: (n, 3) float array, well defined at the poles too."""
+    def normals(self, u: np.ndarray, v: np.ndarray, derivatives: dict | None = None) -> np.ndarray:
+        """Outward unit normals: (n, 3) float array, well defined at the poles too.
+
+        ``derivatives``: :meth:`derivatives` of order >= 1 at the same ``(u, v)``, if at hand.
+        """
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
         v = np.atleast_1d(np.asarray(v, dtype=np.float64))
-        d = self.derivatives(u, v, order=1)
+        d = self.derivatives(u, v, order=1) if derivatives is None else derivatives
         n = np.cross(d["Su"], d["Sv"])
         norm = np.linalg.norm(n, axis=1)
         singular = norm <= 1e-9 * np.einsum("nk,nk->n", d["Sv"], d["Sv"])
@@ -333,10 +386,10 @@ class BSplineSurface:
         """
         bu, iu, bv, iv = self._bases(u, v, max(du, dv))
         n = len(iu)
-        values = (bu[:, du, :, None] * bv[:, dv, None, :]).reshape(n, -1)
-        cols = (iu[:, :, None] * self.n_v + iv[:, None, :]).reshape(n, -1)
-        rows = np.repeat(np.arange(n), values.shape[1])
-        return sp.csr_matrix((values.ravel(), (rows, cols.ravel())), shape=(n, self.n_u * self.n_v))
+        values = (bu[:, du, :, None] * bv[:, dv, None, :]).ravel()
+        cols = (iu[:, :, None] * self.n_v + iv[:, None, :]).ravel()
+        # 16 distinct columns per row (n_u >= 4): the CSR arrays directly, no COO round trip.
+        return sp.csr_matrix((values, cols, np.arange(0, 16 * n + 1, 16)), shape=(n, self.n_u * self.n_v))
 
     def to_dict(self) -> dict:
         """JSON-ready description: degree, knots, periodicity, control net, topology."""
