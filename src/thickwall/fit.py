@@ -320,8 +320,19 @@ def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topol
     A = template.design_matrix(uv[:, 0], uv[:, 1]) @ T
     lhs = (A.T @ A).tocsc()
     lhs = lhs + (fairing * lhs.diagonal().mean()) * (fair.T @ fair).tocsc()
-    free = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(np.ascontiguousarray(A.T @ points))
+    free = _solve_spd(lhs, A.T @ points)
     return BSplineSurface((T @ free).reshape(n_u, n_v, 3), topology)
+
+
+def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+    """Solve a sparse symmetric positive definite system.
+
+    SuperLU in symmetric mode (an ordering of A + A^T, diagonal pivots): partial pivoting
+    is not needed for an SPD matrix, and on a poorly scaled first system it let the fill
+    grow 6x (a 7000-unknown solve took 7 s instead of 0.15 s).
+    """
+    lu = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return lu.solve(np.ascontiguousarray(rhs))
 
 
 def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress):
@@ -365,7 +376,7 @@ def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations,
         if pole_normal is not None:
             lhs = lhs + (noise_share**2 * POLE_SMOOTHING * scale) * pole_normal
         try:
-            free = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(np.ascontiguousarray(rhs))
+            free = _solve_spd(lhs, rhs)
         except RuntimeError as err:
             raise FitError(f"the least-squares system is singular: {err}") from err
         if not np.all(np.isfinite(free)):
