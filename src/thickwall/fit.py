@@ -22,13 +22,14 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from .bspline import BSplineSurface, greville_periodic, pole_constraint_matrix
+from .bspline import BSplineSurface, greville_periodic, locate, pole_constraint_matrix, span_polynomials
 from .errors import FitError, GeometryError
 from .parameterise import parameterise
 
@@ -43,6 +44,7 @@ CROWD_SHARE = 0.1  # least share of the fairing kept where control points crowd
 FIRST_NOISE_SHARE = 0.05  # fairing share of the first solve, before the noise is known
 TUKEY_FLOOR = 0.25  # times the control spacing
 MIN_POINTS = 500
+TWO_SIDED_GRID = 2  # surface samples per control spacing of the surface-to-data term
 
 
 @dataclass(frozen=True)
@@ -112,39 +114,60 @@ def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | 
     closest : (n, 3) float array
         ``surface.evaluate(*uv.T)``.
     """
+    uv, d = _project(surface, points, uv_start, iterations, grid_factor)
+    return uv, np.ascontiguousarray(d["S"])
+
+
+def _project(surface, points, uv_start=None, iterations=3, grid_factor=3):
+    """:func:`project`, returning the first derivatives at the foot points too (dict of S, Su, Sv)."""
     grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
-    samples = surface.evaluate(grid[:, 0], grid[:, 1])
-    grid_dist, nearest = cKDTree(samples).query(points)
-    uv = grid[nearest].copy()
-    if uv_start is not None:
-        start_dist = np.linalg.norm(surface.evaluate(uv_start[:, 0], uv_start[:, 1]) - points, axis=1)
-        warm = start_dist < grid_dist
-        uv[warm] = uv_start[warm]
-    damping = np.full(len(points), 1e-3)
-    d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
+    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points)
+    if uv_start is None:
+        uv = grid[nearest]
+        d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
+    else:
+        uv = np.array(uv_start, dtype=np.float64)
+        d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
+        cold = np.flatnonzero(np.linalg.norm(d["S"] - points, axis=1) >= grid_dist)
+        if cold.size:
+            uv[cold] = grid[nearest[cold]]
+            _update(d, cold, surface.derivatives(uv[cold, 0], uv[cold, 1], order=1))
     err = np.einsum("nk,nk->n", d["S"] - points, d["S"] - points)
+    # A point whose next step would move its foot by less than this has converged.
+    tol2 = (1e-6 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
+    damping = np.full(len(points), 1e-3)
+    active = np.arange(len(points))
     for _ in range(iterations):
-        r = d["S"] - points
-        su, sv = d["Su"], d["Sv"]
-        a11 = np.einsum("nk,nk->n", su, su)
+        su, sv = d["Su"][active], d["Sv"][active]
+        r = d["S"][active] - points[active]
+        e11 = np.einsum("nk,nk->n", su, su)
         a12 = np.einsum("nk,nk->n", su, sv)
-        a22 = np.einsum("nk,nk->n", sv, sv)
+        e22 = np.einsum("nk,nk->n", sv, sv)
         g1, g2 = np.einsum("nk,nk->n", su, r), np.einsum("nk,nk->n", sv, r)
-        mu = damping * (a11 + a22 + 1e-12)
-        a11, a22 = a11 + mu, a22 + mu
+        mu = damping[active] * (e11 + e22 + 1e-12)
+        a11, a22 = e11 + mu, e22 + mu
         det = a11 * a22 - a12 * a12
         du = -(a22 * g1 - a12 * g2) / det
         dv = -(a11 * g2 - a12 * g1) / det
-        trial = np.stack([np.mod(uv[:, 0] + du, 1.0), np.clip(uv[:, 1] + dv, 0.0, 1.0)], axis=1)
+        moving = du * du * e11 + 2 * du * dv * a12 + dv * dv * e22 > tol2  # |du S_u + dv S_v|^2
+        active, du, dv = active[moving], du[moving], dv[moving]
+        if not active.size:
+            break
+        trial = np.stack([np.mod(uv[active, 0] + du, 1.0), np.clip(uv[active, 1] + dv, 0.0, 1.0)], axis=1)
         dt = surface.derivatives(trial[:, 0], trial[:, 1], order=1)
-        err_t = np.einsum("nk,nk->n", dt["S"] - points, dt["S"] - points)
-        better = err_t < err
-        uv[better] = trial[better]
-        err = np.where(better, err_t, err)
-        for key in d:
-            d[key][better] = dt[key][better]
-        damping = np.where(better, damping * 0.3, damping * 10.0)
-    return uv, d["S"]
+        err_t = np.einsum("nk,nk->n", dt["S"] - points[active], dt["S"] - points[active])
+        better = err_t < err[active]
+        won = active[better]
+        uv[won] = trial[better]
+        err[won] = err_t[better]
+        _update(d, won, {key: value[better] for key, value in dt.items()})
+        damping[active] = np.where(better, damping[active] * 0.3, damping[active] * 10.0)
+    return uv, d
+
+
+def _update(d: dict, rows: np.ndarray, new: dict) -> None:
+    for key in d:
+        d[key][rows] = new[key]
 
 
 def distance_stats(distances: np.ndarray) -> dict:
@@ -253,19 +276,17 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     n_u, n_v, spacing = _control_counts(param, len(points), control_spacing)
     uv = param.uv.copy()
     row_weights = _row_weights(param, n_u, n_v, spacing)
-    result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
-    if _inside_out(result[0]):
+    tree = cKDTree(points)
+    args = (points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
+    fitted = _alternate(uv, *args)
+    if _inside_out(fitted.surface):
         log.info("parameterisation came out inside-out; mirroring u")
         uv[:, 0] = np.mod(-uv[:, 0], 1.0)
-        result = _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
-    surface, uv, weights, n_iter = result
-    foot = surface.evaluate(uv[:, 0], uv[:, 1])
-    normals = surface.normals(uv[:, 0], uv[:, 1])
-    residuals = np.einsum("nk,nk->n", points - foot, normals)
+        fitted = _alternate(uv, *args)
+    surface, uv, weights, residuals, n_iter = fitted
     inlier = weights > 0
-    grid = dense_grid(surface, 2 * n_u, 2 * n_v)
-    samples = surface.evaluate(grid[:, 0], grid[:, 1])
-    back = cKDTree(points[inlier]).query(samples)[0]
+    grid = dense_grid(surface, TWO_SIDED_GRID * n_u, TWO_SIDED_GRID * n_v)
+    back = _nearest_inliers(tree, points, inlier, surface.evaluate(grid[:, 0], grid[:, 1]))[0]
     report = {
         "topology": topology,
         "control_net": [n_u, n_v],
@@ -299,6 +320,27 @@ def _inside_out(surface: BSplineSurface) -> bool:
     return float(np.sum((points - points.mean(axis=0)) * normals)) < 0
 
 
+def _nearest_inliers(tree: cKDTree, points: np.ndarray, inlier: np.ndarray, queries: np.ndarray):
+    """Distance to and index of the nearest inlier point of every query, from a tree of all the points."""
+    dist, near = tree.query(queries)
+    wrong = np.flatnonzero(~inlier[near])
+    if wrong.size:
+        k = min(8, len(points))
+        dk, nk = tree.query(queries[wrong], k)
+        dk, nk = dk.reshape(len(wrong), k), nk.reshape(len(wrong), k)
+        good = inlier[nk]
+        first = np.argmax(good, axis=1)
+        found = good[np.arange(len(wrong)), first]
+        dist[wrong[found]] = dk[found, first[found]]
+        near[wrong[found]] = nk[found, first[found]]
+        rest = wrong[~found]
+        if rest.size:  # all k nearest are erroneous: search the inliers alone
+            inliers = np.flatnonzero(inlier)
+            dist[rest], nearest = cKDTree(points[inliers]).query(queries[rest])
+            near[rest] = inliers[nearest]
+    return dist, near
+
+
 def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topology: str,
                    fairing: float = 1e-4) -> BSplineSurface:
     """One linear least-squares fit of points whose parameters are known.
@@ -314,14 +356,11 @@ def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topol
     -------
     BSplineSurface
     """
-    T = pole_constraint_matrix(n_u, n_v, topology)
-    fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ T
-    template = BSplineSurface(np.zeros((n_u, n_v, 3)), topology)
-    A = template.design_matrix(uv[:, 0], uv[:, 1]) @ T
-    lhs = (A.T @ A).tocsc()
-    lhs = lhs + (fairing * lhs.diagonal().mean()) * (fair.T @ fair).tocsc()
-    free = _solve_spd(lhs, A.T @ points)
-    return BSplineSurface((T @ free).reshape(n_u, n_v, 3), topology)
+    normal = _NormalEquations(n_u, n_v, topology)
+    fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ normal.T
+    lhs, rhs = normal.system(*normal.assemble(np.asarray(uv, dtype=np.float64), np.ones(len(uv)), points))
+    lhs = lhs + (fairing * lhs.diagonal().mean()) * (fair.T @ fair)
+    return normal.surface(_solve_spd(lhs, rhs))
 
 
 def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
@@ -335,8 +374,99 @@ def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
     return lu.solve(np.ascontiguousarray(rhs))
 
 
-def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress):
-    T = pole_constraint_matrix(n_u, n_v, topology)
+class _NormalEquations:
+    """``A^T W A`` and ``A^T W X`` of a spline least-squares fit, without forming ``A``.
+
+    On the patch of a pair of knot spans the 16 non-zero basis functions are products of
+    cubics in the local parameters (s, t). So the 16 x 16 block that the patch's points add
+    to ``A^T W A`` is a fixed linear function of 49 moments ``sum w s^a t^b`` (a, b <= 6),
+    and its part of ``A^T W X`` one of the 48 moments ``sum w x s^a t^b`` (a, b <= 3).
+    The moments of all patches are one sparse-dense product over the points (O(n)); the
+    blocks go onto the 7 x 7 stencil of each control point, a CSR pattern fixed per net.
+    The pole conditions ``T`` then give the system in the free parameters.
+    """
+
+    def __init__(self, n_u: int, n_v: int, topology: str):
+        self.n_u, self.n_v, self.topology = n_u, n_v, topology
+        self.spans_v = n_v - 3
+        self.T = pole_constraint_matrix(n_u, n_v, topology)
+        self.Tt = self.T.T.tocsr()
+        cu, fu = span_polynomials(n_u, True)
+        cv, fv = span_polynomials(n_v, False)
+        self.cu, self.cv = cu[0], cv  # uniform periodic knots: one polynomial basis for all u spans
+        self.eu = _products(cu[0]).reshape(7, 16).T.copy()  # (16 = r r', 7)
+        self.ev = _products(cv).reshape(self.spans_v, 7, 16)
+        node = (np.mod(fu[:, None] + np.arange(4), n_u)[:, None, :, None] * n_v
+                + (fv[:, None] + np.arange(4))[None, :, None, :])  # (n_u, spans_v, r, q)
+        self.node = node.reshape(-1)
+        offset = np.arange(4)[None, :] - np.arange(4)[:, None] + 3
+        # stencil slot of block entry (r, r', q, q') of every patch: node (r, q), offset (r' - r, q' - q)
+        self.slots = (node[:, :, :, None, :, None] * 49 + 7 * offset[:, :, None, None]
+                      + offset[None, None, :, :]).reshape(-1)
+        n_net = n_u * n_v
+        i, j = np.divmod(np.arange(n_net), n_v)
+        di, dj = np.divmod(np.arange(49), 7)
+        col_j = j[:, None] + dj[None, :] - 3
+        self.valid = ((col_j >= 0) & (col_j < n_v)).reshape(-1)
+        cols = (np.mod(i[:, None] + di[None, :] - 3, n_u) * n_v + col_j).reshape(-1)
+        self.indices = cols[self.valid]
+        self.indptr = np.concatenate([[0], np.cumsum(self.valid.reshape(n_net, 49).sum(axis=1))])
+        self.duplicates = n_u < 7  # offsets -3..3 around a ring of fewer nodes meet twice
+
+    def assemble(self, uv: np.ndarray, weights: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stencil data of ``A^T W A`` ((n_u n_v 49,) floats) and ``A^T W values`` ((n_u n_v, 3)) at ``uv``."""
+        n, n_u, spans_v = len(uv), self.n_u, self.spans_v
+        iu, s = locate(uv[:, 0], n_u, True)
+        iv, t = locate(uv[:, 1], spans_v, False)
+        ps, pt = np.vander(s, 7, increasing=True), np.vander(t, 7, increasing=True)
+        rows = ((iu * spans_v + iv) * 7)[:, None] + np.arange(7)
+        weighted = sp.csc_matrix(((weights[:, None] * ps).ravel(), rows.ravel(), np.arange(0, 7 * n + 1, 7)),
+                                 shape=(7 * n_u * spans_v, n))
+        right = np.concatenate([pt, (pt[:, :4, None] * values[:, None, :]).reshape(n, 12)], axis=1)
+        moments = np.asarray(weighted @ right).reshape(n_u, spans_v, 7, 19)
+        blocks = np.matmul(np.matmul(self.eu, moments[..., :7]), self.ev)  # (n_u, spans_v, r r', q q')
+        gram = np.bincount(self.slots, blocks.reshape(-1), minlength=49 * n_u * self.n_v)
+        first = moments[:, :, :4, 7:].reshape(n_u, spans_v, 4, 4, 3)  # (.., a, b, coordinate)
+        local = np.einsum("ar,jbq,ijabc->ijrqc", self.cu, self.cv, first, optimize=True).reshape(-1, 3)
+        rhs = np.stack([np.bincount(self.node, local[:, c], minlength=n_u * self.n_v) for c in range(3)], axis=1)
+        return gram, rhs
+
+    def system(self, gram: np.ndarray, rhs: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+        """The normal equations in the free parameters, from :meth:`assemble`'s output (or sums of it)."""
+        n_net = self.n_u * self.n_v
+        lhs = sp.csr_matrix((gram[self.valid], self.indices, self.indptr), shape=(n_net, n_net))
+        if self.duplicates:
+            lhs.sum_duplicates()
+        if self.topology == "cylinder":
+            return lhs, rhs
+        return (self.Tt @ lhs @ self.T).tocsr(), self.Tt @ rhs
+
+    def surface(self, free: np.ndarray) -> BSplineSurface:
+        return BSplineSurface((self.T @ free).reshape(self.n_u, self.n_v, 3), self.topology)
+
+
+def _products(coef: np.ndarray) -> np.ndarray:
+    """``E[..., a + a', r, r'] = sum coef[..., a, r] coef[..., a', r']`` of power-form bases: (..., 7, 4, 4)."""
+    out = np.zeros(coef.shape[:-2] + (7, 4, 4))
+    for a in range(4):
+        for b in range(4):
+            out[..., a + b, :, :] += coef[..., a, :, None] * coef[..., b, None, :]
+    return out
+
+
+class _Alternation(NamedTuple):
+    """What :func:`_alternate` returns."""
+
+    surface: BSplineSurface
+    uv: np.ndarray
+    weights: np.ndarray
+    residuals: np.ndarray  # signed, along the normal, at the final foot points
+    iterations: int
+
+
+def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress):
+    normal = _NormalEquations(n_u, n_v, topology)
+    T = normal.T
     fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ T
     fair_normal = (fair.T @ fair).tocsc()
     # Where a row's control points crowd (near a pole) data are scarce per control
@@ -349,27 +479,24 @@ def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations,
         pole_normal = (pole.T @ pole).tocsc()
     noise_share = previous_share = FIRST_NOISE_SHARE
     weights = np.ones(len(points))
-    template = BSplineSurface(np.zeros((n_u, n_v, 3)), topology)
     surface = None
     previous = np.inf
-    n_grid = 2
+    grid = None
     for it in range(1, iterations + 1):
-        A = template.design_matrix(uv[:, 0], uv[:, 1]) @ T
-        Aw = A.multiply(weights[:, None]).tocsr()
-        lhs = (A.T @ Aw).tocsc()
-        rhs = Aw.T @ points
+        gram, rhs = normal.assemble(uv, weights, points)
         if surface is not None and two_sided > 0:
-            grid = dense_grid(surface, n_grid * n_u, n_grid * n_v)
-            samples = surface.evaluate(grid[:, 0], grid[:, 1])
-            inliers = np.flatnonzero(weights > 0)
-            near = inliers[cKDTree(points[inliers]).query(samples)[1]]
+            if grid is None:
+                grid = dense_grid(surface, TWO_SIDED_GRID * n_u, TWO_SIDED_GRID * n_v)
+            d = surface.derivatives(grid[:, 0], grid[:, 1], order=1)
+            samples = d["S"]
+            near = _nearest_inliers(tree, points, weights > 0, samples)[1]
             # Only the normal part of the pull: the tangential part would drag the parameterisation.
-            normals = surface.normals(grid[:, 0], grid[:, 1])
+            normals = surface.normals(grid[:, 0], grid[:, 1], d)
             target = samples + np.einsum("nk,nk->n", points[near] - samples, normals)[:, None] * normals
-            B = template.design_matrix(grid[:, 0], grid[:, 1]) @ T
             beta = two_sided * weights.sum() / len(grid)
-            lhs = lhs + beta * (B.T @ B).tocsc()
-            rhs = rhs + beta * (B.T @ target)
+            gram_b, rhs_b = normal.assemble(grid, np.ones(len(grid)), target)
+            gram, rhs = gram + beta * gram_b, rhs + beta * rhs_b
+        lhs, rhs = normal.system(gram, rhs)
         scale = lhs.diagonal().mean()
         lhs = lhs + (noise_share * fairing * scale) * fair_normal
         lhs = lhs + (max(noise_share, CROWD_SHARE) * fairing * scale) * crowd_normal
@@ -381,10 +508,10 @@ def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations,
             raise FitError(f"the least-squares system is singular: {err}") from err
         if not np.all(np.isfinite(free)):
             raise FitError("the surface fit diverged (non-finite control points)")
-        surface = BSplineSurface((T @ free).reshape(n_u, n_v, 3), topology)
-        uv, foot = project(surface, points, uv if it > 1 else None)
-        normals = surface.normals(uv[:, 0], uv[:, 1])
-        residual = np.einsum("nk,nk->n", points - foot, normals)
+        surface = normal.surface(free)
+        uv, d = _project(surface, points, uv if it > 1 else None)
+        normals = surface.normals(uv[:, 0], uv[:, 1], d)
+        residual = np.einsum("nk,nk->n", points - d["S"], normals)
         weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
         # Fair as much as the noise asks: noise-free data are interpolated closely.
         noise = 1.4826 * np.median(np.abs(residual))
@@ -396,4 +523,4 @@ def _alternate(points, uv, n_u, n_v, spacing, row_weights, topology, iterations,
         if it > 3 and abs(previous - rms) < 1e-3 * max(rms, 1e-9) and abs(previous_share - noise_share) < 0.1:
             break
         previous, previous_share = rms, noise_share
-    return surface, uv, weights, it
+    return _Alternation(surface, uv, weights, residual, it)
