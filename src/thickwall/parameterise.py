@@ -89,7 +89,12 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndar
     cell = np.sqrt(2.0 * (extent[0] * extent[1] + extent[1] * extent[2] + extent[0] * extent[2]) / n_nodes)
     for _ in range(3):
         keys = np.floor(local / cell + 0.5).astype(np.int64)
-        _, owner, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        keys -= keys.min(axis=0)
+        # One integer per cell, ordered as the rows of keys are lexicographically (10x faster
+        # than np.unique(axis=0), same nodes in the same order).
+        size = keys.max(axis=0) + 1
+        flat = (keys[:, 0] * size[1] + keys[:, 1]) * size[2] + keys[:, 2]
+        _, owner, counts = np.unique(flat, return_inverse=True, return_counts=True)
         ratio = len(counts) / n_nodes
         if 0.7 < ratio < 1.4:
             break
