@@ -38,6 +38,7 @@ from .errors import InputError
 
 __all__ = [
     "BSplineSurface",
+    "DERIVATIVE_NAMES",
     "basis",
     "periodic_knots",
     "clamped_knots",
@@ -222,16 +223,20 @@ def locate(x: np.ndarray, n_spans: int, periodic: bool) -> tuple[np.ndarray, np.
 
 def _powers(s: np.ndarray, n_derivatives: int, n_spans: int) -> np.ndarray:
     """``d^k/dx^k`` of ``(1, s, s^2, s^3)`` with ``s = x n_spans - span``: (n, n_derivatives + 1, 4) float array."""
-    out = np.zeros((len(s), n_derivatives + 1, 4))
-    s2 = s * s
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2], out[:, 0, 3] = 1.0, s, s2, s2 * s
-    if n_derivatives >= 1:
-        out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = n_spans, (2.0 * n_spans) * s, (3.0 * n_spans) * s2
-    if n_derivatives >= 2:
-        out[:, 2, 2], out[:, 2, 3] = 2.0 * n_spans**2, (6.0 * n_spans**2) * s
-    if n_derivatives >= 3:
-        out[:, 3, 3] = 6.0 * n_spans**3
+    out = np.empty((len(s), n_derivatives + 1, 4))
+    out[:, 0, 0] = 1.0
+    out[:, 0, 1] = s
+    np.multiply(s, s, out=out[:, 0, 2])
+    np.multiply(out[:, 0, 2], s, out=out[:, 0, 3])
+    for k in range(1, n_derivatives + 1):  # d^k s^a = a! / (a - k)! s^(a - k) n^k
+        out[:, k, :k] = 0.0
+        for a in range(k, 4):
+            np.multiply(out[:, 0, a - k], math.perm(a, k) * float(n_spans) ** k, out=out[:, k, a])
     return out
+
+
+#: Order of the derivatives in :meth:`BSplineSurface.derivative_array`, per highest order.
+DERIVATIVE_NAMES = (("S",), ("S", "Sv", "Su"), ("S", "Sv", "Svv", "Su", "Suv", "Suu"))
 
 
 @dataclass(frozen=True)
@@ -312,6 +317,11 @@ class BSplineSurface:
             Keys ``"S"``, and for order >= 1 ``"Su"``, ``"Sv"``, for order 2 also
             ``"Suu"``, ``"Suv"``, ``"Svv"``.
         """
+        values = self.derivative_array(u, v, order)
+        return {name: values[:, k] for k, name in enumerate(DERIVATIVE_NAMES[order])}
+
+    def derivative_array(self, u: np.ndarray, v: np.ndarray, order: int = 1) -> np.ndarray:
+        """:meth:`derivatives` as one (n, k, 3) float array, in the order of ``DERIVATIVE_NAMES[order]``."""
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
         v = np.atleast_1d(np.asarray(v, dtype=np.float64))
         spans_v = self.n_v - 3
@@ -322,13 +332,13 @@ class BSplineSurface:
         # then those of t: small batched matrix products.
         along = np.matmul(_powers(s, order, self.n_u), patch).reshape(len(u), order + 1, 4, 3)
         pt = _powers(t, order, spans_v)
-        values = [np.matmul(pt[:, : order + 1 - du], along[:, du]) for du in range(order + 1)]
-        wanted = [("S", 0, 0)]
-        if order >= 1:
-            wanted += [("Su", 1, 0), ("Sv", 0, 1)]
-        if order >= 2:
-            wanted += [("Suu", 2, 0), ("Suv", 1, 1), ("Svv", 0, 2)]
-        return {name: values[du][:, dv] for name, du, dv in wanted}
+        out = np.empty((len(u), len(DERIVATIVE_NAMES[order]), 3))
+        start = 0
+        for du in range(order + 1):
+            count = order + 1 - du
+            np.matmul(pt[:, :count], along[:, du], out=out[:, start:start + count])
+            start += count
+        return out
 
     def evaluate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Surface points: (n, 3) float array at parameters ``u``, ``v`` of shape (n,)."""
