@@ -114,60 +114,82 @@ def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | 
     closest : (n, 3) float array
         ``surface.evaluate(*uv.T)``.
     """
-    uv, d = _project(surface, points, uv_start, iterations, grid_factor)
-    return uv, np.ascontiguousarray(d["S"])
+    uv, jet = _project(surface, points, uv_start, iterations, grid_factor)
+    return uv, np.ascontiguousarray(jet[:, 0])
 
 
-def _project(surface, points, uv_start=None, iterations=3, grid_factor=3):
-    """:func:`project`, returning the first derivatives at the foot points too (dict of S, Su, Sv)."""
-    grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
-    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points)
+DOUBT = 3.0  # a guess farther from its point, or moving farther, than this many noise scales is in doubt
+
+
+def _project(surface, points, uv_start=None, iterations=3, grid_factor=3, recheck="all"):
+    """:func:`project`, returning ``surface.derivative_array(*uv.T, 1)`` (S, S_v, S_u) at the foot points.
+
+    ``recheck``: which guesses are compared with the dense grid: ``"all"``, or ``"doubtful"``
+    ones, farther from their point or moving farther than ``DOUBT`` robust noise scales
+    (the fit, whose guesses are the converged foot points of a slightly different surface).
+    """
+    n = len(points)
+    damping = np.full(n, 1e-3)
     if uv_start is None:
-        uv = grid[nearest]
-        d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
+        check = np.arange(n)
     else:
         uv = np.array(uv_start, dtype=np.float64)
-        d = surface.derivatives(uv[:, 0], uv[:, 1], order=1)
-        cold = np.flatnonzero(np.linalg.norm(d["S"] - points, axis=1) >= grid_dist)
-        if cold.size:
-            uv[cold] = grid[nearest[cold]]
-            _update(d, cold, surface.derivatives(uv[cold, 0], uv[cold, 1], order=1))
-    err = np.einsum("nk,nk->n", d["S"] - points, d["S"] - points)
+        jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
+        distance = np.linalg.norm(jet[:, 0] - points, axis=1)
+        if recheck == "all":
+            check = np.arange(n)
+        else:
+            limit = DOUBT * 1.4826 * float(np.median(distance))
+            step2 = _gauss_newton_step(jet, points, damping)[2]
+            check = np.flatnonzero((distance > limit) | (step2 > limit * limit))
+    if check.size:
+        grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
+        grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points[check])
+        if uv_start is None:
+            uv = grid[nearest]
+            jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
+        else:
+            closer = grid_dist <= distance[check]
+            cold = check[closer]
+            uv[cold] = grid[nearest[closer]]
+            jet[cold] = surface.derivative_array(uv[cold, 0], uv[cold, 1], order=1)
+    err = np.einsum("nk,nk->n", jet[:, 0] - points, jet[:, 0] - points)
     # A point whose next step would move its foot by less than this has converged.
-    tol2 = (1e-6 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
-    damping = np.full(len(points), 1e-3)
-    active = np.arange(len(points))
+    tol2 = (1e-5 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
+    active = np.arange(n)
     for _ in range(iterations):
-        su, sv = d["Su"][active], d["Sv"][active]
-        r = d["S"][active] - points[active]
-        e11 = np.einsum("nk,nk->n", su, su)
-        a12 = np.einsum("nk,nk->n", su, sv)
-        e22 = np.einsum("nk,nk->n", sv, sv)
-        g1, g2 = np.einsum("nk,nk->n", su, r), np.einsum("nk,nk->n", sv, r)
-        mu = damping[active] * (e11 + e22 + 1e-12)
-        a11, a22 = e11 + mu, e22 + mu
-        det = a11 * a22 - a12 * a12
-        du = -(a22 * g1 - a12 * g2) / det
-        dv = -(a11 * g2 - a12 * g1) / det
-        moving = du * du * e11 + 2 * du * dv * a12 + dv * dv * e22 > tol2  # |du S_u + dv S_v|^2
+        every = active.size == n
+        du, dv, step2 = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
+                                           damping if every else damping[active])
+        moving = step2 > tol2
         active, du, dv = active[moving], du[moving], dv[moving]
         if not active.size:
             break
         trial = np.stack([np.mod(uv[active, 0] + du, 1.0), np.clip(uv[active, 1] + dv, 0.0, 1.0)], axis=1)
-        dt = surface.derivatives(trial[:, 0], trial[:, 1], order=1)
-        err_t = np.einsum("nk,nk->n", dt["S"] - points[active], dt["S"] - points[active])
+        jet_t = surface.derivative_array(trial[:, 0], trial[:, 1], order=1)
+        err_t = np.einsum("nk,nk->n", jet_t[:, 0] - points[active], jet_t[:, 0] - points[active])
         better = err_t < err[active]
         won = active[better]
         uv[won] = trial[better]
         err[won] = err_t[better]
-        _update(d, won, {key: value[better] for key, value in dt.items()})
+        jet[won] = jet_t[better]
         damping[active] = np.where(better, damping[active] * 0.3, damping[active] * 10.0)
-    return uv, d
+    return uv, jet
 
 
-def _update(d: dict, rows: np.ndarray, new: dict) -> None:
-    for key in d:
-        d[key][rows] = new[key]
+def _gauss_newton_step(jet, points, damping):
+    """Damped Gauss-Newton step ``(du, dv)`` towards the foot points, and ``|du S_u + dv S_v|^2``."""
+    r, sv, su = jet[:, 0] - points, jet[:, 1], jet[:, 2]
+    e11 = np.einsum("nk,nk->n", su, su)
+    a12 = np.einsum("nk,nk->n", su, sv)
+    e22 = np.einsum("nk,nk->n", sv, sv)
+    g1, g2 = np.einsum("nk,nk->n", su, r), np.einsum("nk,nk->n", sv, r)
+    mu = damping * (e11 + e22 + 1e-12)
+    a11, a22 = e11 + mu, e22 + mu
+    det = a11 * a22 - a12 * a12
+    du = -(a22 * g1 - a12 * g2) / det
+    dv = -(a11 * g2 - a12 * g1) / det
+    return du, dv, du * du * e11 + 2 * du * dv * a12 + dv * dv * e22
 
 
 def distance_stats(distances: np.ndarray) -> dict:
@@ -418,11 +440,15 @@ class _NormalEquations:
         n, n_u, spans_v = len(uv), self.n_u, self.spans_v
         iu, s = locate(uv[:, 0], n_u, True)
         iv, t = locate(uv[:, 1], spans_v, False)
-        ps, pt = np.vander(s, 7, increasing=True), np.vander(t, 7, increasing=True)
+        # Column k of `weighted` holds w_k s_k^a in the rows 7 patch_k + a; `right` row k is
+        # (t_k^b for b <= 6, then t_k^b x_k for b <= 3), so the product sums per patch.
+        ps = _power_columns(s, np.empty((n, 7)))
+        ps *= weights[:, None]
+        right = np.empty((n, 19))
+        _power_columns(t, right[:, :7])
+        np.multiply(right[:, :4, None], values[:, None, :], out=right[:, 7:].reshape(n, 4, 3))
         rows = ((iu * spans_v + iv) * 7)[:, None] + np.arange(7)
-        weighted = sp.csc_matrix(((weights[:, None] * ps).ravel(), rows.ravel(), np.arange(0, 7 * n + 1, 7)),
-                                 shape=(7 * n_u * spans_v, n))
-        right = np.concatenate([pt, (pt[:, :4, None] * values[:, None, :]).reshape(n, 12)], axis=1)
+        weighted = sp.csc_matrix((ps.ravel(), rows.ravel(), np.arange(0, 7 * n + 1, 7)), shape=(7 * n_u * spans_v, n))
         moments = np.asarray(weighted @ right).reshape(n_u, spans_v, 7, 19)
         blocks = np.matmul(np.matmul(self.eu, moments[..., :7]), self.ev)  # (n_u, spans_v, r r', q q')
         gram = np.bincount(self.slots, blocks.reshape(-1), minlength=49 * n_u * self.n_v)
@@ -443,6 +469,15 @@ class _NormalEquations:
 
     def surface(self, free: np.ndarray) -> BSplineSurface:
         return BSplineSurface((self.T @ free).reshape(self.n_u, self.n_v, 3), self.topology)
+
+
+def _power_columns(s: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[:, a] = s**a`` for every column ``a`` of ``out`` (n, k)."""
+    out[:, 0] = 1.0
+    out[:, 1] = s
+    for a in range(2, out.shape[1]):
+        np.multiply(out[:, a - 1], s, out=out[:, a])
+    return out
 
 
 def _products(coef: np.ndarray) -> np.ndarray:
@@ -509,9 +544,9 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         if not np.all(np.isfinite(free)):
             raise FitError("the surface fit diverged (non-finite control points)")
         surface = normal.surface(free)
-        uv, d = _project(surface, points, uv if it > 1 else None)
-        normals = surface.normals(uv[:, 0], uv[:, 1], d)
-        residual = np.einsum("nk,nk->n", points - d["S"], normals)
+        uv, jet = _project(surface, points, uv if it > 1 else None, recheck="doubtful")
+        normals = surface.normals(uv[:, 0], uv[:, 1], {"Su": jet[:, 2], "Sv": jet[:, 1]})
+        residual = np.einsum("nk,nk->n", points - jet[:, 0], normals)
         weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
         # Fair as much as the noise asks: noise-free data are interpolated closely.
         noise = 1.4826 * np.median(np.abs(residual))
