@@ -109,9 +109,11 @@ def _off_surface(nodes: np.ndarray) -> np.ndarray:
     k = min(NEIGHBOURS, len(nodes) - 1)
     _, idx = cKDTree(nodes).query(nodes, k + 1)
     neigh = nodes[idx[:, 1:]]
-    centred = neigh - neigh.mean(axis=1, keepdims=True)
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)
-    offset = np.abs(np.einsum("nk,nk->n", nodes - neigh.mean(axis=1), vt[:, 2]))
+    mean = neigh.mean(axis=1)
+    centred = neigh - mean[:, None]
+    # normal of the neighbours' plane: eigenvector of the least eigenvalue of their scatter matrix
+    normal = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
+    offset = np.abs(np.einsum("nk,nk->n", nodes - mean, normal))
     return offset > 4.0 * np.median(offset) + 1e-12
 
 
@@ -213,13 +215,14 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
         centres[1:-1] = 0.25 * centres[:-2] + 0.5 * centres[1:-1] + 0.25 * centres[2:]
     tangent, normal, binormal = _rotation_minimising_frames(centres)
 
-    def interp(table):
-        return np.stack([np.interp(v, centre_v, table[:, k]) for k in range(3)], axis=1)
+    def interp(table):  # at the nodes: a point's v is its node's
+        return np.stack([np.interp(v_node, centre_v, table[:, k]) for k in range(3)], axis=1)
 
-    rel = points - interp(centres)
-    nrm, bnm = interp(normal), interp(binormal)
+    centre_at = interp(centres)
+    rel = points - centre_at[owner]
+    nrm, bnm = interp(normal)[owner], interp(binormal)[owner]
     u = np.mod(np.arctan2(np.einsum("nk,nk->n", rel, bnm), np.einsum("nk,nk->n", rel, nrm)) / (2 * np.pi), 1.0)
-    radii = np.linalg.norm(nodes - np.stack([np.interp(v_node, centre_v, centres[:, k]) for k in range(3)], 1), axis=1)
+    radii = np.linalg.norm(nodes - centre_at, axis=1)
     mean_radii = np.bincount(which, radii, n_bins)[filled] / counts[filled]
     log.info("parameterised %d points: %d graph nodes, pole-to-pole %.1f mm", len(points), len(nodes), length)
     return Parameterisation(np.stack([u, v], axis=1), centres, centre_v, mean_radii, length)
