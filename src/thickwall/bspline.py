@@ -300,9 +300,11 @@ class BSplineSurface:
         cv, fv = span_polynomials(self.n_v, False)
         iu = np.mod(fu[:, None] + np.arange(4), self.n_u)
         iv = fv[:, None] + np.arange(4)
-        net = self.control[iu[:, None, :, None], iv[None, :, None, :]]  # (n_u, n_v - 3, 4, 4, 3)
-        patches = np.einsum("iar,ijrqc,jbq->ijabc", cu, net, cv, optimize=True)
-        return np.ascontiguousarray(patches.reshape(len(fu) * len(fv), 4, 12))
+        net = self.control[iu[:, None, :, None], iv[None, :, None, :]]  # (i, j, r, q, coordinate)
+        # sum_rq cu[i, a, r] cv[j, b, q] net[i, j, r, q]: first over r, then over q
+        along_u = np.matmul(cu[:, None], net.reshape(len(fu), len(fv), 4, 12)).reshape(len(fu), len(fv), 4, 4, 3)
+        patches = np.matmul(cv[None, :, None], along_u)  # (i, j, a, b, coordinate)
+        return patches.reshape(len(fu) * len(fv), 4, 12)
 
     def derivatives(self, u: np.ndarray, v: np.ndarray, order: int = 1) -> dict:
         """Point and partial derivatives up to ``order`` (0, 1 or 2).

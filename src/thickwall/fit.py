@@ -452,8 +452,10 @@ class _NormalEquations:
         moments = np.asarray(weighted @ right).reshape(n_u, spans_v, 7, 19)
         blocks = np.matmul(np.matmul(self.eu, moments[..., :7]), self.ev)  # (n_u, spans_v, r r', q q')
         gram = np.bincount(self.slots, blocks.reshape(-1), minlength=49 * n_u * self.n_v)
-        first = moments[:, :, :4, 7:].reshape(n_u, spans_v, 4, 4, 3)  # (.., a, b, coordinate)
-        local = np.einsum("ar,jbq,ijabc->ijrqc", self.cu, self.cv, first, optimize=True).reshape(-1, 3)
+        first = moments[:, :, :4, 7:].reshape(n_u, spans_v, 4, 12)  # (.., a, (b, coordinate))
+        # sum_ab cu[a, r] cv[j, b, q] first[i, j, a, b]: first over a, then over b
+        along_u = np.matmul(self.cu.T, first).reshape(n_u, spans_v, 4, 4, 3)
+        local = np.matmul(self.cv.transpose(0, 2, 1)[None, :, None], along_u).reshape(-1, 3)
         rhs = np.stack([np.bincount(self.node, local[:, c], minlength=n_u * self.n_v) for c in range(3)], axis=1)
         return gram, rhs
 
