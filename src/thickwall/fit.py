@@ -385,15 +385,68 @@ def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topol
     return normal.surface(_solve_spd(lhs, rhs))
 
 
-def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
-    """Solve a sparse symmetric positive definite system.
+def _factor_spd(lhs: sp.spmatrix):
+    """Sparse LU of a symmetric positive definite matrix (a SuperLU object).
 
     SuperLU in symmetric mode (an ordering of A + A^T, diagonal pivots): partial pivoting
     is not needed for an SPD matrix, and on a poorly scaled first system it let the fill
     grow 6x (a 7000-unknown solve took 7 s instead of 0.15 s).
     """
-    lu = splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    return lu.solve(np.ascontiguousarray(rhs))
+    return splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+
+def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+    """Solve a sparse symmetric positive definite system."""
+    return _factor_spd(lhs).solve(np.ascontiguousarray(rhs))
+
+
+class _WarmSolver:
+    """The alternation's systems: later ones by conjugate gradients, preconditioned with an earlier factorization.
+
+    Once the weights and the surface-to-data term are in, the system changes little from one
+    alternation to the next, so the last factorization is a near-exact preconditioner: 5-12
+    iterations reach a relative residual of 1e-12 (the direct solve's level), 2-3x cheaper than
+    a new factorization. Where they do not, the system is factored afresh.
+    """
+
+    TOLERANCE = 1e-12
+    MOST_ITERATIONS = 25
+
+    def __init__(self):
+        self.lu = None
+        self.x = None
+
+    def solve(self, lhs: sp.spmatrix, rhs: np.ndarray, warm: bool) -> np.ndarray:
+        rhs = np.ascontiguousarray(rhs)
+        if warm and self.lu is not None:
+            x = _pcg(lhs.tocsr(), rhs, self.lu, self.x, self.TOLERANCE, self.MOST_ITERATIONS)
+            if x is not None:
+                self.x = x
+                return x
+        self.lu = _factor_spd(lhs)
+        self.x = self.lu.solve(rhs)
+        return self.x
+
+
+def _pcg(A, b, preconditioner, x, tolerance, most):
+    """Preconditioned conjugate gradients, one column of ``b`` each; None if not converged in ``most`` steps."""
+    x = np.array(x, dtype=np.float64)
+    r = b - A @ x
+    z = preconditioner.solve(r)
+    p = z.copy()
+    rz = np.einsum("ij,ij->j", r, z)
+    goal = tolerance * np.linalg.norm(b, axis=0)
+    for _ in range(most):
+        if np.all(np.linalg.norm(r, axis=0) <= goal):
+            return x
+        q = A @ p
+        alpha = rz / np.einsum("ij,ij->j", p, q)
+        x += alpha * p
+        r -= alpha * q
+        z = preconditioner.solve(r)
+        rz, previous = np.einsum("ij,ij->j", r, z), rz
+        p = z + (rz / previous) * p
+    return x if np.all(np.linalg.norm(r, axis=0) <= goal) else None
 
 
 class _NormalEquations:
@@ -516,6 +569,7 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         pole_normal = (pole.T @ pole).tocsc()
     noise_share = previous_share = FIRST_NOISE_SHARE
     weights = np.ones(len(points))
+    solver = _WarmSolver()
     surface = None
     previous = np.inf
     grid = None
@@ -540,7 +594,7 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         if pole_normal is not None:
             lhs = lhs + (noise_share**2 * POLE_SMOOTHING * scale) * pole_normal
         try:
-            free = _solve_spd(lhs, rhs)
+            free = solver.solve(lhs, rhs, warm=it > 2)
         except RuntimeError as err:
             raise FitError(f"the least-squares system is singular: {err}") from err
         if not np.all(np.isfinite(free)):
