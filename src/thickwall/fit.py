@@ -130,6 +130,7 @@ def _project(surface, points, uv_start=None, iterations=3, grid_factor=3, rechec
     """
     n = len(points)
     damping = np.full(n, 1e-3)
+    step = None  # the first Gauss-Newton step, where the doubt test needs it anyway
     if uv_start is None:
         check = np.arange(n)
     else:
@@ -140,27 +141,35 @@ def _project(surface, points, uv_start=None, iterations=3, grid_factor=3, rechec
             check = np.arange(n)
         else:
             limit = DOUBT * 1.4826 * float(np.median(distance))
-            step2 = _gauss_newton_step(jet, points, damping)[2]
-            check = np.flatnonzero((distance > limit) | (step2 > limit * limit))
+            step = _gauss_newton_step(jet, points, damping)
+            check = np.flatnonzero((distance > limit) | (step[2] > limit * limit))
     if check.size:
         grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
         grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points[check])
         if uv_start is None:
             uv = grid[nearest]
             jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
+            distance = grid_dist
         else:
             closer = grid_dist <= distance[check]
             cold = check[closer]
             uv[cold] = grid[nearest[closer]]
             jet[cold] = surface.derivative_array(uv[cold, 0], uv[cold, 1], order=1)
-    err = np.einsum("nk,nk->n", jet[:, 0] - points, jet[:, 0] - points)
+            distance[cold] = grid_dist[closer]
+            if step is not None:
+                for part, new in zip(step, _gauss_newton_step(jet[cold], points[cold], damping[cold])):
+                    part[cold] = new
+    err = distance * distance
     # A point whose next step would move its foot by less than this has converged.
     tol2 = (1e-5 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
     active = np.arange(n)
     for _ in range(iterations):
-        every = active.size == n
-        du, dv, step2 = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
-                                           damping if every else damping[active])
+        if step is None:
+            every = active.size == n
+            step = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
+                                      damping if every else damping[active])
+        du, dv, step2 = step
+        step = None
         moving = step2 > tol2
         active, du, dv = active[moving], du[moving], dv[moving]
         if not active.size:
@@ -301,10 +310,12 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     tree = cKDTree(points)
     args = (points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
     fitted = _alternate(uv, *args)
-    if _inside_out(fitted.surface):
+    inside_out, volume = _orientation(fitted.surface)
+    if inside_out:
         log.info("parameterisation came out inside-out; mirroring u")
         uv[:, 0] = np.mod(-uv[:, 0], 1.0)
         fitted = _alternate(uv, *args)
+        volume = _orientation(fitted.surface)[1]
     surface, uv, weights, residuals, n_iter = fitted
     inlier = weights > 0
     grid = dense_grid(surface, TWO_SIDED_GRID * n_u, TWO_SIDED_GRID * n_v)
@@ -324,22 +335,24 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
         "seconds_parameterise": t_param,
         "seconds_total": time.perf_counter() - t0,
     }
-    if topology == "sphere":
-        report["volume_mm3"] = surface_volume(surface)
+    if volume is not None:
+        report["volume_mm3"] = volume
     log.info("fit %dx%d control net in %d iterations, rms %.3f mm (%.2f s)", n_u, n_v, n_iter,
              report["data_to_surface_inliers"]["rms"], report["seconds_total"])
     return FitResult(surface, uv, residuals, weights, report)
 
 
-def _inside_out(surface: BSplineSurface) -> bool:
-    """Whether ``S_u x S_v`` points into the organ (the normals must point out)."""
+def _orientation(surface: BSplineSurface) -> tuple[bool, float | None]:
+    """Whether ``S_u x S_v`` points into the organ (the normals must point out), and the
+    enclosed volume it was judged by (sphere topology; None for a tube)."""
     if surface.topology == "sphere":
-        return surface_volume(surface) < 0
+        volume = surface_volume(surface)
+        return volume < 0, volume
     # An open tube: normals must point away from the centre of their own ring.
     uv = dense_grid(surface, 32, 17)
     points = surface.evaluate(uv[:, 0], uv[:, 1]).reshape(32, 17, 3)
     normals = surface.normals(uv[:, 0], uv[:, 1]).reshape(32, 17, 3)
-    return float(np.sum((points - points.mean(axis=0)) * normals)) < 0
+    return float(np.sum((points - points.mean(axis=0)) * normals)) < 0, None
 
 
 def _nearest_inliers(tree: cKDTree, points: np.ndarray, inlier: np.ndarray, queries: np.ndarray):
