@@ -235,6 +235,8 @@ def _powers(s: np.ndarray, n_derivatives: int, n_spans: int) -> np.ndarray:
     return out
 
 
+EVALUATION_BLOCK = 16384  # points per block of BSplineSurface.derivative_array
+
 #: Order of the derivatives in :meth:`BSplineSurface.derivative_array`, per highest order.
 DERIVATIVE_NAMES = (("S",), ("S", "Sv", "Su"), ("S", "Sv", "Svv", "Su", "Suv", "Suu"))
 
@@ -326,6 +328,14 @@ class BSplineSurface:
         """:meth:`derivatives` as one (n, k, 3) float array, in the order of ``DERIVATIVE_NAMES[order]``."""
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
         v = np.atleast_1d(np.asarray(v, dtype=np.float64))
+        out = np.empty((len(u), len(DERIVATIVE_NAMES[order]), 3))
+        # in blocks whose temporaries stay in cache (a 160K-point call in one piece is 1.6x slower per point)
+        for start in range(0, len(u), EVALUATION_BLOCK):
+            block = slice(start, start + EVALUATION_BLOCK)
+            self._derivative_block(u[block], v[block], order, out[block])
+        return out
+
+    def _derivative_block(self, u: np.ndarray, v: np.ndarray, order: int, out: np.ndarray) -> None:
         spans_v = self.n_v - 3
         iu, s = locate(u, self.n_u, True)
         iv, t = locate(v, spans_v, False)
@@ -334,13 +344,11 @@ class BSplineSurface:
         # then those of t: small batched matrix products.
         along = np.matmul(_powers(s, order, self.n_u), patch).reshape(len(u), order + 1, 4, 3)
         pt = _powers(t, order, spans_v)
-        out = np.empty((len(u), len(DERIVATIVE_NAMES[order]), 3))
         start = 0
         for du in range(order + 1):
             count = order + 1 - du
             np.matmul(pt[:, :count], along[:, du], out=out[:, start:start + count])
             start += count
-        return out
 
     def evaluate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Surface points: (n, 3) float array at parameters ``u``, ``v`` of shape (n,)."""
