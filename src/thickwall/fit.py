@@ -118,58 +118,33 @@ def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | 
     return uv, np.ascontiguousarray(jet[:, 0])
 
 
-DOUBT = 3.0  # a guess farther from its point, or moving farther, than this many noise scales is in doubt
-
-
-def _project(surface, points, uv_start=None, iterations=3, grid_factor=3, recheck="all"):
-    """:func:`project`, returning ``surface.derivative_array(*uv.T, 1)`` (S, S_v, S_u) at the foot points.
-
-    ``recheck``: which guesses are compared with the dense grid: ``"all"``, or ``"doubtful"``
-    ones, farther from their point or moving farther than ``DOUBT`` robust noise scales
-    (the fit, whose guesses are the converged foot points of a slightly different surface).
-    """
+def _project(surface, points, uv_start=None, iterations=3, grid_factor=3):
+    """:func:`project`, returning ``surface.derivative_array(*uv.T, 1)`` (S, S_v, S_u) at the foot points."""
     n = len(points)
-    damping = np.full(n, 1e-3)
-    step = None  # the first Gauss-Newton step, where the doubt test needs it anyway
+    grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
+    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points)
     if uv_start is None:
-        check = np.arange(n)
+        uv = grid[nearest]
+        jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
+        distance = grid_dist
     else:
         uv = np.array(uv_start, dtype=np.float64)
         jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
         distance = np.linalg.norm(jet[:, 0] - points, axis=1)
-        if recheck == "all":
-            check = np.arange(n)
-        else:
-            limit = DOUBT * 1.4826 * float(np.median(distance))
-            step = _gauss_newton_step(jet, points, damping)
-            check = np.flatnonzero((distance > limit) | (step[2] > limit * limit))
-    if check.size:
-        grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
-        grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points[check])
-        if uv_start is None:
-            uv = grid[nearest]
-            jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
-            distance = grid_dist
-        else:
-            closer = grid_dist <= distance[check]
-            cold = check[closer]
-            uv[cold] = grid[nearest[closer]]
+        cold = np.flatnonzero(distance >= grid_dist)
+        if cold.size:
+            uv[cold] = grid[nearest[cold]]
             jet[cold] = surface.derivative_array(uv[cold, 0], uv[cold, 1], order=1)
-            distance[cold] = grid_dist[closer]
-            if step is not None:
-                for part, new in zip(step, _gauss_newton_step(jet[cold], points[cold], damping[cold])):
-                    part[cold] = new
+            distance[cold] = grid_dist[cold]
     err = distance * distance
     # A point whose next step would move its foot by less than this has converged.
     tol2 = (1e-5 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
+    damping = np.full(n, 1e-3)
     active = np.arange(n)
     for _ in range(iterations):
-        if step is None:
-            every = active.size == n
-            step = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
-                                      damping if every else damping[active])
-        du, dv, step2 = step
-        step = None
+        every = active.size == n
+        du, dv, step2 = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
+                                           damping if every else damping[active])
         moving = step2 > tol2
         active, du, dv = active[moving], du[moving], dv[moving]
         if not active.size:
@@ -305,10 +280,14 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     param = parameterise(points, topology, rims)
     t_param = time.perf_counter() - t0
     n_u, n_v, spacing = _control_counts(param, len(points), control_spacing)
-    uv = param.uv.copy()
+    # The alternation runs on the points in the order of their starting patches: neighbours
+    # on the surface are neighbours in memory (kd-tree queries, gathers); the results are
+    # put back in the caller's order.
+    order = np.argsort(_patch_index(param.uv, n_u, n_v), kind="stable")
+    sorted_points, uv = points[order], param.uv[order]
     row_weights = _row_weights(param, n_u, n_v, spacing)
-    tree = cKDTree(points)
-    args = (points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
+    tree = cKDTree(sorted_points)
+    args = (sorted_points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
     fitted = _alternate(uv, *args)
     inside_out, volume = _orientation(fitted.surface)
     if inside_out:
@@ -316,10 +295,14 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
         uv[:, 0] = np.mod(-uv[:, 0], 1.0)
         fitted = _alternate(uv, *args)
         volume = _orientation(fitted.surface)[1]
-    surface, uv, weights, residuals, n_iter = fitted
-    inlier = weights > 0
+    surface, n_iter = fitted.surface, fitted.iterations
+    inlier = fitted.weights > 0
     grid = dense_grid(surface, TWO_SIDED_GRID * n_u, TWO_SIDED_GRID * n_v)
-    back = _nearest_inliers(tree, points, inlier, surface.evaluate(grid[:, 0], grid[:, 1]))[0]
+    back = _nearest_inliers(tree, sorted_points, inlier, surface.evaluate(grid[:, 0], grid[:, 1]))[0]
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    uv, weights, residuals = fitted.uv[rank], fitted.weights[rank], fitted.residuals[rank]
+    inlier = inlier[rank]
     report = {
         "topology": topology,
         "control_net": [n_u, n_v],
@@ -340,6 +323,11 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     log.info("fit %dx%d control net in %d iterations, rms %.3f mm (%.2f s)", n_u, n_v, n_iter,
              report["data_to_surface_inliers"]["rms"], report["seconds_total"])
     return FitResult(surface, uv, residuals, weights, report)
+
+
+def _patch_index(uv: np.ndarray, n_u: int, n_v: int) -> np.ndarray:
+    """Index of the knot-span patch that holds each parameter pair: (n,) int array."""
+    return locate(uv[:, 0], n_u, True)[0] * (n_v - 3) + locate(uv[:, 1], n_v - 3, False)[0]
 
 
 def _orientation(surface: BSplineSurface) -> tuple[bool, float | None]:
@@ -613,7 +601,7 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         if not np.all(np.isfinite(free)):
             raise FitError("the surface fit diverged (non-finite control points)")
         surface = normal.surface(free)
-        uv, jet = _project(surface, points, uv if it > 1 else None, recheck="doubtful")
+        uv, jet = _project(surface, points, uv if it > 1 else None)
         normals = surface.normals(uv[:, 0], uv[:, 1], {"Su": jet[:, 2], "Sv": jet[:, 1]})
         residual = np.einsum("nk,nk->n", points - jet[:, 0], normals)
         weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
