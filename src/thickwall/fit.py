@@ -15,6 +15,12 @@ alternate two exact steps, each of which lowers the energy:
 
 The knot count follows from the data: about ``POINTS_PER_CONTROL`` points per
 control point, capped by the organ's size.
+
+Cost (a 40K-point organ in about 0.4 s): the normal equations are summed from
+per-patch moments of the points (:class:`_NormalEquations`, no design matrix); from
+the third alternation on they are solved by conjugate gradients preconditioned with
+the previous factorization; the projection evaluates the surface from its patches'
+power form and takes further Gauss-Newton steps only for feet that still move.
 """
 
 from __future__ import annotations
@@ -107,6 +113,11 @@ def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | 
     uv_start : (n, 2) float array, optional
         Guesses (the previous foot points); the nearest sample of a dense grid is
         used where it is closer.
+    iterations : int
+        Most damped Gauss-Newton steps; a point stops earlier once its next step would
+        move its foot by less than 1e-5 of the control net's extent.
+    grid_factor : int
+        Dense grid samples per knot span in each direction.
 
     Returns
     -------
