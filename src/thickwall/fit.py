@@ -17,7 +17,7 @@ The knot count follows from the data: about ``POINTS_PER_CONTROL`` points per
 control point, capped by the organ's size.
 
 Cost (a 40K-point organ in about 0.4 s): the normal equations are summed from
-per-patch moments of the points (:class:`_NormalEquations`, no design matrix); from
+per-patch moments of the points (:class:`NormalEquations`, no design matrix); from
 the third alternation on they are solved by conjugate gradients preconditioned with
 the previous factorization; the projection evaluates the surface from its patches'
 power form and takes further Gauss-Newton steps only for feet that still move.
@@ -32,12 +32,13 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from .bspline import BSplineSurface, greville_periodic, locate, pole_constraint_matrix, span_polynomials
+from .bspline import BSplineSurface, greville_periodic, locate
 from .errors import FitError, GeometryError
+from .normal_equations import NormalEquations, solve_spd, WarmSolver
 from .parameterise import parameterise
+from .project import dense_grid, project, project_jet
 
 log = logging.getLogger(__name__)
 
@@ -77,14 +78,6 @@ class FitResult:
     report: dict = field(default_factory=dict)
 
 
-def dense_grid(surface: BSplineSurface, n_u: int, n_v: int) -> np.ndarray:
-    """Parameters of a regular ``n_u x n_v`` grid: (n_u * n_v, 2) float array (v includes 0 and 1)."""
-    u = np.arange(n_u) / n_u
-    v = np.linspace(0.0, 1.0, n_v)
-    uu, vv = np.meshgrid(u, v, indexing="ij")
-    return np.stack([uu.ravel(), vv.ravel()], axis=1)
-
-
 def surface_volume(surface: BSplineSurface, order: int = 4) -> float:
     """Enclosed volume (mm^3) of a sphere-topology surface.
 
@@ -101,90 +94,6 @@ def surface_volume(surface: BSplineSurface, order: int = 4) -> float:
     d = surface.derivatives(uu.ravel(), vv.ravel(), order=1)
     integrand = np.einsum("nk,nk->n", d["S"], np.cross(d["Su"], d["Sv"]))
     return float(np.sum(integrand * np.outer(wu, wv).ravel()) / 3.0)
-
-
-def project(surface: BSplineSurface, points: np.ndarray, uv_start: np.ndarray | None = None,
-            iterations: int = 3, grid_factor: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Foot points of ``points`` on ``surface``.
-
-    Parameters
-    ----------
-    points : (n, 3) float array
-    uv_start : (n, 2) float array, optional
-        Guesses (the previous foot points); the nearest sample of a dense grid is
-        used where it is closer.
-    iterations : int
-        Most damped Gauss-Newton steps; a point stops earlier once its next step would
-        move its foot by less than 1e-5 of the control net's extent.
-    grid_factor : int
-        Dense grid samples per knot span in each direction.
-
-    Returns
-    -------
-    uv : (n, 2) float array
-    closest : (n, 3) float array
-        ``surface.evaluate(*uv.T)``.
-    """
-    uv, jet = _project(surface, points, uv_start, iterations, grid_factor)
-    return uv, np.ascontiguousarray(jet[:, 0])
-
-
-def _project(surface, points, uv_start=None, iterations=3, grid_factor=3):
-    """:func:`project`, returning ``surface.derivative_array(*uv.T, 1)`` (S, S_v, S_u) at the foot points."""
-    n = len(points)
-    grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
-    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points)
-    if uv_start is None:
-        uv = grid[nearest]
-        jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
-        distance = grid_dist
-    else:
-        uv = np.array(uv_start, dtype=np.float64)
-        jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
-        distance = np.linalg.norm(jet[:, 0] - points, axis=1)
-        cold = np.flatnonzero(distance >= grid_dist)
-        if cold.size:
-            uv[cold] = grid[nearest[cold]]
-            jet[cold] = surface.derivative_array(uv[cold, 0], uv[cold, 1], order=1)
-            distance[cold] = grid_dist[cold]
-    err = distance * distance
-    # A point whose next step would move its foot by less than this has converged.
-    tol2 = (1e-5 * float(np.ptp(surface.control.reshape(-1, 3), axis=0).max())) ** 2
-    damping = np.full(n, 1e-3)
-    active = np.arange(n)
-    for _ in range(iterations):
-        every = active.size == n
-        du, dv, step2 = _gauss_newton_step(jet if every else jet[active], points if every else points[active],
-                                           damping if every else damping[active])
-        moving = step2 > tol2
-        active, du, dv = active[moving], du[moving], dv[moving]
-        if not active.size:
-            break
-        trial = np.stack([np.mod(uv[active, 0] + du, 1.0), np.clip(uv[active, 1] + dv, 0.0, 1.0)], axis=1)
-        jet_t = surface.derivative_array(trial[:, 0], trial[:, 1], order=1)
-        err_t = np.einsum("nk,nk->n", jet_t[:, 0] - points[active], jet_t[:, 0] - points[active])
-        better = err_t < err[active]
-        won = active[better]
-        uv[won] = trial[better]
-        err[won] = err_t[better]
-        jet[won] = jet_t[better]
-        damping[active] = np.where(better, damping[active] * 0.3, damping[active] * 10.0)
-    return uv, jet
-
-
-def _gauss_newton_step(jet, points, damping):
-    """Damped Gauss-Newton step ``(du, dv)`` towards the foot points, and ``|du S_u + dv S_v|^2``."""
-    r, sv, su = jet[:, 0] - points, jet[:, 1], jet[:, 2]
-    e11 = np.einsum("nk,nk->n", su, su)
-    a12 = np.einsum("nk,nk->n", su, sv)
-    e22 = np.einsum("nk,nk->n", sv, sv)
-    g1, g2 = np.einsum("nk,nk->n", su, r), np.einsum("nk,nk->n", sv, r)
-    mu = damping * (e11 + e22 + 1e-12)
-    a11, a22 = e11 + mu, e22 + mu
-    det = a11 * a22 - a12 * a12
-    du = -(a22 * g1 - a12 * g2) / det
-    dv = -(a11 * g2 - a12 * g1) / det
-    return du, dv, du * du * e11 + 2 * du * dv * a12 + dv * dv * e22
 
 
 def distance_stats(distances: np.ndarray) -> dict:
@@ -390,170 +299,11 @@ def fit_parameters(points: np.ndarray, uv: np.ndarray, n_u: int, n_v: int, topol
     -------
     BSplineSurface
     """
-    normal = _NormalEquations(n_u, n_v, topology)
+    normal = NormalEquations(n_u, n_v, topology)
     fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ normal.T
     lhs, rhs = normal.system(*normal.assemble(np.asarray(uv, dtype=np.float64), np.ones(len(uv)), points))
     lhs = lhs + (fairing * lhs.diagonal().mean()) * (fair.T @ fair)
-    return normal.surface(_solve_spd(lhs, rhs))
-
-
-def _factor_spd(lhs: sp.spmatrix):
-    """Sparse LU of a symmetric positive definite matrix (a SuperLU object).
-
-    SuperLU in symmetric mode (an ordering of A + A^T, diagonal pivots): partial pivoting
-    is not needed for an SPD matrix, and on a poorly scaled first system it let the fill
-    grow 6x (a 7000-unknown solve took 7 s instead of 0.15 s).
-    """
-    return splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-
-
-def _solve_spd(lhs: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
-    """Solve a sparse symmetric positive definite system."""
-    return _factor_spd(lhs).solve(np.ascontiguousarray(rhs))
-
-
-class _WarmSolver:
-    """The alternation's systems: later ones by conjugate gradients, preconditioned with an earlier factorization.
-
-    Once the weights and the surface-to-data term are in, the system changes little from one
-    alternation to the next, so the last factorization is a near-exact preconditioner: 5-12
-    iterations reach a relative residual of 1e-12 (the direct solve's level), 2-3x cheaper than
-    a new factorization. Where they do not, the system is factored afresh.
-    """
-
-    TOLERANCE = 1e-12
-    MOST_ITERATIONS = 25
-
-    def __init__(self):
-        self.lu = None
-        self.x = None
-
-    def solve(self, lhs: sp.spmatrix, rhs: np.ndarray, warm: bool) -> np.ndarray:
-        rhs = np.ascontiguousarray(rhs)
-        if warm and self.lu is not None:
-            x = _pcg(lhs.tocsr(), rhs, self.lu, self.x, self.TOLERANCE, self.MOST_ITERATIONS)
-            if x is not None:
-                self.x = x
-                return x
-        self.lu = _factor_spd(lhs)
-        self.x = self.lu.solve(rhs)
-        return self.x
-
-
-def _pcg(A, b, preconditioner, x, tolerance, most):
-    """Preconditioned conjugate gradients, one column of ``b`` each; None if not converged in ``most`` steps."""
-    x = np.array(x, dtype=np.float64)
-    r = b - A @ x
-    z = preconditioner.solve(r)
-    p = z.copy()
-    rz = np.einsum("ij,ij->j", r, z)
-    goal = tolerance * np.linalg.norm(b, axis=0)
-    for _ in range(most):
-        if np.all(np.linalg.norm(r, axis=0) <= goal):
-            return x
-        q = A @ p
-        alpha = rz / np.einsum("ij,ij->j", p, q)
-        x += alpha * p
-        r -= alpha * q
-        z = preconditioner.solve(r)
-        rz, previous = np.einsum("ij,ij->j", r, z), rz
-        p = z + (rz / previous) * p
-    return x if np.all(np.linalg.norm(r, axis=0) <= goal) else None
-
-
-class _NormalEquations:
-    """``A^T W A`` and ``A^T W X`` of a spline least-squares fit, without forming ``A``.
-
-    On the patch of a pair of knot spans the 16 non-zero basis functions are products of
-    cubics in the local parameters (s, t). So the 16 x 16 block that the patch's points add
-    to ``A^T W A`` is a fixed linear function of 49 moments ``sum w s^a t^b`` (a, b <= 6),
-    and its part of ``A^T W X`` one of the 48 moments ``sum w x s^a t^b`` (a, b <= 3).
-    The moments of all patches are one sparse-dense product over the points (O(n)); the
-    blocks go onto the 7 x 7 stencil of each control point, a CSR pattern fixed per net.
-    The pole conditions ``T`` then give the system in the free parameters.
-    """
-
-    def __init__(self, n_u: int, n_v: int, topology: str):
-        self.n_u, self.n_v, self.topology = n_u, n_v, topology
-        self.spans_v = n_v - 3
-        self.T = pole_constraint_matrix(n_u, n_v, topology)
-        self.Tt = self.T.T.tocsr()
-        cu, fu = span_polynomials(n_u, True)
-        cv, fv = span_polynomials(n_v, False)
-        self.cu, self.cv = cu[0], cv  # uniform periodic knots: one polynomial basis for all u spans
-        self.eu = _products(cu[0]).reshape(7, 16).T.copy()  # (16 = r r', 7)
-        self.ev = _products(cv).reshape(self.spans_v, 7, 16)
-        node = (np.mod(fu[:, None] + np.arange(4), n_u)[:, None, :, None] * n_v
-                + (fv[:, None] + np.arange(4))[None, :, None, :])  # (n_u, spans_v, r, q)
-        self.node = node.reshape(-1)
-        offset = np.arange(4)[None, :] - np.arange(4)[:, None] + 3
-        # stencil slot of block entry (r, r', q, q') of every patch: node (r, q), offset (r' - r, q' - q)
-        self.slots = (node[:, :, :, None, :, None] * 49 + 7 * offset[:, :, None, None]
-                      + offset[None, None, :, :]).reshape(-1)
-        n_net = n_u * n_v
-        i, j = np.divmod(np.arange(n_net), n_v)
-        di, dj = np.divmod(np.arange(49), 7)
-        col_j = j[:, None] + dj[None, :] - 3
-        self.valid = ((col_j >= 0) & (col_j < n_v)).reshape(-1)
-        cols = (np.mod(i[:, None] + di[None, :] - 3, n_u) * n_v + col_j).reshape(-1)
-        self.indices = cols[self.valid]
-        self.indptr = np.concatenate([[0], np.cumsum(self.valid.reshape(n_net, 49).sum(axis=1))])
-        self.duplicates = n_u < 7  # offsets -3..3 around a ring of fewer nodes meet twice
-
-    def assemble(self, uv: np.ndarray, weights: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Stencil data of ``A^T W A`` ((n_u n_v 49,) floats) and ``A^T W values`` ((n_u n_v, 3)) at ``uv``."""
-        n, n_u, spans_v = len(uv), self.n_u, self.spans_v
-        iu, s = locate(uv[:, 0], n_u, True)
-        iv, t = locate(uv[:, 1], spans_v, False)
-        # Column k of `weighted` holds w_k s_k^a in the rows 7 patch_k + a; `right` row k is
-        # (t_k^b for b <= 6, then t_k^b x_k for b <= 3), so the product sums per patch.
-        ps = _power_columns(s, np.empty((n, 7)))
-        ps *= weights[:, None]
-        right = np.empty((n, 19))
-        _power_columns(t, right[:, :7])
-        np.multiply(right[:, :4, None], values[:, None, :], out=right[:, 7:].reshape(n, 4, 3))
-        rows = ((iu * spans_v + iv) * 7)[:, None] + np.arange(7)
-        weighted = sp.csc_matrix((ps.ravel(), rows.ravel(), np.arange(0, 7 * n + 1, 7)), shape=(7 * n_u * spans_v, n))
-        moments = np.asarray(weighted @ right).reshape(n_u, spans_v, 7, 19)
-        blocks = np.matmul(np.matmul(self.eu, moments[..., :7]), self.ev)  # (n_u, spans_v, r r', q q')
-        gram = np.bincount(self.slots, blocks.reshape(-1), minlength=49 * n_u * self.n_v)
-        first = moments[:, :, :4, 7:].reshape(n_u, spans_v, 4, 12)  # (.., a, (b, coordinate))
-        # sum_ab cu[a, r] cv[j, b, q] first[i, j, a, b]: first over a, then over b
-        along_u = np.matmul(self.cu.T, first).reshape(n_u, spans_v, 4, 4, 3)
-        local = np.matmul(self.cv.transpose(0, 2, 1)[None, :, None], along_u).reshape(-1, 3)
-        rhs = np.stack([np.bincount(self.node, local[:, c], minlength=n_u * self.n_v) for c in range(3)], axis=1)
-        return gram, rhs
-
-    def system(self, gram: np.ndarray, rhs: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-        """The normal equations in the free parameters, from :meth:`assemble`'s output (or sums of it)."""
-        n_net = self.n_u * self.n_v
-        lhs = sp.csr_matrix((gram[self.valid], self.indices, self.indptr), shape=(n_net, n_net))
-        if self.duplicates:
-            lhs.sum_duplicates()
-        if self.topology == "cylinder":
-            return lhs, rhs
-        return (self.Tt @ lhs @ self.T).tocsr(), self.Tt @ rhs
-
-    def surface(self, free: np.ndarray) -> BSplineSurface:
-        return BSplineSurface((self.T @ free).reshape(self.n_u, self.n_v, 3), self.topology)
-
-
-def _power_columns(s: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[:, a] = s**a`` for every column ``a`` of ``out`` (n, k)."""
-    out[:, 0] = 1.0
-    out[:, 1] = s
-    for a in range(2, out.shape[1]):
-        np.multiply(out[:, a - 1], s, out=out[:, a])
-    return out
-
-
-def _products(coef: np.ndarray) -> np.ndarray:
-    """``E[..., a + a', r, r'] = sum coef[..., a, r] coef[..., a', r']`` of power-form bases: (..., 7, 4, 4)."""
-    out = np.zeros(coef.shape[:-2] + (7, 4, 4))
-    for a in range(4):
-        for b in range(4):
-            out[..., a + b, :, :] += coef[..., a, :, None] * coef[..., b, None, :]
-    return out
+    return normal.surface(solve_spd(lhs, rhs))
 
 
 class _Alternation(NamedTuple):
@@ -567,7 +317,7 @@ class _Alternation(NamedTuple):
 
 
 def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress):
-    normal = _NormalEquations(n_u, n_v, topology)
+    normal = NormalEquations(n_u, n_v, topology)
     T = normal.T
     fair = _fairing_matrix(n_u, n_v, np.ones(n_v)) @ T
     fair_normal = (fair.T @ fair).tocsc()
@@ -581,7 +331,7 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         pole_normal = (pole.T @ pole).tocsc()
     noise_share = previous_share = FIRST_NOISE_SHARE
     weights = np.ones(len(points))
-    solver = _WarmSolver()
+    solver = WarmSolver()
     surface = None
     previous = np.inf
     grid = None
@@ -612,7 +362,7 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         if not np.all(np.isfinite(free)):
             raise FitError("the surface fit diverged (non-finite control points)")
         surface = normal.surface(free)
-        uv, jet = _project(surface, points, uv if it > 1 else None)
+        uv, jet = project_jet(surface, points, uv if it > 1 else None)
         normals = surface.normals(uv[:, 0], uv[:, 1], {"Su": jet[:, 2], "Sv": jet[:, 1]})
         residual = np.einsum("nk,nk->n", points - jet[:, 0], normals)
         weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
