@@ -46,6 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+# Benchmark the checkout this script is in, not whatever thickwall is installed.
+SOURCE = Path(__file__).resolve().parents[1] / "src"
+sys.path.insert(0, str(SOURCE))
+
 POINT_SIZES = (10_000, 40_000, 160_000)
 QUAD_TARGETS = (5_000, 20_000, 80_000)
 NOISE, OUTLIERS, SEED = 0.3, 0.01, 0
@@ -354,7 +358,7 @@ def machine() -> list[str]:
     return [f"date        {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
             f"cpu         {model}, nproc {os.cpu_count()} (len(sched_getaffinity) {len(os.sched_getaffinity(0))})",
             f"python      {platform.python_version()}  numpy {np.__version__}  scipy {scipy.__version__}  "
-            f"gmsh {gmsh_version}  thickwall {thickwall.__version__}",
+            f"gmsh {gmsh_version}  thickwall {thickwall.__version__} ({Path(thickwall.__file__).parent})",
             f"platform    {platform.platform()}",
             "load avg    {:.2f} {:.2f} {:.2f} (1, 5, 15 min, at start)".format(*os.getloadavg())]
 
