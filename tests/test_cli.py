@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import meshio
+import nibabel as nib
 import numpy as np
 import pytest
 
@@ -253,30 +254,98 @@ def bad_files(work, cloud):
     np.savetxt(d / "huge.xyz", points * 1000)            # micrometres: 40 m across in mm
     np.save(d / "absurd.npy", points * 1e305)            # garbage bytes read as floats
     (d / "afile").write_text("not a directory")
+    with_inf = points[:2000].copy()
+    with_inf[7, 2] = np.inf
+    np.save(d / "inf.npy", with_inf)
+    np.save(d / "whole.npy", points)
+    (d / "cut.npy").write_bytes((d / "whole.npy").read_bytes()[:-1000])
+    meshio.write_points_cells(d / "whole.ply", *_sphere_mesh(), binary=True)
+    (d / "cut.ply").write_bytes((d / "whole.ply").read_bytes()[:-500])
+    rng = np.random.default_rng(1)
+    plane = rng.uniform(-20, 20, (3000, 3)) @ np.array([[1.0, 0.5, 0.2], [0.0, 1.0, -0.3], [0, 0, 0]])
+    np.savetxt(d / "plane.xyz", plane)
+    np.savetxt(d / "line.xyz", rng.uniform(-20, 20, (3000, 1)) * [[1.0, 2.0, -0.5]])
+    np.savetxt(d / "two.xyz", np.concatenate([points, 0.6 * points[::2] + [80.0, 0, 0]]))
+    np.savetxt(d / "metres.xyz", points / 1000)
+    grid = np.indices((40, 40, 40)).transpose(1, 2, 3, 0)
+    balls = np.zeros((40, 40, 40), np.uint8)
+    balls[np.sum((grid - 12) ** 2, axis=-1) < 8 ** 2] = 1                  # two balls, the first larger
+    balls[np.sum((grid - 30) ** 2, axis=-1) < 5 ** 2] = 1
+    affine = np.diag([2.0, 2.0, 2.0, 1.0])
+    nib.save(nib.Nifti1Image(balls, affine), d / "balls.nii.gz")
+    nib.save(nib.Nifti1Image(np.zeros_like(balls), affine), d / "empty.nii.gz")
     return d
 
 
+def _sphere_mesh():
+    v, f = phantoms._icosphere(3)
+    return 20 * v, [("triangle", f)]
+
+
+# Each bad input, the command that meets it, and words its one-line refusal must contain.
 BAD = {
-    "missing file": ["build", "{bad}/missing.xyz", "-t", "2"],
-    "empty file": ["build", "{bad}/empty.xyz", "-t", "2"],
-    "garbage text": ["build", "{bad}/garbage.xyz", "-t", "2"],
-    "unknown extension": ["build", "{bad}/cloud.foo", "-t", "2"],
-    "nan coordinates": ["build", "{bad}/nan.xyz", "-t", "2"],
-    "too few points": ["build", "{bad}/few.xyz", "-t", "2"],
-    "absurd coordinates": ["build", "{bad}/absurd.npy", "-t", "2"],
-    "thickness 0": ["build", "{cloud}", "-t", "0"],
-    "thickness 1e-4": ["build", "{cloud}", "-t", "1e-4"],
-    "thickness -1": ["build", "{cloud}", "-t", "-1"],
-    "thickness nan": ["build", "{cloud}", "-t", "nan"],
-    "thickness not a number": ["build", "{cloud}", "-t", "abc"],
-    "layers 0": ["build", "{cloud}", "-t", "2", "-l", "0"],
-    "layers 65": ["build", "{cloud}", "-t", "2", "-l", "65"],
-    "unknown export": ["build", "{cloud}", "-t", "2", "--export", "vtu,stl"],
-    "unknown method": ["build", "{cloud}", "-t", "2", "--method", "laplace"],
-    "fit nan": ["fit", "{bad}/nan.xyz"],
-    "fit missing": ["fit", "{bad}/missing.xyz"],
-    "compare thickness 0": ["compare", "{cloud}", "-t", "0"],
-    "compare layers 65": ["compare", "{cloud}", "-t", "2", "-l", "65"],
+    "missing file": (["build", "{bad}/missing.xyz", "-t", "2"],
+                     "missing.xyz: no such file"),
+    "empty file": (["build", "{bad}/empty.xyz", "-t", "2"],
+                   "empty.xyz: the file is empty"),
+    "garbage text": (["build", "{bad}/garbage.xyz", "-t", "2"],
+                     "garbage.xyz: line 2 is not a row of numbers"),
+    "unknown extension": (["build", "{bad}/cloud.foo", "-t", "2"],
+                          "cloud.foo: unknown file type '.foo'"),
+    "nan coordinates": (["build", "{bad}/nan.xyz", "-t", "2"],
+                        "nan.xyz: point 10 has a NaN or infinite coordinate"),
+    "too few points": (["build", "{bad}/few.xyz", "-t", "2"],
+                       "only 100 points; at least 500 are needed"),
+    "absurd coordinates": (["build", "{bad}/absurd.npy", "-t", "2"],
+                           "no organ is that large"),
+    "thickness 0": (["build", "{cloud}", "-t", "0"],
+                    "the wall thickness must be a positive length in mm, got 0.0"),
+    "thickness 1e-4": (["build", "{cloud}", "-t", "1e-4"],
+                       "times wider than thick (at most 1000)"),
+    "thickness -1": (["build", "{cloud}", "-t", "-1"],
+                     "the wall thickness must be a positive length in mm, got -1.0"),
+    "thickness nan": (["build", "{cloud}", "-t", "nan"],
+                      "the wall thickness must be a positive length in mm, got nan"),
+    "thickness not a number": (["build", "{cloud}", "-t", "abc"],
+                               "argument -t/--thickness: invalid float value: 'abc'"),
+    "layers 0": (["build", "{cloud}", "-t", "2", "-l", "0"],
+                 "layers must be an integer from 1 to 64, got 0"),
+    "layers 65": (["build", "{cloud}", "-t", "2", "-l", "65"],
+                  "layers must be an integer from 1 to 64, got 65"),
+    "unknown export": (["build", "{cloud}", "-t", "2", "--export", "vtu,stl"],
+                       "unknown export format 'stl'"),
+    "unknown method": (["build", "{cloud}", "-t", "2", "--method", "laplace"],
+                       "argument --method: invalid choice: 'laplace'"),
+    "inf coordinates": (["build", "{bad}/inf.npy", "-t", "2"],
+                        "inf.npy: point 7 has a NaN or infinite coordinate"),
+    "truncated npy": (["build", "{bad}/cut.npy", "-t", "2"],
+                      "cut.npy: the .npy data is truncated"),
+    "truncated ply": (["build", "{bad}/cut.ply", "-t", "2"],
+                      "cut.ply: the PLY data is truncated"),
+    "coplanar points": (["build", "{bad}/plane.xyz", "-t", "2"],
+                        "the points are coplanar"),
+    "collinear points": (["build", "{bad}/line.xyz", "-t", "2"],
+                         "the points are collinear"),
+    "two pieces": (["build", "{bad}/two.xyz", "-t", "2"],
+                   "the input has 2 separate pieces (2998 points around (-0, -0, -0), 1500 points around "
+                   "(80, -0, -0)); pass --largest"),
+    "two components of a label": (["build", "{bad}/balls.nii.gz", "-t", "2"],
+                                  "balls.nii.gz: label 1 has 2 separate components of 2103, 485 voxels; "
+                                  "pass --largest"),
+    "empty label volume": (["build", "{bad}/empty.nii.gz", "-t", "2"],
+                           "empty.nii.gz: the label volume is empty"),
+    "absent label": (["build", "{bad}/balls.nii.gz", "--label", "3", "-t", "2"],
+                     "balls.nii.gz: label 3 is absent; labels present are 1"),
+    "label for a cloud": (["build", "{cloud}", "--label", "1", "-t", "2"],
+                          "x.xyz: a label can only be chosen for label volumes"),
+    "fit nan": (["fit", "{bad}/nan.xyz"],
+                "nan.xyz: point 10 has a NaN or infinite coordinate"),
+    "fit missing": (["fit", "{bad}/missing.xyz"],
+                    "missing.xyz: no such file"),
+    "compare thickness 0": (["compare", "{cloud}", "-t", "0"],
+                            "the wall thickness must be a positive length in mm, got 0.0"),
+    "compare layers 65": (["compare", "{cloud}", "-t", "2", "-l", "65"],
+                          "layers must be an integer from 1 to 64, got 65"),
 }
 
 
@@ -306,9 +375,11 @@ def _check_refused(capsys, code, out, quiet):
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_input_refused(case, quiet, bad_files, cloud, tmp_path, capsys):
     out = tmp_path / "result"
-    argv = _argv(BAD[case], bad_files, cloud, out) + (["-q"] if quiet else [])
+    template, words = BAD[case]
+    argv = _argv(template, bad_files, cloud, out) + (["-q"] if quiet else [])
     capsys.readouterr()
-    _check_refused(capsys, run(argv), out, quiet)
+    error = _check_refused(capsys, run(argv), out, quiet)
+    assert words in error, error
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
@@ -377,6 +448,33 @@ def test_organ_in_micrometres_refused(bad_files, tmp_path, capsys):
     error = _check_refused(capsys, run(["build", bad_files / "huge.xyz", "-t", "2", "-o", out, "--spacing", SPACING]),
                            out, quiet=False)
     assert "quads of 3 mm" in error and "choose a coarser spacing" in error, error
+
+
+@pytest.mark.parametrize("name, kept", [("two.xyz", 2998), ("balls.nii.gz", None)])
+def test_largest_keeps_the_biggest_piece(name, kept, bad_files, tmp_path, capsys):
+    """With --largest, the refusals of "two pieces" and "two components" become a warning and a fit of the big one."""
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert run(["fit", bad_files / name, "--largest", "-o", out, "--spacing", SPACING, "-q"]) == 0
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and "largest" in lines[0] and "2" in lines[0], lines
+    report = json.loads((out / "report.json").read_text())
+    if kept:
+        assert report["fit"]["points"] == kept          # the 3000 points but two far outliers
+    outer = meshio.read(out / "outer.vtu").points
+    centre = (outer.max(0) + outer.min(0)) / 2
+    expected = np.zeros(3) if name == "two.xyz" else np.full(3, 24.0)       # the big ball: voxel 12, 2 mm
+    np.testing.assert_allclose(centre, expected, atol=1.5)
+
+
+def test_metres_warned(bad_files, tmp_path, capsys):
+    """An organ 0.045 units across is fitted (at a spacing that suits it) with a warning about units."""
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert run(["fit", bad_files / "metres.xyz", "-o", out, "--spacing", "0.004", "-q"]) == 0
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and "are the coordinates in metres, not millimetres?" in lines[0], lines
+    assert (out / "outer.vtu").is_file()
 
 
 def test_wall_thicker_than_the_organ_refused(work, tmp_path, capsys):

@@ -118,7 +118,8 @@ def test_truncated_npy(tmp_path):
     path = tmp_path / "cut.npy"
     np.save(path, np.ones((100, 3)))
     path.write_bytes(path.read_bytes()[:-100])
-    with pytest.raises(InputError, match="cut.npy: not a readable .npy"):
+    with pytest.raises(InputError, match=r"cut.npy: the .npy data is truncated \(2300 of 2400 bytes for an array "
+                                         r"of shape \(100, 3\)\)"):
         read(path)
 
 

@@ -124,6 +124,7 @@ def read_npy_points(path) -> Cloud:
     Pickled object arrays are refused.
     """
     path = check_file(path)
+    _check_npy_length(path)
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as err:  # numpy raises ValueError, OSError, EOFError...
@@ -131,6 +132,26 @@ def read_npy_points(path) -> Cloud:
     if not isinstance(data, np.ndarray) or data.dtype.kind not in "fiu":
         raise InputError(f"{path}: expected a numeric .npy array, got dtype {getattr(data, 'dtype', None)}")
     return _cloud(path, data.astype(np.float64))
+
+
+def _check_npy_length(path: Path) -> None:
+    """InputError if a ``.npy`` file holds fewer bytes than its header promises."""
+    with open(path, "rb") as handle:
+        try:
+            version = np.lib.format.read_magic(handle)
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            shape, _, dtype = read_header(handle)
+        except Exception:  # not an npy header: np.load says why
+            return
+        start = handle.tell()
+    if dtype.hasobject:
+        return
+    expected = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    held = path.stat().st_size - start
+    if held < expected:
+        raise InputError(f"{path}: the .npy data is truncated ({held} of {expected} bytes for an array of "
+                         f"shape {tuple(shape)})")
 
 
 def _ply_header(path: Path, raw: bytes):

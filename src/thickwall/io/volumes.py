@@ -344,7 +344,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
         listed = _list([int(s) for s in sizes[order]])
         if not largest:
             raise InputError(f"{name}: label {label} has {count} separate components of {listed} voxels; "
-                             "keep the largest one (largest=True) or clean the segmentation")
+                             "pass --largest (largest=True) to keep the largest, or clean the segmentation")
         log.warning("%s: label %d has %d components (%s voxels); keeping the largest", name, label, count, listed)
         mask = components == order[0] + 1
     filled = ndi.binary_fill_holes(mask)
