@@ -115,17 +115,27 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndar
     return nodes / counts[:, None], owner, counts
 
 
-def _off_surface(nodes: np.ndarray) -> np.ndarray:
-    """Nodes far from the plane of their neighbours (erroneous points): (k,) bool array."""
+def _off_surface(nodes: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Nodes far from the plane of their neighbours (erroneous points): (k,) bool array.
+
+    ``counts`` (k,) is the number of points of each node.
+    """
     k = min(NEIGHBOURS, len(nodes) - 1)
     _, idx = cKDTree(nodes).query(nodes, k + 1)
     neigh = nodes[idx[:, 1:]]
     mean = neigh.mean(axis=1)
     centred = neigh - mean[:, None]
     # normal of the neighbours' plane: eigenvector of the least eigenvalue of their scatter matrix
-    normal = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
+    values, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))
+    normal = vectors[:, :, 0]
     offset = np.abs(np.einsum("nk,nk->n", nodes - mean, normal))
-    return offset > 4.0 * np.median(offset) + 1e-12
+    # Off the plane by far more than the neighbours themselves are: on a sharp rim (a
+    # flattened organ's edge, of radius near the node spacing) the neighbours wrap round
+    # the rim and the rim node is off their plane too, but so are they.
+    # Scattered erroneous points make a wide neighbourhood too, but hold few points each.
+    spread = np.sqrt(np.maximum(values[:, 0], 0.0) / k)
+    rim_like = (offset <= 3.0 * spread) & (counts >= 0.5 * np.median(counts))
+    return (offset > 4.0 * np.median(offset) + 1e-12) & ~rim_like
 
 
 def _knn_graph(nodes: np.ndarray) -> csr_matrix:
@@ -186,7 +196,7 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
     """
     nodes, owner, counts = graph_nodes(points)
     # Erroneous points sit alone in their cell, or off the plane of their neighbours.
-    good = (counts >= 0.2 * np.median(counts)) & ~_off_surface(nodes)
+    good = (counts >= 0.2 * np.median(counts)) & ~_off_surface(nodes, counts)
     # Erroneous nodes stay out of the graph and borrow v from their nearest good node.
     remap = np.flatnonzero(good)[cKDTree(nodes[good]).query(nodes)[1]]
     owner = remap[owner]

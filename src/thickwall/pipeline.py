@@ -24,7 +24,7 @@ from .phantoms import sample_cloud
 from .quality import wall_quality
 from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .thickness import plan_thickness
-from .validate import check_surface
+from .validate import check_surface, surface_defects
 
 log = logging.getLogger(__name__)
 
@@ -224,6 +224,13 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     t1 = time.perf_counter()
     check_sample_count(fitted.surface, spacing / 4, f"quads of {spacing:g} mm (on a reference 4 times finer)")
     outer = sample_quads(fitted.surface, spacing)
+    folds = surface_defects(outer.triangles(), len(outer.points)).misoriented_edges
+    if len(folds):
+        # Neighbouring quads facing opposite ways: the spline folds over (its normal turns
+        # round), and no wall under it can be valid.
+        where = outer.points[folds[:, 0]].mean(axis=0)
+        log.warning("the fitted surface folds over at %d quad edges, around (%s) mm; a wall built on it will "
+                    "have inverted cells there", len(folds), ", ".join(f"{c:.1f}" for c in where))
     fine = sample_quads(fitted.surface, spacing / 4)
     reference = TriangleSurface(fine.points, fine.triangles())
     t2 = time.perf_counter()
