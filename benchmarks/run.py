@@ -53,7 +53,7 @@ sys.path.insert(0, str(SOURCE))
 POINT_SIZES = (10_000, 40_000, 160_000)
 QUAD_TARGETS = (5_000, 20_000, 80_000)
 NOISE, OUTLIERS, SEED = 0.3, 0.01, 0
-RECTUM_D, ELLIPSOID_D, LAYERS = 5.5, 5.0, 3
+RECTUM_D, ELLIPSOID_D, ELLIPSOID_THIN_D, LAYERS = 5.5, 5.0, 3.0, 3
 MEMORY_PASS_MSS_STEPS = 30
 EXPONENT_LIMIT = 1.15
 TARGET_BUILD_S, TARGET_FIT_S, TARGET_PUPS, TARGET_RSS_MB = 3.0, 0.5, 5e6, 1024.0
@@ -280,8 +280,14 @@ def worker_compare() -> dict:
     from thickwall.offset import offset_normal
     from thickwall.pipeline import build_wall, fit_stage, prepare
 
-    cases = [("thin_ellipsoid", phantoms.thin_ellipsoid(), ELLIPSOID_D, 0.0, 0.0),
-             ("rectum", phantoms.rectum(), RECTUM_D, NOISE, OUTLIERS)]
+    from thickwall.errors import ThickwallError
+
+    # The thin ellipsoid is 7 mm thick: a 5 mm wall leaves no lumen (thickwall refuses it),
+    # so it is also walled at 3 mm, which leaves one in its middle.
+    cases = [("thin_ellipsoid", phantoms.thin_ellipsoid, ELLIPSOID_D, 0.0, 0.0),
+             ("thin_ellipsoid", phantoms.thin_ellipsoid, ELLIPSOID_THIN_D, 0.0, 0.0),
+             ("rectum", phantoms.rectum, RECTUM_D, NOISE, OUTLIERS)]
+    stages = {}
     try:
         import gmsh
         gmsh_version = gmsh.__version__
@@ -289,8 +295,10 @@ def worker_compare() -> dict:
         gmsh, gmsh_version = None, f"not importable ({type(err).__name__}: {err})"
     out = {"gmsh": gmsh_version, "cases": []}
     for name, phantom, thickness, noise, outliers in cases:
-        cloud = phantoms.sample_cloud(phantom, 40_000, noise=noise, outliers=outliers, seed=SEED)
-        stage = fit_stage(prepare(cloud))
+        if name not in stages:
+            cloud = phantoms.sample_cloud(phantom(), 40_000, noise=noise, outliers=outliers, seed=SEED)
+            stages[name] = fit_stage(prepare(cloud))
+        stage = stages[name]
         outer = stage.outer
         rows = []
         t0 = time.perf_counter()
@@ -313,16 +321,20 @@ def worker_compare() -> dict:
             except Exception as err:  # noqa: BLE001 - a failing gmsh is a result, not a crash
                 rows.append({"method": f"gmsh {gmsh_version} boundary layer",
                              "skipped": f"failed: {type(err).__name__}: {err}"})
-        wall = build_wall(stage, thickness, LAYERS, "mss")
-        vs_target = wall.report.get("thickness_vs_target", {})
-        s = wall.report["seconds"]
-        off = wall.report["offset"]
-        rows.append(_judge("thickwall mss (build_wall)", s["offset"] + s["hexmesh"], wall.mesh.points,
-                           wall.mesh.hexahedra, wall.mesh.points[wall.mesh.inner_nodes], outer, thickness,
-                           f"{off['steps']} steps, converged {off['converged']}; thickness capped at "
-                           f"{wall.report.get('capped', {}).get('capped_share', 0.0):.1%} of nodes, "
-                           f"{vs_target.get('share_within_10pct', float('nan')):.3f} within 10 % "
-                           "of its capped target"))
+        try:
+            wall = build_wall(stage, thickness, LAYERS, "mss")
+        except ThickwallError as err:          # a refusal is thickwall's answer for this case
+            rows.append({"method": "thickwall mss (build_wall)", "skipped": f"refused: {err}"})
+        else:
+            vs_target = wall.report.get("thickness_vs_target", {})
+            s = wall.report["seconds"]
+            off = wall.report["offset"]
+            rows.append(_judge("thickwall mss (build_wall)", s["offset"] + s["hexmesh"], wall.mesh.points,
+                               wall.mesh.hexahedra, wall.mesh.points[wall.mesh.inner_nodes], outer, thickness,
+                               f"{off['steps']} steps, converged {off['converged']}; thickness capped at "
+                               f"{wall.report.get('capped', {}).get('capped_share', 0.0):.1%} of nodes, "
+                               f"{vs_target.get('share_within_10pct', float('nan')):.3f} within 10 % "
+                               "of its capped target"))
         out["cases"].append({"name": name, "thickness": thickness, "points": 40_000, "noise": noise,
                              "outliers": outliers, "quads": int(len(outer.quads)), "spacing": stage.spacing,
                              "fit_rms": stage.fit.report["data_to_surface_inliers"]["rms"], "rows": rows})
