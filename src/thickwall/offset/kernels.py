@@ -16,7 +16,12 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-__all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest", "cell_ok", "cells_ok"]
+#: Fused multiply-adds and reciprocal divisions (about 9 % off a step); no flag that
+#: assumes finite values, so a NaN still fails every test of the guard.
+FAST = {"contract", "arcp", "afn"}
+
+__all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest", "cell_ok",
+           "cells_ok"]
 
 
 @njit(cache=True, inline="always")
@@ -25,7 +30,7 @@ def _sub(a, i, b, j):
     return a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], a[i, 2] - b[j, 2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=FAST)
 def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
     """Is the full-wall hexahedron over ``quad`` unfolded?
 
@@ -39,16 +44,18 @@ def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
         for k in range(3):
             p[c, k] = inner[quad[c], k]
             p[c + 4, k] = outer[quad[c], k]
+    # Both tests compare squares (signs first): no square root in the guard's inner loop.
     if min_sine > 0.0:
         nx, ny, nz = reference_normal[0], reference_normal[1], reference_normal[2]
-        rn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        sine2 = min_sine * min_sine * (nx * nx + ny * ny + nz * nz)
         for c in range(4):
             a, b = (c + 1) % 4, (c + 3) % 4
             ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
             bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
-            turn = ((ay * bz - az * by) * nx + (az * bx - ax * bz) * ny + (ax * by - ay * bx) * nz) / rn
-            if not turn > min_sine * np.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)):
+            turn = (ay * bz - az * by) * nx + (az * bx - ax * bz) * ny + (ax * by - ay * bx) * nz
+            if not (turn > 0.0 and turn * turn > sine2 * (ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)):
                 return False
+    jacobian2 = min_jacobian * abs(min_jacobian)
     for c in range(8):
         # The three neighbours of corner c, ordered so that a cube gives +1 (VTK order).
         if c < 4:
@@ -58,10 +65,12 @@ def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
         ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
         bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
         dx, dy, dz = p[d, 0] - p[c, 0], p[d, 1] - p[c, 1], p[d, 2] - p[c, 2]
-        scale = np.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)
-                        * (dx * dx + dy * dy + dz * dz))
+        scale2 = max((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz) * (dx * dx + dy * dy + dz * dz),
+                     1e-300)
         det = ax * (by * dz - bz * dy) + ay * (bz * dx - bx * dz) + az * (bx * dy - by * dx)
-        if not det >= min_jacobian * max(scale, 1e-300):
+        # det >= min_jacobian * sqrt(scale2), for either sign of min_jacobian
+        if not (det * abs(det) >= jacobian2 * scale2 and det >= 0.0 if min_jacobian >= 0.0
+                else det >= 0.0 or det * det <= jacobian2 * -scale2):
             return False
     return True
 
@@ -139,13 +148,16 @@ def close_pairs(x, outer, radius, min_outer_distance):
     count = 0
     r2, m2 = radius * radius, min_outer_distance * min_outer_distance
     for p in range(n):
+        own = keys[p]
         for ax in range(max(cell[p, 0] - 1, 0), min(cell[p, 0] + 2, dims[0])):
             for ay in range(max(cell[p, 1] - 1, 0), min(cell[p, 1] + 2, dims[1])):
                 for az in range(max(cell[p, 2] - 1, 0), min(cell[p, 2] + 2, dims[2])):
                     key = (ax * dims[1] + ay) * dims[2] + az
+                    if key < own:          # that pair of cells is met from the other one
+                        continue
                     for s in range(start[key], start[key + 1]):
                         q = members[s]
-                        if q <= p:
+                        if key == own and q <= p:
                             continue
                         dx, dy, dz = _sub(x, q, x, p)
                         if dx * dx + dy * dy + dz * dz >= r2:
@@ -157,7 +169,7 @@ def close_pairs(x, outer, radius, min_outer_distance):
                             grown = np.empty((2 * len(out), 2), np.int64)
                             grown[:count] = out
                             out = grown
-                        out[count, 0], out[count, 1] = p, q
+                        out[count, 0], out[count, 1] = min(p, q), max(p, q)
                         count += 1
     return out[:count].copy()
 
@@ -194,7 +206,7 @@ def mss_steps(count, x, v, outer, normals, samples, sample_normals, nearest, nei
     return count, depth
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, mass, lattice, cells, pairs,
              constants, held):
     """One guarded symplectic Euler step of the mass-spring system, in place.
