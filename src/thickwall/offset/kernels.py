@@ -30,47 +30,59 @@ def _sub(a, i, b, j):
     return a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], a[i, 2] - b[j, 2]
 
 
+@njit(cache=True, inline="always")
+def _passes(det, scale2, jacobian2, min_jacobian):
+    """``det >= min_jacobian * sqrt(scale2)`` without the root, for either sign of ``min_jacobian``."""
+    if min_jacobian >= 0.0:
+        return det >= 0.0 and det * det >= jacobian2 * scale2
+    return det >= 0.0 or det * det <= -jacobian2 * scale2
+
+
 @njit(cache=True, inline="always", fastmath=FAST)
-def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
+def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, s):
     """Is the full-wall hexahedron over ``quad`` unfolded?
 
     Its inner face (points of ``inner``) must turn the same way as ``reference_normal``
     at every corner, by at least ``asin(min_sine)`` (the paper's oriented angles), and
     the hexahedron (inner face = VTK nodes 0-3, outer face = 4-7) must have a scaled
-    Jacobian of at least ``min_jacobian`` at all 8 corners. ``p`` is an (8, 3) scratch
+    Jacobian of at least ``min_jacobian`` at all 8 corners. ``s`` is a (12, 4) scratch
     array (allocating it here would cost more than the test).
     """
+    # The 12 edges, each with its squared length: inner e_c = P[c+1] - P[c] (rows 0-3),
+    # outer f_c = Q[c+1] - Q[c] (rows 4-7), across g_c = Q[c] - P[c] (rows 8-11). Every
+    # corner's three edge vectors are among them (VTK order: a cube gives +1).
     for c in range(4):
+        a, b = quad[c], quad[(c + 1) % 4]
         for k in range(3):
-            p[c, k] = inner[quad[c], k]
-            p[c + 4, k] = outer[quad[c], k]
-    # Both tests compare squares (signs first): no square root in the guard's inner loop.
-    if min_sine > 0.0:
-        nx, ny, nz = reference_normal[0], reference_normal[1], reference_normal[2]
-        sine2 = min_sine * min_sine * (nx * nx + ny * ny + nz * nz)
-        for c in range(4):
-            a, b = (c + 1) % 4, (c + 3) % 4
-            ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
-            bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
-            turn = (ay * bz - az * by) * nx + (az * bx - ax * bz) * ny + (ax * by - ay * bx) * nz
-            if not (turn > 0.0 and turn * turn > sine2 * (ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)):
-                return False
+            s[c, k] = inner[b, k] - inner[a, k]
+            s[c + 4, k] = outer[b, k] - outer[a, k]
+            s[c + 8, k] = outer[a, k] - inner[a, k]
+    for r in range(12):
+        s[r, 3] = s[r, 0] * s[r, 0] + s[r, 1] * s[r, 1] + s[r, 2] * s[r, 2]
+    nx, ny, nz = reference_normal[0], reference_normal[1], reference_normal[2]
+    sine2 = min_sine * min_sine * (nx * nx + ny * ny + nz * nz)
     jacobian2 = min_jacobian * abs(min_jacobian)
-    for c in range(8):
-        # The three neighbours of corner c, ordered so that a cube gives +1 (VTK order).
-        if c < 4:
-            a, b, d = (c + 1) % 4, (c + 3) % 4, c + 4
-        else:
-            a, b, d = 4 + (c + 3) % 4, 4 + (c + 1) % 4, c - 4
-        ax, ay, az = p[a, 0] - p[c, 0], p[a, 1] - p[c, 1], p[a, 2] - p[c, 2]
-        bx, by, bz = p[b, 0] - p[c, 0], p[b, 1] - p[c, 1], p[b, 2] - p[c, 2]
-        dx, dy, dz = p[d, 0] - p[c, 0], p[d, 1] - p[c, 1], p[d, 2] - p[c, 2]
-        scale2 = max((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz) * (dx * dx + dy * dy + dz * dz),
-                     1e-300)
-        det = ax * (by * dz - bz * dy) + ay * (bz * dx - bx * dz) + az * (bx * dy - by * dx)
-        # det >= min_jacobian * sqrt(scale2), for either sign of min_jacobian
-        if not (det * abs(det) >= jacobian2 * scale2 and det >= 0.0 if min_jacobian >= 0.0
-                else det >= 0.0 or det * det <= jacobian2 * -scale2):
+    # Both tests compare squares (signs first): no square root in the guard's inner loop.
+    for c in range(4):
+        p = (c + 3) % 4
+        # inner corner c: edges e_c, -e_(c-1), g_c; w = e_c x (-e_(c-1))
+        wx = s[p, 1] * s[c, 2] - s[p, 2] * s[c, 1]
+        wy = s[p, 2] * s[c, 0] - s[p, 0] * s[c, 2]
+        wz = s[p, 0] * s[c, 1] - s[p, 1] * s[c, 0]
+        faces = s[c, 3] * s[p, 3]
+        if min_sine > 0.0:
+            turn = wx * nx + wy * ny + wz * nz
+            if not (turn > 0.0 and turn * turn > sine2 * faces):
+                return False
+        det = wx * s[c + 8, 0] + wy * s[c + 8, 1] + wz * s[c + 8, 2]
+        if not _passes(det, max(faces * s[c + 8, 3], 1e-300), jacobian2, min_jacobian):
+            return False
+        # outer corner c: edges -f_(c-1), f_c, -g_c; det = (f_(c-1) x f_c) . g_c
+        wx = s[p + 4, 1] * s[c + 4, 2] - s[p + 4, 2] * s[c + 4, 1]
+        wy = s[p + 4, 2] * s[c + 4, 0] - s[p + 4, 0] * s[c + 4, 2]
+        wz = s[p + 4, 0] * s[c + 4, 1] - s[p + 4, 1] * s[c + 4, 0]
+        det = wx * s[c + 8, 0] + wy * s[c + 8, 1] + wz * s[c + 8, 2]
+        if not _passes(det, max(s[c + 4, 3] * s[p + 4, 3] * s[c + 8, 3], 1e-300), jacobian2, min_jacobian):
             return False
     return True
 
@@ -79,7 +91,7 @@ def cell_ok(inner, outer, quad, reference_normal, min_sine, min_jacobian, p):
 def cells_ok(inner, outer, quads, reference_normals, min_sine, min_jacobian):
     """:func:`cell_ok` for every quad: (m,) bool array."""
     out = np.empty(len(quads), np.bool_)
-    p = np.empty((8, 3))
+    p = np.empty((12, 4))
     for m in range(len(quads)):
         out[m] = cell_ok(inner, outer, quads[m], reference_normals[m], min_sine, min_jacobian, p)
     return out
@@ -227,6 +239,7 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
     n = len(x)
     force = np.zeros((n, 3))
     depth = np.empty(n)
+    progress = np.empty(n)            # depth over thickness, for the springs' rest lengths
     for p in range(n):
         f = nearest[p]
         fx, fy, fz = _sub(samples, f, x, p)
@@ -234,6 +247,7 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
         dep = fx * nx + fy * ny + fz * nz
         depth[p] = dep
         t = thickness[p]
+        progress[p] = dep / t
         vn = v[p, 0] * nx + v[p, 1] * ny + v[p, 2] * nz
         s = -(t - dep) - 0.5 * damping * vn  # distance spring to the tangent plane
         force[p, 0] += s * nx
@@ -256,8 +270,8 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
         force[p, 2] -= push * oz + orthogonal * (rz - rn * oz)
     for e in range(len(springs)):
         i, j = springs[e, 0], springs[e, 1]
-        progress = min(max(0.5 * (depth[i] / thickness[i] + depth[j] / thickness[j]), 0.0), 1.0)
-        rest = rest_length[e] * max(1.0 - progress * edge_curvature[e], min_ratio)
+        along = min(max(0.5 * (progress[i] + progress[j]), 0.0), 1.0)
+        rest = rest_length[e] * max(1.0 - along * edge_curvature[e], min_ratio)
         dx, dy, dz = _sub(x, j, x, i)
         length = np.sqrt(dx * dx + dy * dy + dz * dz)
         inv = 1.0 / max(length, 1e-12)
@@ -306,7 +320,7 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
     stamp = np.full(n, -1)
     quad_stamp = np.full(len(quads), -1)
     stuck = np.empty(n, np.int64)
-    scratch = np.empty((8, 3))
+    scratch = np.empty((12, 4))
     round_ = 0
     while True:
         n_stuck = 0

@@ -221,6 +221,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     anchor = K * (2.0 + options.external)
     c_anchor = 2.0 * options.damping_ratio * np.sqrt(anchor)
     multiplier = np.ones(n_nodes)
+    median_springs = float(np.median(np.bincount(springs.ravel(), minlength=n_nodes)))
 
     def edge_parameters():
         # Stiffened springs are also made shorter: a taut patch smooths a fold away
@@ -233,7 +234,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         c_node = np.bincount(springs.ravel(), np.r_[c_e, c_e], n_nodes)
         # Mass scaling: a stiffened node gets a mass in proportion, so the stable time
         # step does not shrink. The equilibrium, which is all we want, is unchanged.
-        base = 2 * options.lattice * K * np.median(np.bincount(springs.ravel(), minlength=n_nodes)) + anchor
+        base = 2 * options.lattice * K * median_springs + anchor
         mass = np.maximum(1.0, (2 * k_node + anchor) / base)
         # Gershgorin bounds of the mass-scaled stiffness and damping matrices.
         omega = np.sqrt(np.max((2 * k_node + anchor) / mass))
@@ -299,8 +300,9 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
             moved = max(float(np.percentile(step_moves, 99)), float(step_moves.max()) / 10)
             x_checked = x.copy()
             n_held = int(held.sum())
-            log.debug("MSS step %d: %d held, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
-                      steps, n_held, moved, dt, multiplier.max(), depth.min(), depth.max())
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("MSS step %d: %d held, max move %.2e, dt %.3f, stiffening %.1f, depth %.3f..%.3f",
+                          steps, n_held, moved, dt, multiplier.max(), depth.min(), depth.max())
             if progress is not None:
                 progress(steps, options.max_steps, f"MSS step {steps}: {n_held} particles held")
             if n_held:
