@@ -101,9 +101,10 @@ class Stages:
 def _sample(surface, spacing):
     """The outer quads and the fine reference triangulation, as pipeline.fit_stage makes them."""
     from thickwall.mesh import TriangleSurface
+    from thickwall.pipeline import reference_spacing
     from thickwall.sample import sample_quads
     outer = sample_quads(surface, spacing)
-    fine = sample_quads(surface, spacing / 4)
+    fine = sample_quads(surface, reference_spacing(spacing))
     return outer, TriangleSurface(fine.points, fine.triangles())
 
 
@@ -443,8 +444,8 @@ def main():
             f"{r['maxrss_mb_timing_pass']:.0f}"] for r in points])
     print("\n'fit' is fit_stage's fit_surface call, which runs its own parameterise (its share is listed "
           "above); the 'parameterise' row is a separate call. 'sample' is fit_stage's outer quads plus the "
-          "spacing/4 reference triangulation; 'offset' is build_wall's thickness plan (lumen-width ray "
-          "casts), dense samples and mass-spring run; 'quality' is build_wall's wall_quality.")
+          "reference triangulation (spacing/4, no finer than 0.25 mm); 'offset' is build_wall's thickness "
+          "plan (lumen-width ray casts), dense samples and mass-spring run; 'quality' is build_wall's wall_quality.")
 
     spacing, warn = call_worker("spacing")
     warnings += [f"[spacing] {w}" for w in warn]
@@ -465,7 +466,7 @@ def main():
             f"{r['mss_seconds'] / r['mss_steps']:.4f}", f"{r['mss_pups'] / 1e6:.3f}", r["inverted_cells"],
             f"{r['min_sj']:.3f}", f"{r['mean_thickness']:.3f}", f"{r['within_10pct']:.3f}",
             f"{r['maxrss_mb']:.0f}"] for r in runs])
-    print("\nmean thickness / within 10 %: build_wall's own measure (inner nodes to the spacing/4 reference), "
+    print("\nmean thickness / within 10 %: build_wall's own measure (inner nodes to the reference triangulation), "
           f"vs d = {RECTUM_D} mm.")
 
     exps = {}

@@ -435,10 +435,10 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
 @pytest.mark.parametrize("command", ["fit", "build"])
 def test_spacing_too_fine_refused(command, cloud, tmp_path, capsys):
     out = tmp_path / "out"
-    argv = [command, cloud, "-o", out, "--spacing", "0.05", "-q"] + (["-t", "2"] if command == "build" else [])
+    argv = [command, cloud, "-o", out, "--spacing", "0.02", "-q"] + (["-t", "2"] if command == "build" else [])
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=True)
-    assert "quads of 0.05 mm" in error and "choose a coarser spacing" in error, error
+    assert "quads of 0.02 mm" in error and "choose a coarser spacing" in error, error
 
 
 def test_organ_in_micrometres_refused(bad_files, tmp_path, capsys):

@@ -29,7 +29,7 @@ from .validate import check_surface, surface_defects
 log = logging.getLogger(__name__)
 
 __all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall", "check_wall_options",
-           "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS"]
+           "reference_spacing", "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS", "REFERENCE_MIN_SPACING"]
 
 #: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
 MIN_SURFACE_SAMPLES = 20_000
@@ -37,6 +37,16 @@ MIN_SURFACE_SAMPLES = 20_000
 MAX_SIZE = 1e6
 #: Hexahedra wider than thick by more than this are refused (no use, and numerically void).
 MAX_FLATNESS = 1000
+#: The reference triangulation (thickness measures, lumen casts) is 4 times finer than the
+#: quads, but no finer than this (mm): its chord error, h^2 / (8 R), is then below 3 um
+#: wherever the radius of curvature R exceeds 2.5 mm, and finer only costs time (a
+#: query's candidate triangles grow as 1 / h).
+REFERENCE_MIN_SPACING = 0.25
+
+
+def reference_spacing(spacing: float) -> float:
+    """Edge of the reference triangulation under quads of ``spacing`` mm."""
+    return max(spacing / 4, min(spacing, REFERENCE_MIN_SPACING))
 
 
 @dataclass(frozen=True)
@@ -222,7 +232,9 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     t0 = time.perf_counter()
     fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
     t1 = time.perf_counter()
-    check_sample_count(fitted.surface, spacing / 4, f"quads of {spacing:g} mm (on a reference 4 times finer)")
+    fine_spacing = reference_spacing(spacing)
+    check_sample_count(fitted.surface, fine_spacing,
+                       f"quads of {spacing:g} mm (on a reference of {fine_spacing:.2g} mm)")
     outer = sample_quads(fitted.surface, spacing)
     folds = surface_defects(outer.triangles(), len(outer.points)).misoriented_edges
     if len(folds):
@@ -231,7 +243,7 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
         where = outer.points[folds[:, 0]].mean(axis=0)
         log.warning("the fitted surface folds over at %d quad edges, around (%s) mm; a wall built on it will "
                     "have inverted cells there", len(folds), ", ".join(f"{c:.1f}" for c in where))
-    fine = sample_quads(fitted.surface, spacing / 4)
+    fine = sample_quads(fitted.surface, fine_spacing)
     reference = TriangleSurface(fine.points, fine.triangles())
     t2 = time.perf_counter()
     return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
