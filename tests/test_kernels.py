@@ -82,3 +82,26 @@ def test_track_nearest_walks_to_the_nearest_sample_of_a_plane_grid():
     d_walk = np.linalg.norm(samples[nearest] - x, axis=1)
     d_true = cKDTree(samples).query(x)[0]
     np.testing.assert_allclose(d_walk, d_true, atol=1e-12)
+
+
+@given(st.integers(0, 2**31 - 1), st.floats(0.001, 0.5))
+@settings(max_examples=30, deadline=None)
+def test_follow_nearest_skips_only_what_a_walk_would_keep(seed, step):
+    """Particles drifting over a bumpy sheet: skipping by the slack gives the same samples as walking."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0), indexing="ij"), axis=-1).reshape(-1, 2)
+    samples = np.c_[g + rng.normal(0, 0.2, g.shape), rng.normal(0, 0.3, len(g))]
+    neighbours = cKDTree(samples).query(samples, k=9)[1][:, 1:].astype(np.int64)
+    x = np.c_[rng.uniform(3, 16, size=(60, 2)), rng.uniform(0.5, 3, size=60)]
+    walked, followed = np.zeros(len(x), np.int64), np.zeros(len(x), np.int64)
+    anchor, slack = x.copy(), np.zeros(len(x))
+    skipped = 0
+    for _ in range(20):
+        x += rng.normal(0, step, x.shape)
+        kernels.track_nearest(x, walked, samples, neighbours)
+        before = anchor.copy()
+        kernels.follow_nearest(x, followed, samples, neighbours, anchor, slack)
+        skipped += int(np.sum(np.all(anchor == before, axis=1)))
+        np.testing.assert_array_equal(followed, walked)
+    if step < 0.01:
+        assert skipped > 0

@@ -20,8 +20,8 @@ from numba import njit
 #: assumes finite values, so a NaN still fails every test of the guard.
 FAST = {"contract", "arcp", "afn"}
 
-__all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest", "cell_ok",
-           "cells_ok"]
+__all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest",
+           "follow_nearest", "cell_ok", "cells_ok"]
 
 
 @njit(cache=True, inline="always")
@@ -97,6 +97,26 @@ def cells_ok(inner, outer, quads, reference_normals, min_sine, min_jacobian):
     return out
 
 
+@njit(cache=True, inline="always")
+def _walk(x, p, best, samples, neighbours):
+    """From sample ``best``, walk downhill to a sample nearer ``x[p]`` than all its neighbours.
+
+    Returns that sample and its squared distance.
+    """
+    dx, dy, dz = _sub(samples, best, x, p)
+    best_d = dx * dx + dy * dy + dz * dz
+    moved = True
+    while moved:
+        moved = False
+        here = best
+        for s in neighbours[here]:
+            dx, dy, dz = _sub(samples, s, x, p)
+            d = dx * dx + dy * dy + dz * dz
+            if d < best_d:
+                best, best_d, moved = s, d, True
+    return best, best_d
+
+
 @njit(cache=True)
 def track_nearest(x, nearest, samples, neighbours):
     """Walk each particle's nearest sample downhill on the samples' neighbour graph.
@@ -111,19 +131,32 @@ def track_nearest(x, nearest, samples, neighbours):
         The k nearest other samples of each sample.
     """
     for p in range(len(x)):
-        best = nearest[p]
-        dx, dy, dz = _sub(samples, best, x, p)
-        best_d = dx * dx + dy * dy + dz * dz
-        moved = True
-        while moved:
-            moved = False
-            here = best
-            for s in neighbours[here]:
-                dx, dy, dz = _sub(samples, s, x, p)
-                d = dx * dx + dy * dy + dz * dz
-                if d < best_d:
-                    best, best_d, moved = s, d, True
+        nearest[p] = _walk(x, p, nearest[p], samples, neighbours)[0]
+
+
+@njit(cache=True)
+def follow_nearest(x, nearest, samples, neighbours, anchor, slack):
+    """:func:`track_nearest`, skipping the particles that cannot have left their sample.
+
+    After a walk from ``anchor[p]`` (the position then) ends at sample ``b``, every
+    neighbour of ``b`` is farther by at least ``slack[p]``; a move by less than half of
+    that leaves ``b`` nearer than its neighbours, where a new walk would stop at once.
+    ``anchor`` (n, 3) and ``slack`` (n,) are updated in place (slack 0 forces a walk).
+    """
+    for p in range(len(x)):
+        dx, dy, dz = _sub(x, p, anchor, p)
+        if 4.0 * (dx * dx + dy * dy + dz * dz) < slack[p] * slack[p]:
+            continue
+        best, best_d = _walk(x, p, nearest[p], samples, neighbours)
         nearest[p] = best
+        best_d = np.sqrt(best_d)
+        gap = np.inf
+        for s in neighbours[best]:
+            dx, dy, dz = _sub(samples, s, x, p)
+            gap = min(gap, np.sqrt(dx * dx + dy * dy + dz * dz) - best_d)
+        slack[p] = max(gap, 0.0)
+        for k in range(3):
+            anchor[p, k] = x[p, k]
 
 
 @njit(cache=True)
@@ -196,11 +229,11 @@ Constants = namedtuple("Constants", "dt own_point external orthogonal drag dampi
 
 @njit(cache=True)
 def mss_steps(count, x, v, outer, normals, samples, sample_normals, nearest, neighbours, thickness, mass,
-              lattice, cells, pairs, constants, held, searched, margin):
+              lattice, cells, pairs, constants, held, searched, margin, anchor, slack):
     """Up to ``count`` guarded steps of the mass-spring system, in place.
 
     Each step first walks every particle's ``nearest`` sample downhill (see
-    :func:`track_nearest`), then calls :func:`mss_step`. Stops early, before a step, once
+    :func:`follow_nearest`, with its ``anchor`` and ``slack``), then calls :func:`mss_step`. Stops early, before a step, once
     some particle is more than ``margin / 2`` away from where it was in ``searched``
     (the contact candidates ``pairs`` must then be searched again). Returns the number
     of steps done and the depth of each particle before the last one.
@@ -212,7 +245,7 @@ def mss_steps(count, x, v, outer, normals, samples, sample_normals, nearest, nei
             dx, dy, dz = _sub(x, p, searched, p)
             if dx * dx + dy * dy + dz * dz > half2:
                 return done, depth
-        track_nearest(x, nearest, samples, neighbours)
+        follow_nearest(x, nearest, samples, neighbours, anchor, slack)
         depth = mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, mass, lattice, cells,
                          pairs, constants, held)
     return count, depth

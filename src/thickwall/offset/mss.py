@@ -158,6 +158,12 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
     return out
 
 
+def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
+    """Index of the first of ``points`` (n, 3) in each occupied cube of side ``cell``: (k,) int array."""
+    keys = np.floor((points - points.min(axis=0)) / max(cell, 1e-12)).astype(np.int64)
+    return np.unique(keys, axis=0, return_index=True)[1].astype(np.int64)
+
+
 def _node_quads(quads: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     """The quads of each node as CSR arrays (start (n + 1,), index (4 m,))."""
     order = np.argsort(quads.ravel(), kind="stable")
@@ -201,13 +207,17 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     reference_points = np.ascontiguousarray(reference_points, dtype=float)
     reference_normals = np.ascontiguousarray(reference_normals, dtype=float)
     tree = cKDTree(reference_points)
-    # The global search for particles deep below the surface: far from every sample, so
-    # slow in a k-d tree; every 4th sample (big leaves) gives a start for the walk.
-    coarse = np.arange(0, len(reference_points), 4)
-    coarse_tree = cKDTree(reference_points[coarse], leafsize=64)
     # Between full nearest-sample searches each particle walks downhill on the samples'
     # neighbour graph: it moves a small share of the thickness per step.
-    neighbours = tree.query(reference_points, k=min(9, len(reference_points)))[1][:, 1:].astype(np.int64)
+    gaps, neighbours = tree.query(reference_points, k=min(9, len(reference_points)))
+    neighbours = neighbours[:, 1:].astype(np.int64)
+    # The global search for particles deep below the surface: far from every sample, so
+    # slow in a k-d tree (it visits every leaf within the depth); one sample per cell of
+    # a quarter of the wall, or of two sample spacings (big leaves), gives a start for
+    # the walk, which goes on to the nearest sample.
+    cell = max(2.0 * float(np.median(gaps[:, 1])) if gaps.shape[1] > 1 else 0.0, 0.25 * float(np.mean(t)))
+    coarse = _one_per_cell(reference_points, cell)
+    coarse_tree = cKDTree(reference_points[coarse], leafsize=64)
 
     K = 1.0
     # Contacts act between particles of parts of the wall farther apart than a few times
@@ -268,6 +278,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     lattice, constants = step_constants()
     pairs, x_searched = contact_candidates()
     nearest = tree.query(x)[1].astype(np.int64)
+    walked_at, slack = x.copy(), np.zeros(n_nodes)       # where each particle last walked, how far it may go
     depth = np.zeros(n_nodes)
     steps, converged = 0, False
     t_loop = time.perf_counter()
@@ -277,7 +288,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
                    (steps // options.projection_every + 1) * options.projection_every)
         done, last_depth = kernels.mss_steps(stop - steps, x, v, o, n, reference_points, reference_normals,
                                              nearest, neighbours, t, mass, lattice, cells, pairs, constants,
-                                             held, x_searched, contact_margin)
+                                             held, x_searched, contact_margin, walked_at, slack)
         if done:
             steps, depth = steps + done, last_depth
         if steps < stop:
@@ -291,6 +302,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
             closer = np.sum((reference_points[start] - x) ** 2, axis=1) \
                 < np.sum((reference_points[nearest] - x) ** 2, axis=1)
             nearest[closer] = start[closer]
+            slack[closer] = 0.0
         if steps % options.check_every == 0:
             # Converged when nothing moves any more: free particles balance, held ones
             # stay held (their force points into a fold and will not change).
