@@ -274,6 +274,16 @@ def _judge(method, seconds, points, hexa, inner_points, outer, thickness, note="
             "note": note}
 
 
+def worker_warmup() -> dict:
+    """A small wall, so that numba's kernels are compiled and cached before anything is timed."""
+    from thickwall import phantoms
+    from thickwall.pipeline import build_wall, fit_stage, prepare
+    t0 = time.perf_counter()
+    stage = fit_stage(prepare(phantoms.sample_cloud(phantoms.sphere(), 3000, seed=SEED)), spacing=4.0)
+    build_wall(stage, 2.0, 2, "mss")
+    return {"seconds": time.perf_counter() - t0}
+
+
 def worker_compare() -> dict:
     """Normal extrusion, Gmsh boundary layer and MSS on the same outer quads."""
     from thickwall import phantoms
@@ -416,6 +426,10 @@ def main():
           "offset+hexahedra+quality): the whole-process high-water mark so far, C/Fortran allocations "
           "and the interpreter included.")
     warnings = []
+    warm, _ = call_worker("warmup")
+    print(f"Compiled kernels: a small wall built first, in its own process, took {warm['seconds']:.1f} s "
+          "(on a fresh install numba compiles the MSS kernels there and caches them on disk; every run "
+          "below loads them from that cache).")
 
     points = []
     for n in POINT_SIZES:
@@ -577,6 +591,8 @@ def worker(args):
         result = worker_spacing()
     elif kind == "compare":
         result = worker_compare()
+    elif kind == "warmup":
+        result = worker_warmup()
     else:
         raise SystemExit(f"unknown worker {kind}")
     result["warnings"] = collect.lines
