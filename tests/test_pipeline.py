@@ -117,6 +117,37 @@ def test_pinched_rectum_keeps_its_lumen_open():
     # Where it was not capped the wall keeps its thickness.
     free = ~(wall.node_thickness < 5.5)
     assert np.mean(np.abs(wall.measured_thickness[free] / 5.5 - 1) <= 0.1) >= 0.95
+    # The hexahedra's free faces are two closed surfaces, the outer one and the cavity's,
+    # and the cavity encloses a volume.
+    _check_two_closed_boundaries(wall.mesh)
+
+
+def _check_two_closed_boundaries(mesh):
+    from thickwall.geometry import connected_components
+    from thickwall.phantoms import enclosed_volume
+    from thickwall.validate import surface_defects
+
+    # the 6 faces of a VTK hexahedron, each seen from outside the cell
+    local = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+    faces = mesh.hexahedra[:, local].reshape(-1, 4)
+    keys, counts = np.unique(np.sort(faces, axis=1), axis=0, return_counts=True)
+    assert counts.max() == 2                                       # no face shared by three cells
+    free = {tuple(k) for k in keys[counts == 1]}
+    outer, inner = mesh.outer_faces(), mesh.inner_faces()
+    assert free == {tuple(sorted(f)) for f in np.concatenate([outer, inner])}
+    n = len(mesh.points)
+    both = np.concatenate([outer, inner])
+    triangles = np.concatenate([both[:, [0, 1, 2]], both[:, [0, 2, 3]]])
+    assert len(np.unique(connected_components(triangles, n)[np.unique(both)])) == 2
+    for quads, sign in ((outer, 1.0), (inner, -1.0)):
+        tri = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+        defects = surface_defects(tri, n)
+        assert defects.ok, defects.describe()
+        # every edge in two triangles: closed
+        edges = np.sort(tri[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+        assert np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2)
+        # the outer surface faces out (positive volume), the cavity's faces into the cavity
+        assert sign * enclosed_volume(TriangleSurface(mesh.points, tri)) > 0
 
 
 def _pushed_through_sphere():
