@@ -68,12 +68,13 @@ def principal_axes(points: np.ndarray) -> np.ndarray:
     signed by the third moment of the points along it, the frame turns with the cloud.
     """
     centred = points - points.mean(axis=0)
-    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    axes = np.linalg.eigh(centred.T @ centred)[1].T[::-1]     # the 3 x 3 scatter matrix: cheaper than an SVD
     third = np.sum((centred @ axes.T) ** 3, axis=0)
     return axes * np.where(third < 0, -1.0, 1.0)[:, None]
 
 
-def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES,
+                axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voxel-grid down-sampling: centroids of occupied cells.
 
     Parameters
@@ -81,6 +82,8 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndar
     points : (n, 3) float array
     n_nodes : int
         Wanted number of nodes (approximately).
+    axes : (3, 3) float array, optional
+        :func:`principal_axes` of ``points``, if at hand.
 
     Returns
     -------
@@ -93,7 +96,7 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES) -> tuple[np.ndar
     # The grid is laid in the cloud's principal frame, centred on its centroid, so the
     # nodes (and all that follows) turn with the cloud rather than with the axes.
     centroid = points.mean(axis=0)
-    local = (points - centroid) @ principal_axes(points).T
+    local = (points - centroid) @ (principal_axes(points) if axes is None else axes).T
     lo, hi = local.min(axis=0), local.max(axis=0)
     extent = np.maximum(hi - lo, 1e-9)
     # A surface of bounding-box size s holds about area / cell^2 cells.
@@ -194,7 +197,8 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
     -------
     Parameterisation
     """
-    nodes, owner, counts = graph_nodes(points)
+    axes = principal_axes(points)
+    nodes, owner, counts = graph_nodes(points, axes=axes)
     # Erroneous points sit alone in their cell, or off the plane of their neighbours.
     good = (counts >= 0.2 * np.median(counts)) & ~_off_surface(nodes, counts)
     # Erroneous nodes stay out of the graph and borrow v from their nearest good node.
@@ -215,7 +219,7 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
         # axis (its poles then lie near the two ends), chosen so that it moves with the
         # cloud rather than with the axes or the order of the points.
         candidates = np.flatnonzero(labels == main)
-        start = candidates[np.argmax((nodes[candidates] - points.mean(axis=0)) @ principal_axes(points)[0])]
+        start = candidates[np.argmax((nodes[candidates] - points.mean(axis=0)) @ axes[0])]
         d0 = dijkstra(graph, indices=start)
         a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
         da = dijkstra(graph, indices=a)
@@ -243,7 +247,7 @@ def parameterise(points: np.ndarray, topology: str = "sphere",
     centre_v = (np.bincount(which, v_node, n_bins)[filled]) / counts[filled]
     for _ in range(2):  # light smoothing of the level-set centroids, ends kept
         centres[1:-1] = 0.25 * centres[:-2] + 0.5 * centres[1:-1] + 0.25 * centres[2:]
-    tangent, normal, binormal = _rotation_minimising_frames(centres, principal_axes(points))
+    tangent, normal, binormal = _rotation_minimising_frames(centres, axes)
 
     def interp(table):  # at the nodes: a point's v is its node's
         return np.stack([np.interp(v_node, centre_v, table[:, k]) for k in range(3)], axis=1)
