@@ -407,6 +407,10 @@ def broken_surfaces(work):
     pushed = 20 * v
     pushed[np.argmax(pushed[:, 2])] = [0.3, 0.5, -25.0]                           # one piece, folded through
     _write_obj(d / "folded.obj", pushed, f)
+    cup_v, cup_f = phantoms._icosphere(4)
+    cup_v = 20 * cup_v * [1.0, 1.0, 1.4]
+    kept = cup_f[cup_v[cup_f].mean(axis=1)[:, 2] < 18]                           # the top cut off
+    meshio.write_points_cells(d / "cup.stl", cup_v, [("triangle", kept)])
     both = np.concatenate([20 * v, 15 * v + [25.0, 0, 0]])                        # two overlapping spheres
     meshio.write_points_cells(d / "overlap.stl", both, [("triangle", np.concatenate([f, f + len(v)]))])
     return d
@@ -418,6 +422,7 @@ BROKEN = {
     "flipped.obj": "not a manifold: 3 edges between triangles of opposite orientation",
     "folded.obj": "the surface intersects itself",
     "overlap.stl": "the surface intersects itself",
+    "cup.stl": "the surface has 1 open boundary",
 }
 
 
@@ -430,6 +435,16 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=False)
     assert BROKEN[name] in error, error
+
+
+def test_a_cut_end_is_capped_when_asked(broken_surfaces, tmp_path, capsys):
+    out = tmp_path / "cup"
+    capsys.readouterr()
+    assert run(["build", broken_surfaces / "cup.stl", "--topology", "sphere", "-t", "3", "-l", "2", "-o", out,
+                "--spacing", SPACING, "-q"]) == 0
+    assert any("closed 1 hole" in line for line in stderr_lines(capsys))
+    report = json.loads((out / "report.json").read_text())
+    assert report["wall"]["valid"]
 
 
 @pytest.mark.parametrize("command", ["fit", "build"])

@@ -184,10 +184,10 @@ def test_label_surfaces_are_taken_as_they_are():
     assert prepare(surface).topology == "sphere"
 
 
-@pytest.mark.parametrize("name, topology", [("colon_segment_open.vtk", "cylinder"),
-                                            ("bladder_ct_mask.nii.gz", "sphere")])
-def test_real_data_is_prepared(name, topology):
+@pytest.mark.parametrize("name, asked", [("colon_segment_open.vtk", "sphere"),   # its one cut end capped
+                                         ("bladder_ct_mask.nii.gz", None)])
+def test_real_data_is_prepared(name, asked):
     path = DATA / name
     if not path.exists():
         pytest.skip(f"real data not found at {path}")
-    assert prepare(io.read(path)).topology == topology
+    assert prepare(io.read(path), asked).topology == "sphere"

@@ -22,6 +22,7 @@ from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_norm
 from .parameterise import graph_nodes
 from .phantoms import sample_cloud
 from .quality import wall_quality
+from .repair import fill_small_holes
 from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .thickness import plan_thickness
 from .validate import check_surface, surface_defects
@@ -206,6 +207,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     _check_size(np.asarray(data.points))
     if not isinstance(data, LabelSurface):
         check_surface(data)
+        data = fill_small_holes(data)[0]
     loops = _boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
@@ -213,8 +215,15 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         elif len(loops) == 2:
             topology = "cylinder"
         else:
-            raise GeometryError(f"the surface has {len(loops)} open boundaries; expected a closed organ (0) "
-                                "or a segment cut at both ends (2)")
+            where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
+                              for loop in loops[:3])
+            raise GeometryError(f"the surface has {len(loops)} open boundar{'y' if len(loops) == 1 else 'ies'} "
+                                f"({where}); expected a closed organ (none) or a segment cut at both ends (two); "
+                                "--topology sphere closes the cuts with caps")
+    if topology == "sphere" and loops:
+        # Asked for a closed organ: each cut end gets a cap (the wall then covers it too).
+        data = fill_small_holes(data, max_edges=None, max_share=None)[0]
+        loops = []
     rims = None
     if topology == "cylinder":
         if len(loops) != 2:
