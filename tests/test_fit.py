@@ -135,6 +135,21 @@ def test_true_to_fitted_distance(name):
 
 
 @slow
+@pytest.mark.parametrize("name", ["bladder", "rectum"])
+def test_heavy_noise_is_faired_away(name):
+    """1 mm noise (a coarse MRI segmentation) is held to the same limits as 0.3 mm.
+
+    With the fairing weight capped where the noise reaches a tenth of the control spacing,
+    the bladder's fit kept wrinkles of under 1 mm radius (0.37 mm RMS from the truth) and
+    its wall came out with overlapping cells.
+    """
+    ph = phantom(name)
+    result = fit.fit_surface(phantoms.sample_cloud(ph, N_POINTS, **{**CLOUD, "noise": 1.0}).points)
+    stats = fit.distance_stats(fitted_to_true(result.surface, ph.truth.points, ph.truth.triangles))
+    assert stats["rms"] <= RMS_LIMIT and stats["max"] <= MAX_LIMIT, f"{name}: fitted -> true {stats}"
+
+
+@slow
 def test_enclosed_volume(name):
     volume = fit.surface_volume(fitted(name).surface)
     relative = volume / phantom(name).volume - 1

@@ -46,7 +46,8 @@ __all__ = ["FitResult", "fit_surface", "fit_parameters", "project", "dense_grid"
 
 POINTS_PER_CONTROL = 30
 POLE_SMOOTHING = 10.0  # weight of the C2 pole condition, relative to the data term
-NOISE_REFERENCE = 0.1  # noise (times the control spacing) that gets the full fairing weight
+NOISE_REFERENCE = 0.1  # noise (times the control spacing) that gets the fairing weight ``fairing``
+MAX_NOISE_SHARE = 16.0  # the weight grows as the noise squared up to this many times that
 CROWD_SHARE = 0.1  # least share of the fairing kept where control points crowd
 FIRST_NOISE_SHARE = 0.05  # fairing share of the first solve, before the noise is known
 TUKEY_FLOOR = 0.25  # times the control spacing
@@ -366,9 +367,10 @@ def _alternate(uv, points, tree, n_u, n_v, spacing, row_weights, topology, itera
         normals = surface.normals(uv[:, 0], uv[:, 1], {"Su": jet[:, 2], "Sv": jet[:, 1]})
         residual = np.einsum("nk,nk->n", points - jet[:, 0], normals)
         weights = _tukey(residual, TUKEY_FLOOR * spacing) if it > 1 else np.ones(len(points))
-        # Fair as much as the noise asks: noise-free data are interpolated closely.
+        # Fair as much as the noise asks: noise-free data are interpolated closely, and
+        # 1 mm noise under 2.5 mm control spacing is not fitted as wrinkles.
         noise = 1.4826 * np.median(np.abs(residual))
-        noise_share = float(np.clip((noise / (NOISE_REFERENCE * spacing)) ** 2, 1e-2, 1.0))
+        noise_share = float(np.clip((noise / (NOISE_REFERENCE * spacing)) ** 2, 1e-2, MAX_NOISE_SHARE))
         rms = float(np.sqrt(np.average(residual**2, weights=np.maximum(weights, 1e-12))))
         if progress is not None:
             progress(it, iterations, f"fit rms {rms:.3f} mm")
