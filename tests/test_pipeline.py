@@ -122,6 +122,20 @@ def test_pinched_rectum_keeps_its_lumen_open():
     _check_two_closed_boundaries(wall.mesh)
 
 
+@pytest.mark.slow
+def test_sheared_quads_are_guarded_too():
+    """The rectum stretched twice along z: its quads shear (corners under 19 degrees, where no
+    column reaches the guard's scaled Jacobian of 0.32). Left unguarded, 5 inner quads
+    folded and 7 cells inverted; held to half their starting values, none does."""
+    from thickwall import phantoms
+
+    cloud = phantoms.sample_cloud(phantoms.rectum(), 40_000, noise=0.3, outliers=0.01, seed=2).points * [1, 1, 2.0]
+    wall = build_wall(fit_stage(prepare(Cloud(cloud))), 5.5, 3, "mss")
+    r = wall.report
+    assert r["offset"]["inverted_quads"] == 0
+    assert r["inverted_cells"] == r["degenerate_cells"] == r["overlapping_cells"] == 0 and r["valid"]
+
+
 def _check_two_closed_boundaries(mesh):
     from thickwall.geometry import connected_components
     from thickwall.phantoms import enclosed_volume

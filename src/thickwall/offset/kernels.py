@@ -221,7 +221,9 @@ def close_pairs(x, outer, radius, min_outer_distance):
 
 #: What the springs and the guard need, as arrays of the lattice, fixed between stiffenings.
 Lattice = namedtuple("Lattice", "springs k_e c_e rest_length edge_curvature")
-Cells = namedtuple("Cells", "quads reference_normals was_fine quad_start quad_index")
+#: ``min_sines`` and ``min_jacobians`` (m,) are each cell's guard thresholds (0 and -inf:
+#: not guarded).
+Cells = namedtuple("Cells", "quads reference_normals min_sines min_jacobians quad_start quad_index")
 #: Scalars of one run: stiffnesses relative to the distance springs, which have 1.
 Constants = namedtuple("Constants", "dt own_point external orthogonal drag damping contact contact_stiffness "
                                     "max_move min_ratio min_sine min_jacobian")
@@ -266,7 +268,7 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
     particle below the outer surface, (n,) float array, measured before the step.
     """
     springs, k_e, c_e, rest_length, edge_curvature = lattice
-    quads, reference_quad_normals, was_fine, quad_start, quad_index = cells
+    quads, reference_quad_normals, min_sines, min_jacobians, quad_start, quad_index = cells
     (dt, own_point, external, orthogonal, drag, damping, contact, contact_stiffness, max_move, min_ratio,
      min_sine, min_jacobian) = constants
     n = len(x)
@@ -359,8 +361,8 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
         n_stuck = 0
         for r in range(n_risky):
             m = risky[r]
-            if was_fine[m] and not cell_ok(trial, outer, quads[m], reference_quad_normals[m], min_sine,
-                                           min_jacobian, scratch):
+            if min_jacobians[m] > -np.inf and not cell_ok(trial, outer, quads[m], reference_quad_normals[m],
+                                                          min_sines[m], min_jacobians[m], scratch):
                 for c in range(4):
                     node = quads[m, c]
                     if stamp[node] != round_:

@@ -60,6 +60,7 @@ from scipy.spatial import cKDTree
 from ..errors import GeometryError
 from ..mesh import QuadSurface
 from . import kernels
+from ..quality import scaled_jacobians
 from .common import inner_normals, quad_normals, quads_keep_orientation
 
 log = logging.getLogger(__name__)
@@ -156,6 +157,31 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
         out = np.maximum(out, nxt)
         front = nxt
     return out
+
+
+def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jacobian):
+    """Each cell's guard thresholds: the options', or half what the cell has at the start.
+
+    A sheared outer quad (a corner under asin(min_jacobian), 19 degrees by default) never
+    reaches ``min_jacobian``, however tall its column grows; it is held to half its
+    starting value instead, so that it cannot fold either. Quads that start folded (a bad
+    outer surface) cannot be held to a state they never had: (0, -inf), not guarded.
+
+    Returns
+    -------
+    min_sines, min_jacobians : (m,) float arrays
+    """
+    n = len(inner)
+    sj = scaled_jacobians(np.concatenate([inner, outer]), np.concatenate([quads, quads + n], axis=1))
+    p = inner[quads]                                           # (m, 4, 3)
+    a, b = np.roll(p, -1, axis=1) - p, np.roll(p, 1, axis=1) - p
+    unit = reference_normals / np.linalg.norm(reference_normals, axis=1, keepdims=True)
+    turn = np.einsum("mck,mk->mc", np.cross(a, b), unit)
+    sine = (turn / np.maximum(np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-300)).min(axis=1)
+    guarded = (sj > 0) & (sine > 0)
+    min_jacobians = np.where(guarded, np.minimum(min_jacobian, 0.5 * sj), -np.inf)
+    min_sines = np.where(guarded, np.minimum(min_sine, 0.5 * sine), 0.0)
+    return min_sines, min_jacobians
 
 
 def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
@@ -256,11 +282,11 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     min_sine = float(np.sin(np.radians(options.min_corner_angle)))
     held = np.zeros(n_nodes, bool)
     x = o - options.start_depth * t[:, None] * n
-    # Quads that start folded (a bad outer surface) cannot be held to a state they never had.
     x_checked = x.copy()
-    was_fine = kernels.cells_ok(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian)
     v = np.zeros_like(x)
-    cells = kernels.Cells(quads, reference_quad_normals, was_fine, *_node_quads(quads, n_nodes))
+    cells = kernels.Cells(quads, reference_quad_normals,
+                          *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian),
+                          *_node_quads(quads, n_nodes))
 
     def step_constants():
         return (kernels.Lattice(springs, k_e, c_e, rest, edge_curvature),
