@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from thickwall import io, phantoms
 from thickwall.errors import GeometryError
-from thickwall.geometry import self_intersections
+from thickwall.intersect import self_intersections
 from thickwall.io.volumes import label_surface
 from thickwall.mesh import Cloud, LabelSurface, TriangleSurface
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare
@@ -137,7 +137,7 @@ def test_sheared_quads_are_guarded_too():
 
 
 def _check_two_closed_boundaries(mesh):
-    from thickwall.geometry import connected_components
+    from thickwall.topology import connected_components
     from thickwall.phantoms import enclosed_volume
     from thickwall.validate import surface_defects
 

@@ -7,7 +7,7 @@ import functools
 import numpy as np
 import pytest
 
-from thickwall import fit, geometry, phantoms
+from thickwall import fit, phantoms, topology
 from thickwall.bspline import BSplineSurface
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
@@ -96,10 +96,10 @@ def test_closed_and_consistently_oriented(closed):
     _, directed = np.unique(edges, axis=0, return_counts=True)
     assert np.all(directed == 1), "a directed edge appears twice: inconsistent orientation"
     assert boundary_loops_of_quads(q.quads) == []
-    assert geometry.is_closed_manifold(q.triangles())
+    assert topology.is_closed_manifold(q.triangles())
     # every node is used, and the mesh is one piece
     assert np.array_equal(np.unique(q.quads), np.arange(len(q.points)))
-    assert len(np.unique(geometry.connected_components(q.triangles(), len(q.points)))) == 1
+    assert len(np.unique(topology.connected_components(q.triangles(), len(q.points)))) == 1
 
 
 def test_quads_are_not_degenerate(closed):
@@ -194,7 +194,7 @@ def test_cylinder_gives_open_mesh_with_two_rims():
     assert np.all(directed == 1)
     loops = boundary_loops_of_quads(q.quads)
     assert len(loops) == 2
-    assert len(geometry.boundary_loops(q.triangles())) == 2
+    assert len(topology.boundary_loops(q.triangles())) == 2
     # the two loops are the rims v = 0 and v = 1, at z = 0 and z = 50
     rims = sorted(np.unique(q.uv[loop, 1]).tolist() for loop in loops)
     assert rims == [[0.0], [1.0]]

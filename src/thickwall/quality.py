@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry
+from . import geometry, intersect
 from .mesh import HexMesh, QuadSurface, TriangleSurface
 
 __all__ = ["scaled_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE"]
@@ -104,7 +104,7 @@ def intersections(outer: QuadSurface, inner: QuadSurface, spacing: float) -> dic
     distant parts of the wall meeting, as across a narrow lumen).
     """
     tri = _triangles(inner)
-    pairs = geometry.self_intersections(inner.points, tri)
+    pairs = intersect.self_intersections(inner.points, tri)
     n_quads = len(inner.quads)
     quad_of = np.arange(len(tri)) % n_quads
     centres = outer.points[outer.quads].mean(axis=1)
@@ -113,7 +113,7 @@ def intersections(outer: QuadSurface, inner: QuadSurface, spacing: float) -> dic
         is_global = gap > 3.0 * spacing
     else:
         is_global = np.zeros(0, bool)
-    crossing = geometry.surfaces_intersect(inner.points, tri, outer.points, _triangles(outer))
+    crossing = intersect.surfaces_intersect(inner.points, tri, outer.points, _triangles(outer))
     bad_quads = np.unique(np.concatenate([quad_of[pairs.ravel()], quad_of[crossing[:, 0]]])) \
         if len(pairs) or len(crossing) else np.zeros(0, int)
     return {

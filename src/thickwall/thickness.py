@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from . import geometry
+from . import intersect
 from .errors import GeometryError
 from .mesh import QuadSurface, TriangleSurface
 
@@ -89,7 +89,7 @@ def _inward_hits(points, normals, reference, max_distance):
     start = 1e-3 * max_distance
     # Only the wall a ray leaves through counts: where the reference's chords pass inside
     # the node (convex parts, coarse quads), the ray enters through them first.
-    hits = geometry.ray_hits(points - start * normals, -normals, reference.points, reference.triangles,
+    hits = intersect.ray_hits(points - start * normals, -normals, reference.points, reference.triangles,
                              max_distance, ignore_within=start, exits_only=True)
     return hits + start
 

@@ -10,7 +10,7 @@ edge, a surface folded through itself). :func:`check_surface` names the defect i
 * pinched vertices: a vertex inside the surface (no boundary edge at it) where two or
   more separate fans of triangles meet, as where two closed sheets touch at one point.
   At a boundary vertex this is allowed: the two rims of a gut segment may touch;
-* pairs of triangles that cross each other (:func:`thickwall.geometry.self_intersections`).
+* pairs of triangles that cross each other (:func:`thickwall.intersect.self_intersections`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import GeometryError
-from .geometry import self_intersections
+from .intersect import self_intersections
 from .mesh import TriangleSurface
 
 log = logging.getLogger(__name__)

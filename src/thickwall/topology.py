@@ -1,0 +1,70 @@
+"""Boundaries and connected components of triangle meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components as _components
+
+from .errors import GeometryError
+from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
+
+__all__ = ["boundary_loops", "is_closed_manifold", "connected_components"]
+
+
+def boundary_loops(triangles) -> list[np.ndarray]:
+    """Ordered vertex loops of the boundary edges (edges used by one triangle only).
+
+    Each loop follows the triangles' orientation and starts at its smallest vertex;
+    loops are sorted by decreasing length; ``[]`` for a closed mesh.
+
+    Raises
+    ------
+    GeometryError
+        If a vertex has several outgoing boundary edges or the edges do not close.
+    """
+    t = _triangles(triangles)
+    ids = _edge_ids(t) if len(t) else np.zeros(0, dtype=np.int64)
+    edges = t[:, _LOCAL_EDGES].reshape(-1, 2)[np.bincount(ids)[ids] == 1]
+    if len(edges) == 0:
+        return []
+    start, end = edges[np.argsort(edges[:, 0])].T
+    if np.any(start[1:] == start[:-1]):
+        raise GeometryError("boundary is not manifold: a vertex has several outgoing boundary edges")
+    n = len(start)
+    succ = np.minimum(np.searchsorted(start, end), n - 1)
+    if np.any(start[succ] != end):
+        raise GeometryError("boundary edges do not form closed loops")
+    label = _components(coo_matrix((np.ones(n), (np.arange(n), succ)), shape=(n, n)), connection="weak")[1]
+    root = np.full(label.max() + 1, n)
+    np.minimum.at(root, label, np.arange(n))
+    nxt = np.where(succ == root[label], np.arange(n), succ)      # open each loop before its root
+    rank = (nxt != np.arange(n)).astype(np.int64)
+    while np.any(nxt[nxt] != nxt):                               # list ranking by pointer jumping
+        rank, nxt = rank + rank[nxt], nxt[nxt]
+    loops = np.split(start[np.lexsort((-rank, label))], np.cumsum(np.bincount(label))[:-1])
+    return sorted(loops, key=len, reverse=True)
+
+
+def is_closed_manifold(triangles) -> bool:
+    """Whether every edge is used by exactly two triangles, in opposite directions.
+
+    False for an empty mesh or a triangle with a repeated vertex.  Vertex manifoldness
+    (one fan of triangles around each vertex) is not checked.
+    """
+    t = _triangles(triangles)
+    if len(t) == 0 or np.any((t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 2] == t[:, 0])):
+        return False
+    e = t[:, _LOCAL_EDGES].reshape(-1, 2)
+    keys = np.sort(e[:, 0] * (int(t.max()) + 1) + e[:, 1])
+    reverse = e[:, 1] * (int(t.max()) + 1) + e[:, 0]
+    found = keys[np.minimum(np.searchsorted(keys, reverse), len(keys) - 1)] == reverse
+    return bool(np.all(keys[1:] != keys[:-1]) and np.all(found))
+
+
+def connected_components(triangles, n_vertices) -> np.ndarray:
+    """Component label (p,) of each vertex, linked by triangle edges; isolated vertices alone."""
+    n = int(n_vertices)
+    e = _triangles(triangles, n)[:, _LOCAL_EDGES].reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    return _components(graph, directed=False)[1].astype(np.int64)
