@@ -9,13 +9,14 @@ import pytest
 from matplotlib.image import imread
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from thickwall import geometry, phantoms, report
+from thickwall import figures, geometry, phantoms, report
 from thickwall.errors import InputError
 from thickwall.fit import fit_surface
 from thickwall.hexmesh import build_hexmesh
 from thickwall.offset.normal import offset_normal
 from thickwall.quality import scaled_jacobians
-from thickwall.report import FIGURES, colour_limits, hex_plane_sections, polygon_areas, write_report
+from thickwall.figures import colour_limits, hex_plane_sections, polygon_areas
+from thickwall.report import FIGURES, write_report
 from thickwall.sample import sample_quads
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -101,7 +102,7 @@ def test_failed_report_leaves_nothing(wall, tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(report, "_jacobian_figure", broken)
+    monkeypatch.setattr(report, "jacobian_figure", broken)
     kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
     with pytest.raises(RuntimeError, match="boom"):
         write_report(tmp_path, **kwargs)
@@ -136,7 +137,7 @@ def test_surface_colours_use_the_data_range(wall):
     inner, thickness = wall["inner"], wall["thickness"]
     limits = colour_limits(thickness, include=NOMINAL)
     assert limits == (thickness.min(), max(thickness.max(), NOMINAL))
-    figure = report._surface_figure(inner, thickness, "viridis", limits, "wall thickness (mm)", "t", NOMINAL)
+    figure = figures.surface_figure(inner, thickness, "viridis", limits, "wall thickness (mm)", "t", NOMINAL)
     collections = [c for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection)]
     assert len(collections) == 2
     face_means = thickness[inner.quads].mean(axis=1)
@@ -146,7 +147,7 @@ def test_surface_colours_use_the_data_range(wall):
         assert len(values) < len(inner.quads)  # back faces of the closed sphere are culled
         assert np.all(np.isin(values, face_means))
     fit_error = wall["fit_error"]
-    figure = report._surface_figure(wall["outer"], fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
+    figure = figures.surface_figure(wall["outer"], fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
     c = next(c for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection))
     top = np.max(np.abs(fit_error))
     assert (c.norm.vmin, c.norm.vmax) == (-top, top)
@@ -200,8 +201,8 @@ def test_cut_of_the_sphere_wall_is_an_annulus(wall):
 
 
 def test_large_surfaces_are_subsampled(wall, monkeypatch):
-    monkeypatch.setattr(report, "MAX_QUADS", 100)
+    monkeypatch.setattr(figures, "MAX_QUADS", 100)
     outer, fit_error = wall["outer"], wall["fit_error"]
-    figure = report._surface_figure(outer, fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
+    figure = figures.surface_figure(outer, fit_error, "coolwarm", colour_limits(fit_error, True), "e", "e")
     sizes = [len(c.get_array()) for ax in figure.axes for c in ax.collections if isinstance(c, Poly3DCollection)]
     assert sizes == [100, 100]
