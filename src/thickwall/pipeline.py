@@ -215,8 +215,8 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         elif len(loops) == 2:
             topology = "cylinder"
         else:
-            where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
-                              for loop in loops[:3])
+            where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in centre)})"
+                              for loop, centre in zip(loops[:3], (data.points[loop].mean(0) for loop in loops)))
             raise GeometryError(f"the surface has {len(loops)} open boundar{'y' if len(loops) == 1 else 'ies'} "
                                 f"({where}); expected a closed organ (none) or a segment cut at both ends (two); "
                                 "--topology sphere closes the cuts with caps")

@@ -235,10 +235,11 @@ def mss_steps(count, x, v, outer, normals, samples, sample_normals, nearest, nei
     """Up to ``count`` guarded steps of the mass-spring system, in place.
 
     Each step first walks every particle's ``nearest`` sample downhill (see
-    :func:`follow_nearest`, with its ``anchor`` and ``slack``), then calls :func:`mss_step`. Stops early, before a step, once
-    some particle is more than ``margin / 2`` away from where it was in ``searched``
-    (the contact candidates ``pairs`` must then be searched again). Returns the number
-    of steps done and the depth of each particle before the last one.
+    :func:`follow_nearest`, with its ``anchor`` and ``slack``), then calls
+    :func:`mss_step`. Stops early, before a step, once some particle is more than
+    ``margin / 2`` away from where it was in ``searched`` (the contact candidates
+    ``pairs`` must then be searched again). Returns the number of steps done and the
+    depth of each particle before the last one.
     """
     depth = np.zeros(len(x))
     half2 = 0.25 * margin * margin

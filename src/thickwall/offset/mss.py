@@ -59,8 +59,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface
-from . import kernels
 from ..quality import scaled_jacobians
+from . import kernels
 from .common import inner_normals, quad_normals, quads_keep_orientation
 
 log = logging.getLogger(__name__)
