@@ -13,6 +13,7 @@ import pytest
 from thickwall.errors import InputError
 from thickwall.io import read
 from thickwall.io.volumes import enclosed_volume, label_surface, read_volume
+from thickwall.topology import connected_components
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 N, CENTRE, RADIUS = 24, np.array([11.3, 12.1, 10.7]), 7.0
@@ -186,3 +187,20 @@ def test_real_bladder_mask():
     index_hi = affine[:3, :3] @ np.argwhere(volume).max(0) + affine[:3, 3]
     np.testing.assert_allclose(lo, index_lo, atol=3.0)  # within a voxel of the mask's extent
     np.testing.assert_allclose(hi, index_hi, atol=3.0)
+
+
+@pytest.mark.parametrize("spacing", [(0.8, 0.8, 4.0), (4.0, 0.8, 0.8)])
+def test_thick_slices_are_interpolated(spacing):
+    """A ball of radius 15 mm in slices 5 times thicker than the pixels: shape-based
+    interpolation between the slices halves the staircase (0.58 mm RMS radius error
+    from the mask's own marching cubes and smoothing, 0.27-0.28 mm with it)."""
+    spacing = np.array(spacing)
+    dims = np.ceil(44 / spacing).astype(int)
+    centre = dims * spacing / 2 + np.array([0.3, -0.2, 0.7])
+    index = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), axis=-1)
+    mask = (np.linalg.norm(index * spacing - centre, axis=-1) < 15.0).astype(np.uint8)
+    surface = label_surface(mask, np.diag([*spacing, 1.0]))
+    assert len(np.unique(connected_components(surface.triangles, len(surface.points)))) == 1
+    error = np.linalg.norm(surface.points - centre, axis=1) - 15.0
+    assert np.sqrt(np.mean(error**2)) < 0.35
+    assert enclosed_volume(*_pt(surface)) == pytest.approx(mask.sum() * spacing.prod(), rel=1e-6)

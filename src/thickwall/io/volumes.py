@@ -36,6 +36,10 @@ __all__ = ["VOLUME_SUFFIXES", "read_volume", "read_nifti", "read_nrrd", "read_me
 
 log = logging.getLogger(__name__)
 
+#: Voxels more than this many times longer along one axis than another (thick slices)
+#: are meshed by shape-based interpolation between the slices.
+ANISOTROPY = 1.5
+
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd")
 
 _MET_TYPES = {"MET_CHAR": "i1", "MET_UCHAR": "u1", "MET_SHORT": "i2", "MET_USHORT": "u2",
@@ -355,9 +359,20 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     lo = np.array([np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != d)))[[0, -1]]
                    for d in range(3)])
     box = tuple(slice(a, b + 1) for a, b in lo)
-    padded = np.pad(mask[box], 1).astype(np.float32)
-    verts, faces, _, _ = marching_cubes(padded, level=0.5, allow_degenerate=False)
-    verts = verts - 1.0 + lo[:, 0]
+    spacing = np.linalg.norm(affine[:3, :3], axis=0)
+    if spacing.max() > ANISOTROPY * spacing.min():
+        # Thick slices: a staircase of slice-high steps that smoothing cannot remove.
+        # Interpolate the shape between slices instead (signed distances, resampled to the
+        # in-plane spacing) and mesh its zero level.
+        padded, step = _isotropic_distance(np.pad(mask[box], 2), spacing)
+        verts, faces, _, _ = marching_cubes(padded, level=0.0, allow_degenerate=False)
+        verts = verts * step - 2.0 + lo[:, 0]
+        log.info("%s: voxels of %s mm resampled by shape-based interpolation", name,
+                 " x ".join(f"{v:.3g}" for v in spacing))
+    else:
+        padded = np.pad(mask[box], 1).astype(np.float32)
+        verts, faces, _, _ = marching_cubes(padded, level=0.5, allow_degenerate=False)
+        verts = verts - 1.0 + lo[:, 0]
     points = verts @ affine[:3, :3].T + affine[:3, 3]
     faces = faces.astype(np.int64)
     if enclosed_volume(points, faces) < 0:  # index-space winding combined with det(affine)
@@ -373,6 +388,22 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     log.info("%s: label %d -> %d vertices, %d triangles, %.1f mm^3 (%d voxels)", name, label,
              len(points), len(faces), target, n_voxels)
     return LabelSurface(points, faces)
+
+
+def _isotropic_distance(mask: np.ndarray, spacing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (mm, negative inside) of ``mask``, resampled to its finest spacing.
+
+    Returns the field on the new grid and ``step`` (3,): the old voxel index of new index
+    ``i`` along each axis is ``i * step``.
+    """
+    inside = mask.astype(bool)
+    distance = (ndi.distance_transform_edt(~inside, sampling=spacing)
+                - ndi.distance_transform_edt(inside, sampling=spacing))
+    step = spacing.min() / spacing
+    # (a last coordinate a rounding error past the edge must not read the zero beyond it)
+    axes = [np.minimum(np.arange(0.0, n - 1 + 1e-9, st), n - 1) for n, st in zip(mask.shape, step)]
+    grid = np.meshgrid(*axes, indexing="ij")
+    return ndi.map_coordinates(distance, grid, order=1, mode="nearest").astype(np.float32), step
 
 
 def _list(values, limit: int = 10) -> str:
