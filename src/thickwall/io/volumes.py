@@ -400,10 +400,19 @@ def _isotropic_distance(mask: np.ndarray, spacing: np.ndarray) -> tuple[np.ndarr
     distance = (ndi.distance_transform_edt(~inside, sampling=spacing)
                 - ndi.distance_transform_edt(inside, sampling=spacing))
     step = spacing.min() / spacing
-    # (a last coordinate a rounding error past the edge must not read the zero beyond it)
-    axes = [np.minimum(np.arange(0.0, n - 1 + 1e-9, st), n - 1) for n, st in zip(mask.shape, step)]
-    grid = np.meshgrid(*axes, indexing="ij")
-    return ndi.map_coordinates(distance, grid, order=1, mode="nearest").astype(np.float32), step
+    field = distance.astype(np.float32)
+    # Trilinear on a tensor grid is linear along one axis after the other (and needs no
+    # coordinate arrays the size of the output).
+    for axis, (n, st) in enumerate(zip(mask.shape, step)):
+        if st == 1.0:
+            continue
+        x = np.minimum(np.arange(0.0, n - 1 + 1e-9, st), n - 1)
+        low = np.minimum(np.floor(x).astype(np.int64), n - 2)
+        shape = [1, 1, 1]
+        shape[axis] = len(x)
+        w = (x - low).astype(np.float32).reshape(shape)
+        field = (1 - w) * np.take(field, low, axis=axis) + w * np.take(field, low + 1, axis=axis)
+    return field, step
 
 
 def _list(values, limit: int = 10) -> str:
