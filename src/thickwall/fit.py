@@ -266,7 +266,7 @@ def _orientation(surface: BSplineSurface) -> tuple[bool, float | None]:
 
 def _nearest_inliers(tree: cKDTree, points: np.ndarray, inlier: np.ndarray, queries: np.ndarray):
     """Distance to and index of the nearest inlier point of every query, from a tree of all the points."""
-    dist, near = tree.query(queries)
+    dist, near = tree.query(queries, workers=-1)
     wrong = np.flatnonzero(~inlier[near])
     if wrong.size:
         k = min(8, len(points))

@@ -54,7 +54,7 @@ def project_jet(surface, points, uv_start=None, iterations=3, grid_factor=3):
     """:func:`project`, returning ``surface.derivative_array(*uv.T, 1)`` (S, S_v, S_u) at the foot points."""
     n = len(points)
     grid = dense_grid(surface, grid_factor * surface.n_u, grid_factor * surface.n_v)
-    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points)
+    grid_dist, nearest = cKDTree(surface.evaluate(grid[:, 0], grid[:, 1])).query(points, workers=-1)
     if uv_start is None:
         uv = grid[nearest]
         jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
