@@ -51,7 +51,8 @@ def add_input(p) -> None:
     p.add_argument("--label", type=int, default=None, help="organ label in a label volume")
     p.add_argument("--largest", action="store_true", help="keep the largest of several pieces")
     p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
-                   help="closed organ or segment cut at both ends (default: from the input)")
+                   help="closed organ or segment cut at both ends (default: from the input's open "
+                        "boundaries); sphere on a cut surface caps the cuts")
 
 
 def add_output(p, default: str | None = None) -> None:
