@@ -137,8 +137,8 @@ def test_sheared_quads_are_guarded_too():
 
 
 def _check_two_closed_boundaries(mesh):
-    from thickwall.topology import connected_components
     from thickwall.phantoms import enclosed_volume
+    from thickwall.topology import connected_components, is_closed_manifold
     from thickwall.validate import surface_defects
 
     # the 6 faces of a VTK hexahedron, each seen from outside the cell
@@ -157,9 +157,7 @@ def _check_two_closed_boundaries(mesh):
         tri = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
         defects = surface_defects(tri, n)
         assert defects.ok, defects.describe()
-        # every edge in two triangles: closed
-        edges = np.sort(tri[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
-        assert np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2)
+        assert is_closed_manifold(tri)
         # the outer surface faces out (positive volume), the cavity's faces into the cavity
         assert sign * enclosed_volume(TriangleSurface(mesh.points, tri)) > 0
 

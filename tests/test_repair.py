@@ -10,7 +10,8 @@ import pytest
 from thickwall import io, phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
-from thickwall.pipeline import _boundary_components, prepare
+from thickwall.pipeline import prepare
+from thickwall.topology import boundary_components, is_closed_manifold
 from thickwall.repair import fill_small_holes
 from thickwall.validate import surface_defects
 
@@ -23,10 +24,8 @@ def _sphere(level=4):
 
 
 def _closed_and_oriented(surface):
-    t = np.asarray(surface.triangles)
-    edges = np.sort(t[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
-    assert np.all(np.unique(edges, axis=0, return_counts=True)[1] == 2)
-    assert surface_defects(t, len(surface.points)).ok
+    assert is_closed_manifold(surface.triangles)
+    assert surface_defects(surface.triangles, len(surface.points)).ok
 
 
 def _cup(cut=18.0):
@@ -84,9 +83,9 @@ def test_real_colon_segment_has_one_cut_end():
     if not path.exists():
         pytest.skip(f"real data not found at {path}")
     surface = io.read(path)
-    assert [len(b) for b in _boundary_components(surface.triangles, len(surface.points))] == [297, 3]
+    assert [len(b) for b in boundary_components(surface.triangles, len(surface.points))] == [297, 3]
     filled, holes = fill_small_holes(surface)
     assert holes == 1
-    assert [len(b) for b in _boundary_components(filled.triangles, len(filled.points))] == [298]
+    assert [len(b) for b in boundary_components(filled.triangles, len(filled.points))] == [298]
     with pytest.raises(GeometryError, match="1 open boundary"):
         prepare(surface)

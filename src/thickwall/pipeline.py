@@ -25,6 +25,7 @@ from .quality import wall_quality
 from .repair import fill_small_holes
 from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .thickness import plan_thickness
+from .topology import boundary_components
 from .validate import check_surface, surface_defects
 
 log = logging.getLogger(__name__)
@@ -101,31 +102,6 @@ class Wall:
     report: dict
     node_thickness: np.ndarray
     measured_thickness: np.ndarray
-
-
-def _boundary_components(triangles: np.ndarray, n_points: int) -> list[np.ndarray]:
-    """Vertex sets of the open boundaries (edges used once), largest first.
-
-    Connected components rather than ordered loops, so a boundary vertex shared by two
-    boundary edges pairs (as real segmentations have) is no obstacle; tiny holes of
-    fewer than 3 vertices are ignored.
-    """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
-    boundary = unique[counts == 1]
-    if len(boundary) == 0:
-        return []
-    # A vertex where two rims touch (boundary degree > 2) would merge them: leave it out.
-    degree = np.bincount(boundary.ravel(), minlength=n_points)
-    boundary = boundary[(degree[boundary] == 2).all(axis=1)]
-    graph = csr_matrix((np.ones(len(boundary)), (boundary[:, 0], boundary[:, 1])), shape=(n_points, n_points))
-    _, labels = connected_components(graph, directed=False)
-    on_boundary = np.unique(boundary)
-    groups = [on_boundary[labels[on_boundary] == lab] for lab in np.unique(labels[on_boundary])]
-    return sorted((g for g in groups if len(g) >= 3), key=len, reverse=True)
 
 
 def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
@@ -208,7 +184,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if not isinstance(data, LabelSurface):
         check_surface(data)
         data = fill_small_holes(data)[0]
-    loops = _boundary_components(data.triangles, len(data.points))
+    loops = boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
             topology = "sphere"

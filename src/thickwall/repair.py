@@ -11,10 +11,9 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .mesh import TriangleSurface
+from .topology import boundary_components, boundary_edges
 
 log = logging.getLogger(__name__)
 
@@ -49,24 +48,13 @@ def fill_small_holes(surface: TriangleSurface, max_edges: int | None = HOLE_EDGE
     """
     points = np.asarray(surface.points, dtype=np.float64)
     triangles = np.asarray(surface.triangles, dtype=np.int64)
-    directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     n = len(points)
-    key = np.minimum(directed[:, 0], directed[:, 1]) * n + np.maximum(directed[:, 0], directed[:, 1])
-    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-    boundary = directed[counts[inverse.ravel()] == 1]
-    if len(boundary) == 0:
-        return surface, 0
-    # Holes are the connected pieces of the boundary once the vertices where two loops
-    # touch (two boundary edges out) are left out; a hole's loop may pass through them.
-    out_degree = np.bincount(boundary[:, 0], minlength=n)
-    inner = boundary[(out_degree[boundary] == 1).all(axis=1)]
-    graph = coo_matrix((np.ones(len(inner)), (inner[:, 0], inner[:, 1])), shape=(n, n))
-    labels = connected_components(graph, directed=False)[1]
+    boundary = boundary_edges(triangles)
     size = float(np.ptp(points, axis=0).max())
     new_points, new_triangles = [], []
-    on_boundary = np.unique(boundary[out_degree[boundary[:, 0]] == 1, 0])
-    for label in np.unique(labels[on_boundary]):
-        piece = on_boundary[labels[on_boundary] == label]
+    # A hole's loop may pass through a vertex where it touches another loop (left out of
+    # the components): its edges are those with an end in the component.
+    for piece in boundary_components(triangles, n, min_vertices=1):
         edges = boundary[np.isin(boundary, piece).any(axis=1)]
         loop = np.unique(edges)
         closed = (len(edges) == len(loop) and np.array_equal(np.sort(edges[:, 0]), loop)

@@ -9,7 +9,35 @@ from scipy.sparse.csgraph import connected_components as _components
 from .errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
-__all__ = ["boundary_loops", "is_closed_manifold", "connected_components"]
+__all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components"]
+
+
+def boundary_edges(triangles) -> np.ndarray:
+    """The edges used by one triangle only, (k, 2) int array, each as its triangle runs it."""
+    t = _triangles(triangles)
+    ids = _edge_ids(t) if len(t) else np.zeros(0, dtype=np.int64)
+    return t[:, _LOCAL_EDGES].reshape(-1, 2)[np.bincount(ids)[ids] == 1]
+
+
+def boundary_components(triangles, n_vertices, min_vertices: int = 3) -> list[np.ndarray]:
+    """Vertex sets of the open boundaries, largest first.
+
+    Connected components rather than ordered loops, so that a vertex where two boundary
+    loops touch (on four boundary edges, as real segmentations have) is no obstacle: it is
+    left out, and the loops on either side of it stay apart. Sets of fewer than
+    ``min_vertices`` are dropped.
+    """
+    n = int(n_vertices)
+    boundary = boundary_edges(triangles)
+    if len(boundary) == 0:
+        return []
+    degree = np.bincount(boundary.ravel(), minlength=n)
+    inner = boundary[(degree[boundary] == 2).all(axis=1)]
+    labels = _components(coo_matrix((np.ones(len(inner)), (inner[:, 0], inner[:, 1])), shape=(n, n)),
+                         directed=False)[1]
+    on_boundary = np.flatnonzero(degree == 2)
+    groups = [on_boundary[labels[on_boundary] == lab] for lab in np.unique(labels[on_boundary])]
+    return sorted((g for g in groups if len(g) >= min_vertices), key=len, reverse=True)
 
 
 def boundary_loops(triangles) -> list[np.ndarray]:
@@ -23,9 +51,7 @@ def boundary_loops(triangles) -> list[np.ndarray]:
     GeometryError
         If a vertex has several outgoing boundary edges or the edges do not close.
     """
-    t = _triangles(triangles)
-    ids = _edge_ids(t) if len(t) else np.zeros(0, dtype=np.int64)
-    edges = t[:, _LOCAL_EDGES].reshape(-1, 2)[np.bincount(ids)[ids] == 1]
+    edges = boundary_edges(triangles)
     if len(edges) == 0:
         return []
     start, end = edges[np.argsort(edges[:, 0])].T
