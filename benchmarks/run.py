@@ -102,7 +102,7 @@ def _sample(surface, spacing):
     """The outer quads and the fine reference triangulation, as pipeline.fit_stage makes them."""
     from thickwall.mesh import TriangleSurface
     from thickwall.pipeline import reference_spacing
-    from thickwall.sample import sample_quads
+    from thickwall.surface.sample import sample_quads
     outer = sample_quads(surface, spacing)
     fine = sample_quads(surface, reference_spacing(spacing))
     return outer, TriangleSurface(fine.points, fine.triangles())
@@ -110,8 +110,8 @@ def _sample(surface, spacing):
 
 def _offset(surface, outer, spacing, node_thickness, thickness, max_steps=MEMORY_PASS_MSS_STEPS):
     """The mass-spring part of build_wall (the thickness plan is given; memory pass: step cap)."""
-    from thickwall.offset import MSSOptions, offset_mss
-    from thickwall.sample import dense_samples
+    from thickwall.wall.offset import MSSOptions, offset_mss
+    from thickwall.surface.sample import dense_samples
     samples, normals, _ = dense_samples(surface, min(spacing / 2, thickness / 5))
     return offset_mss(outer, node_thickness, samples, normals, MSSOptions(max_steps=max_steps))
 
@@ -119,7 +119,7 @@ def _offset(surface, outer, spacing, node_thickness, thickness, max_steps=MEMORY
 def _wall_timed(st, stage, tmp, tag, warm_rerun=False):
     """Timing pass of offset -> hexahedra -> quality (pipeline.build_wall's own seconds) and write."""
     from thickwall.export import write
-    from thickwall.offset import MSSOptions
+    from thickwall.wall.offset import MSSOptions
     from thickwall.pipeline import build_wall
     wall = build_wall(stage, RECTUM_D, LAYERS, "mss")
     rss = maxrss_mb()
@@ -145,8 +145,8 @@ def _wall_timed(st, stage, tmp, tag, warm_rerun=False):
 def _wall_traced(st, stage, wall, tmp, tag):
     """Memory pass of offset -> hexahedra -> quality -> write, stage by stage."""
     from thickwall.export import write
-    from thickwall.hexmesh import build_hexmesh
-    from thickwall.quality import wall_quality
+    from thickwall.wall.hexmesh import build_hexmesh
+    from thickwall.wall.quality import wall_quality
     outer = stage.outer
     inner, _ = st.trace("offset", _offset, stage.surface, outer, stage.spacing, wall.node_thickness, RECTUM_D)
     mesh = st.trace("hexahedra", build_hexmesh, outer, inner, LAYERS)
@@ -157,10 +157,10 @@ def _wall_traced(st, stage, wall, tmp, tag):
 def worker_points(n_points: int) -> dict:
     """All stages of the rectum for one cloud size at the default spacing."""
     from thickwall import io, phantoms
-    from thickwall.fit import fit_surface
-    from thickwall.parameterise import parameterise
+    from thickwall.surface.fit import fit_surface
+    from thickwall.surface.parameterise import parameterise
     from thickwall.pipeline import fit_stage, prepare
-    from thickwall.sample import DEFAULT_SPACING
+    from thickwall.surface.sample import DEFAULT_SPACING
 
     cloud = phantoms.sample_cloud(phantoms.rectum(), n_points, noise=NOISE, outliers=OUTLIERS, seed=SEED)
     out = {"points": n_points, "spacing": DEFAULT_SPACING, "maxrss_mb_before": maxrss_mb()}
@@ -197,7 +197,7 @@ def worker_spacing() -> dict:
     """Fit the 40K rectum once; sample/offset/hexahedra/quality/write at three spacings."""
     from thickwall import phantoms
     from thickwall.pipeline import fit_stage, prepare
-    from thickwall.sample import DEFAULT_SPACING
+    from thickwall.surface.sample import DEFAULT_SPACING
 
     phantom = phantoms.rectum()
     cloud = phantoms.sample_cloud(phantom, 40_000, noise=NOISE, outliers=OUTLIERS, seed=SEED)
@@ -261,8 +261,8 @@ def _gmsh_wall(outer, thickness, layers):
 
 
 def _judge(method, seconds, points, hexa, inner_points, outer, thickness, note=""):
-    from thickwall import geometry
-    from thickwall.quality import scaled_jacobians, thickness_table
+    from thickwall.mesh import geometry
+    from thickwall.wall.quality import scaled_jacobians, thickness_table
     sj = scaled_jacobians(points, hexa)
     tri = outer.triangles()
     dist = geometry.closest_points(inner_points, outer.points, tri)[0]
@@ -287,8 +287,8 @@ def worker_warmup() -> dict:
 def worker_compare() -> dict:
     """Normal extrusion, Gmsh boundary layer and MSS on the same outer quads."""
     from thickwall import phantoms
-    from thickwall.hexmesh import build_hexmesh
-    from thickwall.offset import offset_normal
+    from thickwall.wall.hexmesh import build_hexmesh
+    from thickwall.wall.offset import offset_normal
     from thickwall.pipeline import build_wall, fit_stage, prepare
 
     from thickwall.errors import ThickwallError

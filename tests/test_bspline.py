@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 from scipy.spatial.transform import Rotation
 
-from thickwall import bspline as bs
-from thickwall import fit
-from thickwall.bspline import BSplineSurface
+from thickwall.surface import bspline as bs
+from thickwall.surface import fit
+from thickwall.surface.bspline import BSplineSurface
 from thickwall.errors import InputError
 
 TOL = 1e-12

@@ -36,7 +36,7 @@ from skfem.models.elasticity import lame_parameters, linear_elasticity  # noqa: 
 
 from thickwall import io, pipeline  # noqa: E402
 from thickwall.pipeline import Prepared, build_wall, fit_stage  # noqa: E402
-from thickwall.quality import hex_volumes
+from thickwall.wall.quality import hex_volumes
 
 slow = pytest.mark.slow
 

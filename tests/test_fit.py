@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from thickwall import fit, geometry, phantoms
+from thickwall.surface import fit
+from thickwall.mesh import geometry
+from thickwall import phantoms
 from thickwall.errors import GeometryError
-from thickwall.sample import sample_quads
+from thickwall.surface.sample import sample_quads
 
 slow = pytest.mark.slow
 

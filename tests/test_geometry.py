@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from thickwall import geometry as g
-from thickwall import intersect
+from thickwall.mesh import geometry as g
+from thickwall.mesh import intersect
 from thickwall.errors import GeometryError, InputError
 
 from meshes import (

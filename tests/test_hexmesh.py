@@ -1,4 +1,4 @@
-"""thickwall.hexmesh.build_hexmesh on an analytic spherical shell.
+"""thickwall.wall.hexmesh.build_hexmesh on an analytic spherical shell.
 
 The outer skin is the all-quad mesh that :func:`thickwall.sample.sample_quads` gives for a
 B-spline fitted to noise-free points of a sphere, with every node projected radially onto
@@ -18,12 +18,12 @@ import math
 import numpy as np
 import pytest
 
-from thickwall import fit
+from thickwall.surface import fit
 from thickwall.errors import GeometryError
-from thickwall.hexmesh import MAX_LAYERS, build_hexmesh
+from thickwall.wall.hexmesh import MAX_LAYERS, build_hexmesh
 from thickwall.mesh import QuadSurface
-from thickwall.sample import sample_quads
-from thickwall.quality import hex_volumes as tet_volumes
+from thickwall.surface.sample import sample_quads
+from thickwall.wall.quality import hex_volumes as tet_volumes
 
 R_OUT, R_IN = 20.0, 17.0
 SHELL_VOLUME = 4.0 / 3.0 * math.pi * (R_OUT**3 - R_IN**3)

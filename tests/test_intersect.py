@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from thickwall import intersect
+from thickwall.mesh import intersect
 
 from meshes import icosphere, grid, box, bumpy_sphere, merge, brute_rays, brute_pairs, as_set
 

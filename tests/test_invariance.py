@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from thickwall import phantoms
 from thickwall.mesh import Cloud
-from thickwall.parameterise import parameterise, principal_axes
+from thickwall.surface.parameterise import parameterise, principal_axes
 from thickwall.pipeline import build_wall, fit_stage, prepare
 
 ROTATION = Rotation.from_rotvec([0.7, -1.1, 0.4]).as_matrix()

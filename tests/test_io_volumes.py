@@ -13,7 +13,7 @@ import pytest
 from thickwall.errors import InputError
 from thickwall.io import read
 from thickwall.io.volumes import enclosed_volume, label_surface, read_volume
-from thickwall.topology import connected_components
+from thickwall.mesh.topology import connected_components
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 N, CENTRE, RADIUS = 24, np.array([11.3, 12.1, 10.7]), 7.0

@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from thickwall.offset import kernels
-from thickwall.offset.common import quad_normals, quads_keep_orientation
-from thickwall.quality import scaled_jacobians
+from thickwall.wall.offset import kernels
+from thickwall.wall.offset.common import quad_normals, quads_keep_orientation
+from thickwall.wall.quality import scaled_jacobians
 
 QUAD = np.array([[0, 1, 2, 3]], dtype=np.int64)
 SQUARE = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])

@@ -23,14 +23,15 @@ import math
 import numpy as np
 import pytest
 
-from thickwall import fit, phantoms
+from thickwall.surface import fit
+from thickwall import phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import QuadSurface
-from thickwall.offset import METHODS, MSSOptions, offset_normal
+from thickwall.wall.offset import METHODS, MSSOptions, offset_normal
 from thickwall.pipeline import Prepared, build_wall, check_wall_options, fit_stage
-from thickwall.quality import DEGENERATE
-from thickwall.sample import sample_quads
-from thickwall.quality import hex_volumes
+from thickwall.wall.quality import DEGENERATE
+from thickwall.surface.sample import sample_quads
+from thickwall.wall.quality import hex_volumes
 
 slow = pytest.mark.slow
 

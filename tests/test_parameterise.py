@@ -7,9 +7,9 @@ import pytest
 
 from thickwall import phantoms
 from thickwall.mesh import Cloud
-from thickwall.parameterise import _off_surface, graph_nodes, parameterise
+from thickwall.surface.parameterise import _off_surface, graph_nodes, parameterise
 from thickwall.pipeline import fit_stage, prepare
-from thickwall.validate import surface_defects
+from thickwall.mesh.validate import surface_defects
 
 
 def _clouds(name, n, noise, outliers):

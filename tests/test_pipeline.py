@@ -9,11 +9,11 @@ from scipy.spatial import cKDTree
 
 from thickwall import io, phantoms
 from thickwall.errors import GeometryError
-from thickwall.intersect import self_intersections
+from thickwall.mesh.intersect import self_intersections
 from thickwall.io.volumes import label_surface
 from thickwall.mesh import Cloud, LabelSurface, TriangleSurface
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare
-from thickwall.sample import quad_angles
+from thickwall.surface.sample import quad_angles
 
 BEND, TUBE, SPAN, RISE = 40.0, 10.0, np.radians(240), 8.0
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -138,8 +138,8 @@ def test_sheared_quads_are_guarded_too():
 
 def _check_two_closed_boundaries(mesh):
     from thickwall.phantoms import enclosed_volume
-    from thickwall.topology import connected_components, is_closed_manifold
-    from thickwall.validate import surface_defects
+    from thickwall.mesh.topology import connected_components, is_closed_manifold
+    from thickwall.mesh.validate import surface_defects
 
     # the 6 faces of a VTK hexahedron, each seen from outside the cell
     local = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])

@@ -1,4 +1,4 @@
-"""thickwall.quality: scaled Jacobians, the thickness table and the intersection checks."""
+"""thickwall.wall.quality: scaled Jacobians, the thickness table and the intersection checks."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from thickwall import fit
-from thickwall.hexmesh import build_hexmesh
+from thickwall.surface import fit
+from thickwall.wall.hexmesh import build_hexmesh
 from thickwall.mesh import QuadSurface, TriangleSurface
-from thickwall.quality import DEGENERATE, intersections, scaled_jacobians, thickness_table, wall_quality
-from thickwall.sample import sample_quads
+from thickwall.wall.quality import DEGENERATE, intersections, scaled_jacobians, thickness_table, wall_quality
+from thickwall.surface.sample import sample_quads
 
 # Unit cube in VTK_HEXAHEDRON order (mesh.HEX_VTK_ORDER).
 CUBE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],

@@ -11,9 +11,9 @@ from thickwall import io, phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
 from thickwall.pipeline import prepare
-from thickwall.topology import boundary_components, is_closed_manifold
-from thickwall.repair import fill_small_holes
-from thickwall.validate import surface_defects
+from thickwall.mesh.topology import boundary_components, is_closed_manifold
+from thickwall.mesh.repair import fill_small_holes
+from thickwall.mesh.validate import surface_defects
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -9,15 +9,17 @@ import pytest
 from matplotlib.image import imread
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from thickwall import figures, geometry, phantoms, report
+from thickwall.report import figures, html as report
+from thickwall.mesh import geometry
+from thickwall import phantoms
 from thickwall.errors import InputError
-from thickwall.fit import fit_surface
-from thickwall.hexmesh import build_hexmesh
-from thickwall.offset.normal import offset_normal
-from thickwall.quality import scaled_jacobians
-from thickwall.figures import colour_limits, hex_plane_sections, polygon_areas
-from thickwall.report import FIGURES, write_report
-from thickwall.sample import sample_quads
+from thickwall.surface.fit import fit_surface
+from thickwall.wall.hexmesh import build_hexmesh
+from thickwall.wall.offset.normal import offset_normal
+from thickwall.wall.quality import scaled_jacobians
+from thickwall.report.figures import colour_limits, hex_plane_sections, polygon_areas
+from thickwall.report.html import FIGURES, write_report
+from thickwall.surface.sample import sample_quads
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NOMINAL = 3.0

@@ -7,11 +7,13 @@ import functools
 import numpy as np
 import pytest
 
-from thickwall import fit, phantoms, topology
-from thickwall.bspline import BSplineSurface
+from thickwall.surface import fit
+from thickwall import phantoms
+from thickwall.mesh import topology
+from thickwall.surface.bspline import BSplineSurface
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
-from thickwall.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, quad_angles, \
+from thickwall.surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, quad_angles, \
     sample_quads
 
 PHANTOM_NAMES = ["sphere", "bladder", "rectum"]

@@ -14,8 +14,8 @@ from thickwall import phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
 from thickwall.pipeline import Prepared, build_wall, fit_stage
-from thickwall.sample import sample_quads
-from thickwall.thickness import inscribed_radius, plan_thickness
+from thickwall.surface.sample import sample_quads
+from thickwall.wall.thickness import inscribed_radius, plan_thickness
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from thickwall import topology
+from thickwall.mesh import topology
 from thickwall.errors import GeometryError
 
 from meshes import icosphere, grid, box, cylinder, merge

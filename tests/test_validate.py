@@ -8,7 +8,7 @@ import pytest
 from thickwall import io, phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
-from thickwall.validate import check_surface, surface_defects
+from thickwall.mesh.validate import check_surface, surface_defects
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -1,13 +1,13 @@
 """thickwall: thick-walled hexahedral meshes of hollow organs.
 
 Pipeline (one module per stage): :mod:`~thickwall.io` (read) ->
-:mod:`~thickwall.parameterise` -> :mod:`~thickwall.fit` (closed B-spline) ->
-:mod:`~thickwall.sample` (all-quad outer surface) -> :mod:`~thickwall.offset`
-(normal, B-spline or mass-spring inner surface) -> :mod:`~thickwall.hexmesh` ->
-:mod:`~thickwall.quality` -> :mod:`~thickwall.export` (write).
+:mod:`~thickwall.surface.parameterise` -> :mod:`~thickwall.surface.fit` (closed B-spline) ->
+:mod:`~thickwall.surface.sample` (all-quad outer surface) -> :mod:`~thickwall.wall.offset`
+(normal, B-spline or mass-spring inner surface) -> :mod:`~thickwall.wall.hexmesh` ->
+:mod:`~thickwall.wall.quality` -> :mod:`~thickwall.export` (write).
 """
 
-from .bspline import BSplineSurface
+from .surface.bspline import BSplineSurface
 from .errors import FitError, GeometryError, InputError, InvalidWallError, ThickwallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 

@@ -13,20 +13,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bspline import BSplineSurface
+from .surface.bspline import BSplineSurface
 from .errors import GeometryError, InputError
-from .fit import MIN_POINTS, FitResult, fit_surface
-from .hexmesh import MAX_LAYERS, build_hexmesh
+from .surface.fit import MIN_POINTS, FitResult, fit_surface
+from .wall.hexmesh import MAX_LAYERS, build_hexmesh
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
-from .offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
-from .parameterise import graph_nodes
-from .phantoms import sample_cloud
-from .quality import wall_quality
-from .repair import fill_small_holes
-from .sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
-from .thickness import plan_thickness
-from .topology import boundary_components
-from .validate import check_surface, surface_defects
+from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
+from .mesh.cloud import graph_nodes, pieces
+from .mesh.sampling import sample_surface
+from .wall.quality import wall_quality
+from .mesh.repair import fill_small_holes
+from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
+from .wall.thickness import plan_thickness
+from .mesh.topology import boundary_components
+from .mesh.validate import check_surface, surface_defects
 
 log = logging.getLogger(__name__)
 
@@ -123,18 +123,18 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
         log.warning("the organ is %.3g units across: are the coordinates in micrometres or voxels, "
                     "not millimetres?", size)
     nodes, owner, _ = graph_nodes(points)
-    pieces = _pieces(nodes)
-    sizes = np.bincount(pieces[owner])
+    piece = pieces(nodes)
+    sizes = np.bincount(piece[owner])
     big = np.flatnonzero(sizes >= 0.02 * len(points))
     if len(big) > 1:
         order = big[np.argsort(-sizes[big])]
         if not largest:
-            listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[pieces[owner] == k].mean(0))})"
+            listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[piece[owner] == k].mean(0))})"
                                 for k in order[:5])
             raise GeometryError(f"the input has {len(big)} separate pieces ({listing}); "
                                 "pass --largest to keep the largest")
         log.warning("kept the largest of %d separate pieces (%d of %d points)", len(big), sizes[order[0]], len(points))
-        points = points[pieces[owner] == order[0]]
+        points = points[piece[owner] == order[0]]
     return points
 
 
@@ -146,19 +146,6 @@ def _check_size(points: np.ndarray) -> float:
         raise GeometryError(f"the points are {size:.3g} units across: no organ is that large (corrupted "
                             "coordinates?)")
     return size
-
-
-def _pieces(nodes: np.ndarray) -> np.ndarray:
-    """Connected pieces of graph nodes closer than a few node spacings."""
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(nodes)
-    spacing = np.median(tree.query(nodes, 2)[0][:, 1])
-    pairs = tree.query_pairs(4.0 * spacing, output_type="ndarray")
-    from scipy.sparse import csr_matrix
-    graph = csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(nodes),) * 2)
-    return connected_components(graph, directed=False)[1]
 
 
 def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0,
@@ -173,7 +160,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     GeometryError
         For clouds and surfaces no organ can come from (:func:`check_points`), and for
         triangle surfaces that are not a manifold or intersect themselves
-        (:func:`thickwall.validate.check_surface`; not for a :class:`LabelSurface`,
+        (:func:`thickwall.mesh.validate.check_surface`; not for a :class:`LabelSurface`,
         which thickwall made itself from a label volume).
     """
     if isinstance(data, Cloud):
@@ -207,7 +194,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         rims = tuple(np.asarray(data.points[loop]) for loop in loops)
     points = np.asarray(data.points)
     if len(points) < MIN_SURFACE_SAMPLES:
-        extra = sample_cloud(data, MIN_SURFACE_SAMPLES, noise=0.0, outliers=0.0, seed=seed).points
+        extra = sample_surface(data, MIN_SURFACE_SAMPLES, seed=seed)
         points = np.concatenate([points, extra])
     return Prepared(check_points(points), topology, rims, "surface")
 

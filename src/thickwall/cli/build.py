@@ -7,9 +7,9 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..offset import METHODS
+from ..wall.offset import METHODS
 from ..pipeline import build_wall, check_wall_options
-from ..report import write_report
+from ..report.html import write_report
 from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, \
     parse_exports, require_valid, write_json, write_wall_files
 from .fit import fit_summary

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from ..offset import METHODS
+from ..wall.offset import METHODS
 from ..pipeline import build_wall, check_wall_options
 from .build import write_html
 from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, write_json

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from ..sample import quad_angles
+from ..surface.sample import quad_angles
 from .common import add_input, add_output, base_report, fit_from_args, output_directory, write_fit_files, write_json
 
 HELP = "fit a closed B-spline to an organ and sample its all-quad outer surface"

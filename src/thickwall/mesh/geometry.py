@@ -1,7 +1,7 @@
 """Exact, vectorised closest points and normals on triangle meshes.
 
-Rays and intersection tests are in :mod:`thickwall.intersect`, boundaries and
-components in :mod:`thickwall.topology`; both use the array checks and the
+Rays and intersection tests are in :mod:`thickwall.mesh.intersect`, boundaries and
+components in :mod:`thickwall.mesh.topology`; both use the array checks and the
 bounding-sphere search defined here.
 
 Every function takes plain row-major arrays: ``vertices`` (p, 3) floats and
@@ -18,7 +18,7 @@ from itertools import chain
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import GeometryError, InputError
+from ..errors import GeometryError, InputError
 
 __all__ = ["closest_points", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals"]
 

@@ -24,8 +24,8 @@ import logging
 import numpy as np
 
 from .bspline import BSplineSurface
-from .errors import GeometryError
-from .mesh import QuadSurface
+from ..errors import GeometryError
+from ..mesh import QuadSurface
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ organ on a uniform *clamped* knot vector.
   about its pole, ``C_i1 = P + a cos(2 pi xi_i) + b sin(2 pi xi_i)`` at the Greville
   abscissae ``xi_i``. Then every tangent ``S_v(u, 0)`` lies in the plane spanned by
   ``a`` and ``b``: the surface has a tangent plane and a well-defined normal at the
-  pole (G1), the condition FITPACK's sphere splines satisfy. :mod:`thickwall.fit`
+  pole (G1), the condition FITPACK's sphere splines satisfy. :mod:`thickwall.surface.fit`
   keeps these constraints; :func:`pole_constraint_matrix` expresses them.
 
 Orientation: ``S_u x S_v`` points out of the organ (the fit guarantees it).
@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from .basis import (DEGREE, basis, clamped_knots, greville_periodic, locate, periodic_knots, powers,
                     span_polynomials)
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "BSplineSurface",

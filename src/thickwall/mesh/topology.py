@@ -6,7 +6,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components as _components
 
-from .errors import GeometryError
+from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components"]

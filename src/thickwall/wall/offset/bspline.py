@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..bspline import BSplineSurface
-from ..errors import GeometryError
-from ..fit import dense_grid, fit_parameters
-from ..mesh import QuadSurface
+from ...surface.bspline import BSplineSurface
+from ...errors import GeometryError
+from ...surface.fit import dense_grid, fit_parameters
+from ...mesh import QuadSurface
 from .common import inner_normals
 
 __all__ = ["offset_bspline"]

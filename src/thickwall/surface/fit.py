@@ -7,7 +7,7 @@ surface from bulging where the data have holes). Instead of steepest descent we
 alternate two exact steps, each of which lowers the energy:
 
 1. with the parameters fixed, a sparse *linear* least-squares solve for the
-   control net (the pole conditions of :mod:`thickwall.bspline` are linear, so they
+   control net (the pole conditions of :mod:`thickwall.surface.bspline` are linear, so they
    are built into the unknowns), with Tukey biweights that drop the erroneous
    points and a light second-difference fairing term;
 2. with the surface fixed, foot-point re-projection of every data point
@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .bspline import BSplineSurface, greville_periodic, locate
-from .errors import FitError, GeometryError
+from ..errors import FitError, GeometryError
 from .normal_equations import NormalEquations, solve_spd, WarmSolver
 from .parameterise import parameterise
 from .project import dense_grid, project, project_jet

@@ -10,7 +10,7 @@ edge, a surface folded through itself). :func:`check_surface` names the defect i
 * pinched vertices: a vertex inside the surface (no boundary edge at it) where two or
   more separate fans of triangles meet, as where two closed sheets touch at one point.
   At a boundary vertex this is allowed: the two rims of a gut segment may touch;
-* pairs of triangles that cross each other (:func:`thickwall.intersect.self_intersections`).
+* pairs of triangles that cross each other (:func:`thickwall.mesh.intersect.self_intersections`).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import GeometryError
+from ..errors import GeometryError
 from .intersect import self_intersections
-from .mesh import TriangleSurface
+from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
 

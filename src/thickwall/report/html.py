@@ -1,6 +1,6 @@
 """A headless HTML report of one wall: fit error, thickness, quality and a cut.
 
-:func:`write_report` renders five PNGs (drawn by :mod:`thickwall.figures` on
+:func:`write_report` renders five PNGs (drawn by :mod:`thickwall.report.figures` on
 matplotlib's Agg canvas) and one self-contained ``report.html`` linking them::
 
     outer_fit_error.png      outer surface coloured by fit error (two views)
@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import InputError
+from .. import __version__
+from ..errors import InputError
 from .figures import DPI, cut_figure, histogram_figure, jacobian_figure, surface_figure, colour_limits
-from .mesh import HexMesh, QuadSurface
-from .quality import thickness_table
+from ..mesh import HexMesh, QuadSurface
+from ..wall.quality import thickness_table
 
 __all__ = ["write_report", "FIGURES"]
 

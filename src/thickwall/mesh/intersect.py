@@ -1,6 +1,6 @@
 """Rays and intersections on triangle meshes: first hits, self-intersections, crossings.
 
-The same conventions as :mod:`thickwall.geometry` (row-major ``vertices`` (p, 3) and
+The same conventions as :mod:`thickwall.mesh.geometry` (row-major ``vertices`` (p, 3) and
 ``triangles`` (m, 3), candidates pruned by bounding spheres, every candidate tested
 exactly, work in chunks).
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .geometry import (_BUDGET, _LOCAL_EDGES, _chunks, _cross, _dot, _mesh, _overlap_pairs, _points,
                        _spheres)
 

@@ -21,9 +21,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from . import intersect
-from .errors import GeometryError
-from .mesh import QuadSurface, TriangleSurface
+from ..mesh import intersect
+from ..errors import GeometryError
+from ..mesh import QuadSurface, TriangleSurface
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The report's pictures: surfaces coloured by a value, histograms, a cut through the wall.
 
 Each ``*_figure`` function returns a matplotlib :class:`~matplotlib.figure.Figure` on an
-Agg canvas (no pyplot, no window, no global state); :mod:`thickwall.report` saves them.
+Agg canvas (no pyplot, no window, no global state); :mod:`thickwall.report.html` saves them.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from .errors import InputError
-from .mesh import HexMesh, QuadSurface
+from ..errors import InputError
+from ..mesh import HexMesh, QuadSurface
 
 __all__ = ["surface_figure", "histogram_figure", "jacobian_figure", "cut_figure", "hex_plane_sections", "polygon_areas",
            "colour_limits", "MAX_QUADS", "DPI"]

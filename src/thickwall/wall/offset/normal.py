@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import QuadSurface
+from ...mesh import QuadSurface
 from .common import inner_normals
 
 __all__ = ["offset_normal"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import GeometryError
-from .mesh import HexMesh, QuadSurface
+from ..errors import GeometryError
+from ..mesh import HexMesh, QuadSurface
 
 __all__ = ["build_hexmesh", "MAX_LAYERS"]
 

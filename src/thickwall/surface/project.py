@@ -1,8 +1,8 @@
 """Foot points of points on a B-spline surface: nearest dense sample, then Gauss-Newton.
 
-The fit re-projects every data point after each solve (:mod:`thickwall.fit`); the
+The fit re-projects every data point after each solve (:mod:`thickwall.surface.fit`); the
 sampling and the offsets use the same projection. The surface is evaluated from its
-patches' power form (:meth:`thickwall.bspline.BSplineSurface.derivative_array`), and a
+patches' power form (:meth:`thickwall.surface.bspline.BSplineSurface.derivative_array`), and a
 point takes further steps only while its foot still moves.
 """
 

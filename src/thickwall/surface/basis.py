@@ -1,10 +1,10 @@
 """Uniform cubic B-spline bases in one parameter: knot vectors, basis functions, span polynomials.
 
 ``u`` around an organ uses a uniform periodic knot vector, ``v`` along it a uniform
-clamped one (:mod:`thickwall.bspline`). :func:`basis` evaluates the non-zero basis
+clamped one (:mod:`thickwall.surface.bspline`). :func:`basis` evaluates the non-zero basis
 functions and their derivatives at any parameters (Cox-de Boor, or a closed form for
 uniform knots); :func:`span_polynomials` gives their power form on every knot span,
-from which :class:`thickwall.bspline.BSplineSurface` evaluates whole patches.
+from which :class:`thickwall.surface.bspline.BSplineSurface` evaluates whole patches.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["DEGREE", "periodic_knots", "clamped_knots", "greville_periodic", "basis", "span_polynomials",
            "locate", "powers"]

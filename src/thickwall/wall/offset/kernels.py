@@ -4,7 +4,7 @@ The mass-spring system moves a few thousand particles through a few hundred step
 written as numpy array expressions, one step is some eighty small array operations
 and the guard's hexahedron Jacobians, ten milliseconds on 3.5K particles. Here one step
 is one pass over the nodes, the springs and the cells, which is what the profile asked
-for. The physics is described in :mod:`thickwall.offset.mss`; these functions only
+for. The physics is described in :mod:`thickwall.wall.offset.mss`; these functions only
 evaluate it. They are compiled on first use and cached on disk by numba (a compile
 cache, not a data cache: results never depend on it).
 """

@@ -38,7 +38,7 @@ equilibrium is unchanged. The run stops when the wall has settled: 99 % of the
 particles moved less than ``tolerance`` times the thickness over ``check_every``
 steps (and the largest move less than ten times that).
 
-The steps themselves run in compiled loops (:mod:`thickwall.offset.kernels`). Each
+The steps themselves run in compiled loops (:mod:`thickwall.wall.offset.kernels`). Each
 particle's nearest dense sample is followed by a walk downhill on the samples'
 neighbour graph every step; every ``projection_every`` steps a global search (the
 nearest of every 4th sample, then the walk) catches particles near the medial axis,
@@ -57,8 +57,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import GeometryError
-from ..mesh import QuadSurface
+from ...errors import GeometryError
+from ...mesh import QuadSurface
 from ..quality import scaled_jacobians
 from . import kernels
 from .common import inner_normals, quad_normals, quads_keep_orientation

@@ -14,14 +14,14 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from numbers import Integral
 from typing import Callable
 
 import numpy as np
 from scipy.special import roots_legendre
 
-from .errors import GeometryError, InputError
-from .mesh import Cloud, TriangleSurface
+from ..errors import InputError
+from ..mesh import Cloud, TriangleSurface
+from ..mesh.sampling import sample_surface
 from .tubes import pinched_axes, rectum_axes, tube_mesh
 
 __all__ = ["Phantom", "sphere", "bladder", "rectum", "pinched_rectum", "thin_ellipsoid",
@@ -251,7 +251,7 @@ def bladder() -> Phantom:
 # ----------------------------------------------------------------------------- tubes
 
 def _tube(name, description, semi_axes) -> Phantom:
-    """A phantom from :func:`thickwall.tubes.tube_mesh` (see there for the sweep)."""
+    """A phantom from :func:`thickwall.phantoms.tubes.tube_mesh` (see there for the sweep)."""
     vertices, triangles, volume, grid, line = tube_mesh(semi_axes)
     truth = _outward(vertices, triangles)
     radius_min = _grid_min_radius(grid[3:-3])
@@ -335,34 +335,4 @@ def sample_cloud(phantom: Phantom, n_points: int = 40_000, noise: float = 0.3,
     surface = phantom.truth if isinstance(phantom, Phantom) else phantom
     if not isinstance(surface, TriangleSurface):
         raise InputError("sample_cloud needs a Phantom or a TriangleSurface.")
-    if isinstance(n_points, bool) or not isinstance(n_points, Integral) or n_points < 1:
-        raise InputError(f"n_points must be an integer of at least 1, got {n_points!r}.")
-    if not (np.isfinite(noise) and noise >= 0):
-        raise InputError(f"noise must be a standard deviation >= 0 mm, got {noise!r}.")
-    if not (np.isfinite(outliers) and 0 <= outliers <= 1):
-        raise InputError(f"outliers must be a fraction between 0 and 1, got {outliers!r}.")
-    if not (np.isfinite(outlier_distance) and outlier_distance >= 1):
-        raise InputError(f"outlier_distance must be at least 1 mm, got {outlier_distance!r}.")
-    n_points = int(n_points)
-    a, b, c = _corners(surface)
-    cross = np.cross(b - a, c - a)
-    double_area = np.linalg.norm(cross, axis=1)
-    cdf = np.cumsum(double_area)
-    if len(cdf) == 0 or not cdf[-1] > 0:
-        raise GeometryError("The surface has no area to sample points on.")
-
-    rng = np.random.default_rng(seed)
-    tri = np.minimum(np.searchsorted(cdf, rng.random(n_points) * cdf[-1], side="right"),
-                     len(cdf) - 1)
-    r1, r2 = rng.random((2, n_points))
-    root = np.sqrt(r1)
-    points = ((1.0 - root)[:, None] * a[tri] + (root * (1.0 - r2))[:, None] * b[tri]
-              + (root * r2)[:, None] * c[tri])
-    points += float(noise) * rng.standard_normal((n_points, 3))
-    n_out = int(round(outliers * n_points))
-    if n_out:
-        moved = rng.choice(n_points, size=n_out, replace=False)
-        offset = rng.choice([-1.0, 1.0], size=n_out) * rng.uniform(1.0, outlier_distance, n_out)
-        normals = cross[tri[moved]] / double_area[tri[moved], None]
-        points[moved] += offset[:, None] * normals
-    return Cloud(points)
+    return Cloud(sample_surface(surface, n_points, noise, outliers, outlier_distance, seed))

@@ -1,8 +1,8 @@
 """Inner surfaces of the wall: one function per method, all on the outer surface's grid.
 
-* :func:`~thickwall.offset.normal.offset_normal`: the naive offset along normals;
-* :func:`~thickwall.offset.bspline.offset_bspline`: the paper's B-spline offset;
-* :func:`~thickwall.offset.mss.offset_mss`: the paper's mass-spring discrete offset.
+* :func:`~thickwall.wall.offset.normal.offset_normal`: the naive offset along normals;
+* :func:`~thickwall.wall.offset.bspline.offset_bspline`: the paper's B-spline offset;
+* :func:`~thickwall.wall.offset.mss.offset_mss`: the paper's mass-spring discrete offset.
 """
 
 from .bspline import offset_bspline

@@ -3,7 +3,7 @@
 With the parameters fixed, the control net minimising the weighted data term plus the
 fairing is the solution of sparse normal equations. They are summed from per-patch
 moments of the points (no design matrix), with the pole conditions of
-:mod:`thickwall.bspline` built into the unknowns; solved by a symmetric SuperLU, then,
+:mod:`thickwall.surface.bspline` built into the unknowns; solved by a symmetric SuperLU, then,
 as the alternation settles, by conjugate gradients preconditioned with the previous
 factorization.
 """

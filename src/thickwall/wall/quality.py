@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry, intersect
-from .mesh import HexMesh, QuadSurface, TriangleSurface
+from ..mesh import geometry, intersect
+from ..mesh import HexMesh, QuadSurface, TriangleSurface
 
 __all__ = ["scaled_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE"]
 

@@ -12,7 +12,7 @@ import logging
 
 import numpy as np
 
-from .mesh import TriangleSurface
+from .types import TriangleSurface
 from .topology import boundary_components, boundary_edges
 
 log = logging.getLogger(__name__)

@@ -1,0 +1,13 @@
+"""Plain mesh data and the utilities every stage shares.
+
+:mod:`.types` holds the frozen dataclasses (``Cloud``, ``TriangleSurface``, ``QuadSurface``,
+``HexMesh``); :mod:`.geometry` (normals, closest points, curvature), :mod:`.intersect`
+(rays, self-intersections), :mod:`.topology` (boundary loops, components),
+:mod:`.repair` (small holes), :mod:`.validate` (manifold checks of input surfaces),
+:mod:`.sampling` (area-uniform points) and :mod:`.cloud` (principal axes, voxel nodes,
+pieces) work on them.
+"""
+
+from .types import HEX_VTK_ORDER, Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
+
+__all__ = ["Cloud", "TriangleSurface", "LabelSurface", "QuadSurface", "HexMesh", "HEX_VTK_ORDER"]
