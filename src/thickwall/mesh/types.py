@@ -166,8 +166,11 @@ class HexMesh:
     Attributes
     ----------
     points : (n, 3) float array
-    hexahedra : (m, 8) int array
-        VTK_HEXAHEDRON order (drawn above).
+    hexahedra : (m, 8) or (m, 20) int array
+        VTK_HEXAHEDRON order (drawn above); 20-node cells (``order == 2``) list the 8
+        corners so, then the 12 mid-edge nodes in VTK_QUADRATIC_HEXAHEDRON order: edges
+        0-1, 1-2, 2-3, 3-0, 4-5, 5-6, 6-7, 7-4, 0-4, 1-5, 2-6, 3-7. Writers convert to
+        their format's order.
     layer : (m,) int array
         0 for the outermost layer of cells, L-1 for the innermost.
     outer_nodes : (k,) int array
@@ -178,8 +181,14 @@ class HexMesh:
         The quads of one skin in the outer-surface indexing; the outer boundary
         faces are ``outer_nodes[surface_quads]`` and the inner ones
         ``inner_nodes[surface_quads]`` (the latter facing the outside).
-    cell_data : dict of str to (m,) arrays
-        Extra per-cell fields (quality, capped, ...).
+    cell_data : dict of str to (m,) or (m, k) arrays
+        Extra per-cell fields (quality, capped, material axes ``e1``/``e2``/``e3``
+        and ``fibre`` as (m, 3) unit vectors, ...).
+    point_data : dict of str to (n,) or (n, k) arrays
+        Extra per-node fields (``end``: 0 for no cut end, k for a node on the rim of
+        cut end k; target thickness, ...).
+    layer_names : tuple of str
+        A name per layer (``layer`` 0 first), or empty for unnamed layers.
     """
 
     points: np.ndarray
@@ -189,10 +198,14 @@ class HexMesh:
     inner_nodes: np.ndarray
     surface_quads: np.ndarray
     cell_data: dict = field(default_factory=dict)
+    point_data: dict = field(default_factory=dict)
+    layer_names: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "points", _as_array(self.points, np.float64, (3,), "points"))
-        object.__setattr__(self, "hexahedra", _as_array(self.hexahedra, np.int64, (8,), "hexahedra"))
+        width = np.shape(self.hexahedra)[1] if np.ndim(self.hexahedra) == 2 else 8
+        object.__setattr__(self, "hexahedra", _as_array(self.hexahedra, np.int64, (20 if width == 20 else 8,),
+                                                        "hexahedra"))
         object.__setattr__(self, "layer", _as_array(self.layer, np.int64, (), "layer"))
         object.__setattr__(self, "outer_nodes", _as_array(self.outer_nodes, np.int64, (), "outer_nodes"))
         object.__setattr__(self, "inner_nodes", _as_array(self.inner_nodes, np.int64, (), "inner_nodes"))
@@ -209,6 +222,23 @@ class HexMesh:
         for key, values in self.cell_data.items():
             if len(values) != len(self.hexahedra):
                 raise InputError(f"cell_data[{key!r}] must have one entry per hexahedron")
+        for key, values in self.point_data.items():
+            if len(values) != n:
+                raise InputError(f"point_data[{key!r}] must have one entry per node")
+        names = tuple(str(name) for name in self.layer_names)
+        if names and len(names) != self.n_layers:
+            raise InputError(f"layer_names has {len(names)} names for {self.n_layers} layers")
+        object.__setattr__(self, "layer_names", names)
+
+    @property
+    def order(self) -> int:
+        """1 for 8-node hexahedra, 2 for 20-node ones."""
+        return 2 if self.hexahedra.shape[1] == 20 else 1
+
+    def replace(self, **changes) -> "HexMesh":
+        """A copy with some fields changed (``dataclasses.replace``, validated again)."""
+        import dataclasses
+        return dataclasses.replace(self, **changes)
 
     @property
     def n_layers(self) -> int:
