@@ -1,4 +1,4 @@
-"""Command line: ``thickwall fit | build | compare | demo | phantom``.
+"""Command line: ``thickwall fit | build | compare | demo | phantom | batch``.
 
 :func:`main` takes the argument list and returns the exit code: 0 on success, 2 on
 bad input (one line on stderr, nothing written), 3 when the wall is not valid.
@@ -13,11 +13,11 @@ import sys
 
 from .. import __version__
 from ..errors import InvalidWallError, ThickwallError
-from . import build, compare, demo, fit, phantom
+from . import batch, build, compare, demo, fit, phantom
 
 __all__ = ["main", "run"]
 
-COMMANDS = {"fit": fit, "build": build, "compare": compare, "demo": demo, "phantom": phantom}
+COMMANDS = {"fit": fit, "build": build, "compare": compare, "demo": demo, "phantom": phantom, "batch": batch}
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,125 @@
+#!/usr/bin/env python
+"""Benchmark of ``thickwall batch``: a cohort on a local pool against its cases one by one.
+
+Run ``python benchmarks/batch.py`` (``--count``, ``--points``, ``--jobs`` to change the
+cohort; defaults: 12 organs, 40K points, 2 jobs). In one run it
+
+1. writes the cohort: bladder and rectum phantoms in turn (``thickwall.phantoms``,
+   noise 0.3 mm, 1 % outliers, a different seed per case), d = 3.5 mm for a bladder and
+   5.5 mm for a rectum, 3 layers, every other option at ``thickwall build``'s default;
+2. builds one small wall first so that numba's kernels are compiled and cached (a
+   fresh environment compiles them once; that time belongs to neither side);
+3. times each case alone, one after another: ``python -m thickwall build`` in a fresh
+   process, wall-clock from start to exit (import included, as for a user);
+4. times ``python -m thickwall batch MANIFEST -o DIR -j JOBS`` on the same cases, from
+   start to exit (its reading, hashing, summary and per-case processes included);
+5. prints the ratio ``batch / (sum of single times / jobs)`` against the target of at
+   most 1.3, and checks that every case is done and its ``wall.vtu`` is byte for byte the
+   one the single build wrote.
+
+It needs nothing but thickwall; everything is written to a temporary folder (``--keep``
+keeps it). The ratio compares runs made minutes apart on the same machine, so other work
+on the machine skews it: run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).resolve().parents[1] / "src"  # benchmark this checkout
+sys.path.insert(0, str(SOURCE))
+
+from thickwall.phantoms import PHANTOMS, sample_cloud  # noqa: E402
+
+TARGET = 1.3
+KINDS = (("bladder", 3.5), ("rectum", 5.5))
+NOISE, OUTLIERS, LAYERS = 0.3, 0.01, 3
+
+
+def thickwall(*args, quiet: bool = True) -> float:
+    """Run ``python -m thickwall ARGS`` on this checkout; its wall-clock seconds."""
+    paths = [str(SOURCE)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "thickwall", *map(str, args), *(["-q"] if quiet else [])],
+                          env=env, capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    if done.returncode not in (0, 1):
+        sys.exit(f"thickwall {' '.join(map(str, args))} failed ({done.returncode}): {done.stderr.strip()[-500:]}")
+    return seconds
+
+
+def write_cohort(folder: Path, count: int, points: int) -> list[tuple[str, float]]:
+    """Phantom clouds ``<kind>-<seed>.xyz`` and ``cohort.csv``; returns (id, thickness) per case."""
+    cases = []
+    for i in range(count):
+        kind, thickness = KINDS[i % len(KINDS)]
+        case_id = f"{kind}-{i // len(KINDS)}"
+        cloud = sample_cloud(PHANTOMS[kind](), points, NOISE, OUTLIERS, seed=i)
+        np.savetxt(folder / f"{case_id}.xyz", cloud.points, fmt="%.6f")
+        cases.append((case_id, thickness))
+    with open(folder / "cohort.csv", "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["id", "input", "thickness", "layers"])
+        writer.writerows([case_id, f"{case_id}.xyz", thickness, LAYERS] for case_id, thickness in cases)
+    return cases
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--count", type=int, default=12, help="cases (default 12)")
+    parser.add_argument("--points", type=int, default=40_000, help="points per case (default 40000)")
+    parser.add_argument("--jobs", type=int, default=2, help="batch jobs (default 2)")
+    parser.add_argument("--keep", action="store_true", help="keep the temporary folder and say where")
+    args = parser.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="thickwall-batch-bench-"))
+    cases = write_cohort(tmp, args.count, args.points)
+    print(f"# thickwall batch benchmark: {args.count} cases ({', '.join(k for k, _ in KINDS)} phantoms in turn), "
+          f"{args.points} points each, {LAYERS} layers, {args.jobs} jobs; nproc {os.cpu_count()}, "
+          f"load average {os.getloadavg()[0]:.2f} at the start")
+    warm = thickwall("build", tmp / f"{cases[0][0]}.xyz", "-t", cases[0][1], "--spacing", "6", "--no-report",
+                     "-o", tmp / "warmup")
+    print(f"warm-up build (numba kernels compiled or loaded): {warm:.1f} s")
+    single = {}
+    for case_id, thickness in cases:
+        single[case_id] = thickwall("build", tmp / f"{case_id}.xyz", "-t", thickness, "-l", LAYERS,
+                                    "-o", tmp / "single" / case_id)
+    batch = thickwall("batch", tmp / "cohort.csv", "-o", tmp / "batch", "-j", args.jobs)
+    with open(tmp / "batch" / "summary.csv", newline="") as stream:
+        rows = {row["id"]: row for row in csv.DictReader(stream)}
+    print("\n| case | single build (s) | in the batch (s) | status | same wall.vtu |\n|---|---|---|---|---|")
+    same_all = True
+    for case_id, _ in cases:
+        row = rows.get(case_id, {})
+        done = row.get("status") == "done"
+        same = done and (tmp / "batch" / case_id / "wall.vtu").read_bytes() == \
+            (tmp / "single" / case_id / "wall.vtu").read_bytes()
+        same_all &= bool(same)
+        print(f"| {case_id} | {single[case_id]:.2f} | {row.get('seconds', '')} | {row.get('status', 'missing')} | "
+              f"{'yes' if same else 'no'} |")
+    total = sum(single.values())
+    ideal = total / args.jobs
+    ratio = batch / ideal
+    print(f"\nsum of single builds {total:.1f} s; / {args.jobs} jobs = {ideal:.1f} s; batch {batch:.1f} s")
+    print(f"ratio batch / (sum / jobs) = {ratio:.3f} (target <= {TARGET}): {'met' if ratio <= TARGET else 'NOT met'}")
+    print(f"every case done with the single build's wall: {'yes' if same_all else 'NO'}")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    if args.keep:
+        print(f"files kept in {tmp}")
+    else:
+        import shutil
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0 if ratio <= TARGET and same_all else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

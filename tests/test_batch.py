@@ -1,0 +1,326 @@
+"""thickwall batch: manifests, safe ids, case keys, the per-case process and its caps, resuming.
+
+Fast tests run a stand-in for the build (``runner.BUILD`` replaced by a few lines of
+Python) to check what the runner does with each way a case can end. The slow ones build
+real walls: a cohort of 7 small cases (sphere and bladder phantoms, 3000 points, 5 mm
+quads: a few seconds each, plus numba's compile once per fresh environment) killed with
+SIGKILL after 5 cases and resumed, and two of its cases rebuilt on a Dask LocalCluster
+with 2 worker processes, whose walls must equal the local pool's byte for byte.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import thickwall
+from thickwall.batch import Case, Limits, case_key, cases_from_folder, read_manifest, run_batch, run_case
+from thickwall.batch import executors, runner
+from thickwall.cli import main
+from thickwall.cli.batch import cores, parse_size
+from thickwall.errors import InputError
+from thickwall.phantoms import PHANTOMS, sample_cloud
+
+SRC = str(Path(thickwall.__file__).resolve().parents[1])
+# A stand-in build: writes report.json (and a file) into the folder after -o, then exits 0.
+FAKE_DONE = ("import pathlib, sys, time; a = sys.argv; o = pathlib.Path(a[a.index('-o') + 1]); time.sleep({sleep}); "
+             "o.mkdir(); (o / 'report.json').write_text('{{\"wall\": {{\"cells\": 7}}}}'); "
+             "(o / 'wall.vtu').write_text(a[2])")
+
+
+def cli(argv) -> int:
+    return main([str(a) for a in argv])
+
+
+def stderr_lines(capsys) -> list[str]:
+    return [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+
+
+def summary(directory: Path) -> dict[str, dict]:
+    with open(directory / "summary.csv", newline="") as stream:
+        return {row["id"]: row for row in csv.DictReader(stream)}
+
+
+def write_manifest(path: Path, rows: list[str], header: str = "id,input,thickness") -> Path:
+    path.write_text("\n".join([header, *rows]) + "\n")
+    return path
+
+
+def fake(monkeypatch, code: str) -> None:
+    monkeypatch.setattr(runner, "BUILD", ("-c", code))
+
+
+def case(tmp_path, case_id="a", content="1 2 3\n", **options) -> Case:
+    source = tmp_path / f"{case_id}.xyz"
+    source.write_text(content)
+    return Case(case_id, source, (("--thickness", "2"), *options.items()))
+
+
+# ----------------------------------------------------------------------------- manifests
+
+def test_manifest_paths_defaults_and_options(tmp_path):
+    (tmp_path / "sub").mkdir()
+    manifest = write_manifest(tmp_path / "sub" / "m.csv", [
+        "# a comment line", "p1, ../in/p1.xyz, 3, 4, bladder, normal, , 0.1, maps/p1.csv, vtu;inp", "",
+        "p2,/abs/p2.xyz,,,,,,,,"],
+        header="id,input,thickness,layers,label,method,spacing,scale,thickness_map,export")
+    p1, p2 = read_manifest(manifest, {"thickness": "2.5", "spacing": "4", "--no-report": None})
+    assert p1.input == tmp_path / "sub" / ".." / "in" / "p1.xyz" and p2.input == Path("/abs/p2.xyz")
+    assert dict(p1.options) == {"--thickness": "3", "--layers": "4", "--label": "bladder", "--method": "normal",
+                                "--spacing": "4", "--scale": "0.1", "--export": "vtu,inp", "--no-report": None,
+                                "--thickness-map": str(tmp_path / "sub" / "maps" / "p1.csv")}
+    assert dict(p2.options) == {"--thickness": "2.5", "--spacing": "4", "--no-report": None}
+    assert p2.build_args("OUT") == ["build", "/abs/p2.xyz", "-o", "OUT", "--thickness", "2.5", "--spacing", "4",
+                                    "--no-report"]
+
+
+def test_yaml_manifest(tmp_path):
+    pytest.importorskip("yaml")
+    path = tmp_path / "m.yaml"
+    path.write_text("cases:\n  - {id: a, input: a.xyz, thickness: 3, layers: 2}\n"
+                    "  - {id: b, input: b.xyz, thickness: 2}\n")
+    a, b = read_manifest(path)
+    assert (a.id, a.input, dict(a.options)) == ("a", tmp_path / "a.xyz", {"--thickness": "3", "--layers": "2"})
+    assert b.input == tmp_path / "b.xyz"
+
+
+@pytest.mark.parametrize("rows, words", [
+    (["../x,a.xyz,2"], "'../x' may hold only"), (["a/b,a.xyz,2"], "'a/b' may hold only"),
+    ([".., a.xyz, 2"], "'..'"), (["., a.xyz, 2"], "'.'"), (["summary.csv,a.xyz,2"], "uses for itself"),
+    (["a,a.xyz,2", "b,b.xyz,2", "a,c.xyz,3"], "'a' appears twice"), (["P1,a.xyz,2", "p1,b.xyz,2"], "case-insensitive"),
+    (["a,a.xyz"], "no thickness"), ([",a.xyz,2"], "needs an id and an input"), (["a,a.xyz,2,9"], "more cells"),
+])
+def test_unsafe_manifest_refused_before_anything(tmp_path, capsys, rows, words):
+    manifest = write_manifest(tmp_path / "m.csv", rows)
+    (tmp_path / "a.xyz").write_text("0 0 0\n")
+    out = tmp_path / "out"
+    assert cli(["batch", manifest, "-o", out]) == 2
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and lines[0].startswith("thickwall: error:") and words in lines[0], lines
+    assert not out.exists() and not (tmp_path / "x").exists()
+
+
+def test_unknown_column_and_empty_manifest_refused(tmp_path):
+    with pytest.raises(InputError, match="unknown column thicknes;"):
+        read_manifest(write_manifest(tmp_path / "m.csv", ["a,a.xyz,2"], header="id,input,thicknes"))
+    with pytest.raises(InputError, match="lists no cases"):
+        read_manifest(write_manifest(tmp_path / "e.csv", []))
+
+
+def test_folder_of_inputs(tmp_path):
+    for name in ("p1.xyz", "p2.nii.gz", "P3.STL", "notes.md", ".hidden.xyz"):
+        (tmp_path / name).write_text("x")
+    (tmp_path / "p4").mkdir()  # a segmentation folder is a case too
+    (tmp_path / "out").mkdir()  # the batch's own output, inside the folder, is not
+    cases = cases_from_folder(tmp_path, {"thickness": "3", "layers": "2"}, exclude=tmp_path / "out")
+    assert [(c.id, c.input.name) for c in cases] == [("P3", "P3.STL"), ("p1", "p1.xyz"), ("p2", "p2.nii.gz"),
+                                                     ("p4", "p4")]
+    assert all(dict(c.options) == {"--thickness": "3", "--layers": "2"} for c in cases)
+    with pytest.raises(InputError, match="needs --thickness"):
+        cases_from_folder(tmp_path, {})
+    (tmp_path / "bad name.xyz").write_text("x")
+    with pytest.raises(InputError, match="bad name.xyz.*rename it"):
+        cases_from_folder(tmp_path, {"thickness": "3"})
+
+
+def test_case_key_follows_content_and_options_not_paths(tmp_path):
+    a = case(tmp_path, "a", "1 2 3\n")
+    moved = tmp_path / "moved" / "a.xyz"
+    moved.parent.mkdir()
+    moved.write_bytes(a.input.read_bytes())
+    assert case_key(a) == case_key(Case("a", moved, a.options))
+    assert case_key(a) != case_key(Case("a", a.input, (("--thickness", "2.5"),)))
+    assert case_key(a) != case_key(Case("a", a.input, a.options + (("--no-report", None),)))
+    key = case_key(a)
+    a.input.write_text("1 2 4\n")
+    assert case_key(a) != key
+    folder = tmp_path / "seg"
+    (folder / "segmentations").mkdir(parents=True)
+    (folder / "segmentations" / "colon.nii.gz").write_bytes(b"1")
+    before = case_key(Case("s", folder, a.options))
+    (folder / "segmentations" / "colon.nii.gz").write_bytes(b"2")
+    assert case_key(Case("s", folder, a.options)) != before
+
+
+def test_parse_size():
+    assert parse_size("2G") == 2 * 2**30 and parse_size("512m") == 512 * 2**20 and parse_size("1.5GiB") == 3 * 2**29
+    assert parse_size("none") is None and parse_size("0") is None
+    for bad in ("2X", "-1G", "10M"):
+        with pytest.raises(InputError):
+            parse_size(bad)
+
+
+# ----------------------------------------------------------------------------- one case's process
+
+@pytest.mark.parametrize("code, limits, status, exit_code, reason", [
+    ("import time; time.sleep(30)", Limits(timeout=0.5), "timeout", -signal.SIGKILL, "after 0.5 s"),
+    ("x = bytearray(1 << 31)", Limits(memory=256 * 2**20), "out-of-memory", 1, "memory cap of 0.25 GiB"),
+    ("import os; os.abort()", Limits(), "crashed", -signal.SIGABRT, "SIGABRT"),
+    ("import sys; print('thickwall: invalid wall: 3 inverted cells', file=sys.stderr); sys.exit(3)", Limits(),
+     "invalid-wall", 3, "invalid wall: 3 inverted cells"),
+    ("import sys; print('thickwall: error: a.xyz: no points', file=sys.stderr); sys.exit(2)", Limits(),
+     "error", 2, "a.xyz: no points"),
+    ("import os, sys; print(os.environ['OMP_NUM_THREADS'], os.environ['MPLBACKEND'], sys.path[1]); sys.exit(5)",
+     Limits(threads=3), "crashed", 5, f"exit code 5: 3 Agg {SRC}"),
+])
+def test_case_endings(tmp_path, monkeypatch, code, limits, status, exit_code, reason):
+    fake(monkeypatch, code)
+    for name in runner._THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    (tmp_path / "logs").mkdir()
+    result = run_case(case(tmp_path), tmp_path, limits, key="k")
+    assert (result.status, result.exit_code) == (status, exit_code) and reason in result.reason, result
+    assert not (tmp_path / "a").exists() and not any((tmp_path / runner.STAGING).iterdir())
+
+
+def test_rerun_skips_finished_and_force_redoes(tmp_path, monkeypatch):
+    fake(monkeypatch, FAKE_DONE.format(sleep=0))
+    cases = [case(tmp_path, i, f"{n} 0 0\n") for n, i in enumerate("abc")]
+    out = tmp_path / "out"
+    first = run_batch(cases, out, jobs=2)
+    assert [r.status for r in first.values()] == ["done"] * 3 and all(r.ran for r in first.values())
+    record = json.loads((out / "b" / runner.RECORD).read_text())
+    assert record["key"] == case_key(cases[1]) and (out / "b" / "wall.vtu").read_text() == str(cases[1].input)
+    stamp = {i: (out / i / "wall.vtu").stat().st_mtime_ns for i in "abc"}
+    cases[2].input.write_text("changed\n")  # c's input changed: only c is redone
+    again = run_batch(cases, out, jobs=2)
+    assert {i: r.ran for i, r in again.items()} == {"a": False, "b": False, "c": True}
+    assert [(out / i / "wall.vtu").stat().st_mtime_ns == stamp[i] for i in "abc"] == [True, True, False]
+    assert all(r.ran for r in run_batch(cases, out, jobs=2, force=True).values())
+    assert sorted(p.name for p in out.iterdir()) == [".lock", "a", "b", "c", "logs"]
+
+
+def test_one_batch_at_a_time(tmp_path, monkeypatch):
+    fake(monkeypatch, FAKE_DONE.format(sleep=0))
+    out = tmp_path / "out"
+    out.mkdir()
+    with executors._batch_lock(out):
+        with pytest.raises(InputError, match="another batch is writing"):
+            run_batch([case(tmp_path)], out)
+
+
+def test_summary_rows_and_html(tmp_path, monkeypatch):
+    fake(monkeypatch, FAKE_DONE.format(sleep=0) + "; (o / 'report.html').write_text('r'); "
+         "(o / 'wall_cut.png').write_bytes(b'png')")
+    out = tmp_path / "out"
+    case(tmp_path, "a")
+    assert cli(["batch", write_manifest(tmp_path / "m.csv", ["a,a.xyz,2", "b,missing.xyz,2"]), "-o", out]) == 1
+    rows = summary(out)
+    assert rows["a"]["status"] == "done" and rows["a"]["cells"] == "7" and rows["a"]["min_scaled_jacobian"] == ""
+    assert rows["a"]["report"] == "a/report.html" and rows["a"]["thumbnail"] == "a/wall_cut.png"
+    assert rows["b"]["status"] == "error" and "No such file" in rows["b"]["reason"] and rows["b"]["run"] == "not run"
+    page = (out / "summary.html").read_text()
+    assert '<img src="a/wall_cut.png"' in page and '<a href="a/report.html">' in page
+    from thickwall.batch import write_summary
+    written = write_summary(tmp_path, [runner.CaseResult("x", "crashed", 1, "<script>")])
+    assert written[0]["reason"] == "<script>" and "&lt;script&gt;" in (tmp_path / "summary.html").read_text()
+
+
+# ----------------------------------------------------------------------------- real builds
+
+COHORT = [("s0", "sphere", 0, 2), ("s1", "sphere", 1, 2), ("b0", "bladder", 0, 3), ("s2", "sphere", 2, 2),
+          ("b1", "bladder", 1, 3)]
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory):
+    """A manifest of 5 good small cases, one unreadable input and one too-thick wall."""
+    root = tmp_path_factory.mktemp("cohort")
+    rows = []
+    for case_id, name, seed, thickness in COHORT:
+        points = sample_cloud(PHANTOMS[name](), 3000, 0.3, 0.01, seed=seed).points
+        np.savetxt(root / f"{case_id}.xyz", points, fmt="%.5f")
+        rows.append(f"{case_id},{case_id}.xyz,{thickness}")
+    (root / "garbled.xyz").write_text("this is not a point cloud\n")
+    rows[2:2] = ["garbled,garbled.xyz,2", "thick,s0.xyz,40"]
+    return write_manifest(root / "cohort.csv", rows, header="id,input,thickness")
+
+
+def complete(folder: Path) -> bool:
+    report = json.loads((folder / "report.json").read_text())
+    return (folder / runner.RECORD).is_file() and all((folder / name).is_file() for name in report["files"])
+
+
+@pytest.fixture(scope="module")
+def resumed(cohort, tmp_path_factory):
+    """The cohort's batch, SIGKILLed after 5 cases ended, then run again: (out, stamps, killed listing)."""
+    out = tmp_path_factory.mktemp("batch") / "out"
+    argv = [sys.executable, "-m", "thickwall", "batch", cohort, "-o", out, "-j", "2", "--spacing", "5",
+            "--no-report", "-q"]
+    env = dict(os.environ, PYTHONPATH=SRC)
+    parent = subprocess.Popen([str(a) for a in argv], env=env, stderr=subprocess.DEVNULL)
+    ended, deadline = 0, time.monotonic() + 600
+    while ended < 5 and time.monotonic() < deadline and parent.poll() is None:
+        time.sleep(0.05)
+        try:
+            ended = sum(row["status"] != "pending" for row in summary(out).values())
+        except (OSError, KeyError):
+            pass
+    assert parent.poll() is None and ended >= 5, "the batch ended before it could be killed"
+    children = subprocess.run(["pgrep", "-P", str(parent.pid)], capture_output=True, text=True).stdout.split()
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    for pid in children:  # each build dies with the batch (PR_SET_PDEATHSIG)
+        for _ in range(100):
+            if not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError(f"build {pid} outlived the killed batch")
+    folders = {p.name: p for p in out.iterdir() if p.is_dir() and not p.name.startswith(".") and p.name != "logs"}
+    killed = {name: complete(folder) for name, folder in folders.items()}
+    stamps = {name: ((f / "wall.vtu").stat().st_mtime_ns, (f / runner.RECORD).stat().st_ino)
+              for name, f in folders.items()}
+    code = cli(["batch", cohort, "-o", out, "-j", "2", "--spacing", "5", "--no-report", "-q"])
+    return out, stamps, killed, code
+
+
+@pytest.mark.slow
+def test_killed_batch_resumes_without_redoing(resumed):
+    out, stamps, killed, code = resumed
+    assert killed and all(killed.values()), f"a case folder was half-written: {killed}"
+    assert 3 <= len(stamps) <= 5 and set(stamps) <= {c[0] for c in COHORT}
+    assert code == 1  # two cases fail; the rest are done
+    rows = summary(out)
+    for case_id, *_ in COHORT:
+        assert rows[case_id]["status"] == "done" and complete(out / case_id)
+        assert rows[case_id]["run"] == ("before" if case_id in stamps else "now")
+        report = json.loads((out / case_id / "report.json").read_text())
+        assert rows[case_id]["cells"] == str(report["wall"]["cells"])
+    for case_id, (mtime, inode) in stamps.items():
+        assert ((out / case_id / "wall.vtu").stat().st_mtime_ns, (out / case_id / runner.RECORD).stat().st_ino) \
+            == (mtime, inode), f"{case_id} was redone"
+
+
+@pytest.mark.slow
+def test_failed_cases_in_summary(resumed):
+    out, *_ = resumed
+    rows = summary(out)
+    garbled, thick = rows["garbled"], rows["thick"]
+    assert (garbled["status"], garbled["exit_code"]) == ("error", "2") and "garbled.xyz" in garbled["reason"]
+    assert (thick["status"], thick["exit_code"]) == ("error", "2") and "40 mm" in thick["reason"]
+    log_tail = (out / "logs" / "thick.log").read_text().strip().splitlines()[-1]
+    assert log_tail.endswith(thick["reason"])
+    assert not (out / "garbled").exists() and not (out / "thick").exists()
+
+
+@pytest.mark.slow
+def test_dask_cluster_gives_the_local_pool_walls(resumed, cohort, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    out, *_ = resumed
+    cases = [c for c in read_manifest(cohort, {"spacing": "5", "--no-report": None}) if c.id in ("s0", "b0")]
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        results = run_batch(cases, tmp_path / "dask", Limits(threads=max(1, cores() // 2)),
+                            scheduler=cluster.scheduler_address)
+    assert [r.status for r in results.values()] == ["done", "done"]
+    for c in cases:
+        assert (tmp_path / "dask" / c.id / "wall.vtu").read_bytes() == (out / c.id / "wall.vtu").read_bytes()
