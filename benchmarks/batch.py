@@ -14,7 +14,8 @@ cohort; defaults: 12 organs, 40K points, 2 jobs). In one run it
 4. times ``python -m thickwall batch MANIFEST -o DIR -j JOBS`` on the same cases, from
    start to exit (its reading, hashing, summary and per-case processes included);
 5. prints the ratio ``batch / (sum of single times / jobs)`` against the target of at
-   most 1.3, and checks that every case is done and its ``wall.vtu`` is byte for byte the
+   most 1.3, the CPU seconds of both sides (``getrusage(RUSAGE_CHILDREN)``: what the batch
+   adds in work, as opposed to waiting for a busy machine), and checks that every case is done and its ``wall.vtu`` is byte for byte the
    one the single build wrote.
 
 It needs nothing but thickwall; everything is written to a temporary folder (``--keep``
@@ -27,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -43,6 +45,12 @@ from thickwall.phantoms import PHANTOMS, sample_cloud  # noqa: E402
 TARGET = 1.3
 KINDS = (("bladder", 3.5), ("rectum", 5.5))
 NOISE, OUTLIERS, LAYERS = 0.3, 0.01, 3
+
+
+def cpu_seconds() -> float:
+    """User + system CPU seconds of every finished child process so far (their children included)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def thickwall(*args, quiet: bool = True) -> float:
@@ -89,11 +97,13 @@ def main() -> int:
     warm = thickwall("build", tmp / f"{cases[0][0]}.xyz", "-t", cases[0][1], "--spacing", "6", "--no-report",
                      "-o", tmp / "warmup")
     print(f"warm-up build (numba kernels compiled or loaded): {warm:.1f} s")
-    single = {}
+    single, cpu = {}, cpu_seconds()
     for case_id, thickness in cases:
         single[case_id] = thickwall("build", tmp / f"{case_id}.xyz", "-t", thickness, "-l", LAYERS,
                                     "-o", tmp / "single" / case_id)
+    cpu_single, cpu = cpu_seconds() - cpu, cpu_seconds()
     batch = thickwall("batch", tmp / "cohort.csv", "-o", tmp / "batch", "-j", args.jobs)
+    cpu_batch = cpu_seconds() - cpu
     with open(tmp / "batch" / "summary.csv", newline="") as stream:
         rows = {row["id"]: row for row in csv.DictReader(stream)}
     print("\n| case | single build (s) | in the batch (s) | status | same wall.vtu |\n|---|---|---|---|---|")
@@ -111,6 +121,8 @@ def main() -> int:
     ratio = batch / ideal
     print(f"\nsum of single builds {total:.1f} s; / {args.jobs} jobs = {ideal:.1f} s; batch {batch:.1f} s")
     print(f"ratio batch / (sum / jobs) = {ratio:.3f} (target <= {TARGET}): {'met' if ratio <= TARGET else 'NOT met'}")
+    print(f"CPU seconds (user + system, all processes): single builds {cpu_single:.1f}, batch {cpu_batch:.1f} "
+          f"(ratio {cpu_batch / cpu_single:.3f}: above 1 is work the batch adds, not waiting)")
     print(f"every case done with the single build's wall: {'yes' if same_all else 'NO'}")
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     if args.keep:

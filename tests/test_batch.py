@@ -31,9 +31,9 @@ from thickwall.errors import InputError
 from thickwall.phantoms import PHANTOMS, sample_cloud
 
 SRC = str(Path(thickwall.__file__).resolve().parents[1])
-# A stand-in build: writes report.json (and a file) into the folder after -o, then exits 0.
-FAKE_DONE = ("import pathlib, sys, time; a = sys.argv; o = pathlib.Path(a[a.index('-o') + 1]); time.sleep({sleep}); "
-             "o.mkdir(); (o / 'report.json').write_text('{{\"wall\": {{\"cells\": 7}}}}'); "
+# A stand-in build: writes report.json and wall.vtu (the input's path) into its --output folder, exits 0.
+FAKE_DONE = ("import pathlib, sys; a = sys.argv; o = pathlib.Path(a[3].split('=', 1)[1]); "
+             "o.mkdir(); (o / 'report.json').write_text('{\"wall\": {\"cells\": 7}}'); "
              "(o / 'wall.vtu').write_text(a[2])")
 
 
@@ -79,8 +79,10 @@ def test_manifest_paths_defaults_and_options(tmp_path):
                                 "--spacing": "4", "--scale": "0.1", "--export": "vtu,inp", "--no-report": None,
                                 "--thickness-map": str(tmp_path / "sub" / "maps" / "p1.csv")}
     assert dict(p2.options) == {"--thickness": "2.5", "--spacing": "4", "--no-report": None}
-    assert p2.build_args("OUT") == ["build", "/abs/p2.xyz", "-o", "OUT", "--thickness", "2.5", "--spacing", "4",
+    assert p2.build_args("OUT") == ["build", "/abs/p2.xyz", "--output=OUT", "--thickness=2.5", "--spacing=4",
                                     "--no-report"]
+    label = Case("x", Path("/x.nii"), (("--label", "--allow-invalid"), ("--thickness", "-3")))
+    assert label.build_args("O")[3:] == ["--label=--allow-invalid", "--thickness=-3"]
 
 
 def test_yaml_manifest(tmp_path):
@@ -183,7 +185,7 @@ def test_case_endings(tmp_path, monkeypatch, code, limits, status, exit_code, re
 
 
 def test_rerun_skips_finished_and_force_redoes(tmp_path, monkeypatch):
-    fake(monkeypatch, FAKE_DONE.format(sleep=0))
+    fake(monkeypatch, FAKE_DONE)
     cases = [case(tmp_path, i, f"{n} 0 0\n") for n, i in enumerate("abc")]
     out = tmp_path / "out"
     first = run_batch(cases, out, jobs=2)
@@ -199,8 +201,20 @@ def test_rerun_skips_finished_and_force_redoes(tmp_path, monkeypatch):
     assert sorted(p.name for p in out.iterdir()) == [".lock", "a", "b", "c", "logs"]
 
 
+def test_unreachable_scheduler_refused_before_anything(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("dask.distributed")
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT", "1s")
+    (tmp_path / "a.xyz").write_text("0 0 0\n")
+    out = tmp_path / "out"
+    assert cli(["batch", write_manifest(tmp_path / "m.csv", ["a,a.xyz,2"]), "-o", out, "-q",
+                "--scheduler", "tcp://127.0.0.1:9"]) == 2
+    lines = stderr_lines(capsys)
+    assert len(lines) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in lines[0], lines
+    assert not out.exists()
+
+
 def test_one_batch_at_a_time(tmp_path, monkeypatch):
-    fake(monkeypatch, FAKE_DONE.format(sleep=0))
+    fake(monkeypatch, FAKE_DONE)
     out = tmp_path / "out"
     out.mkdir()
     with executors._batch_lock(out):
@@ -209,7 +223,7 @@ def test_one_batch_at_a_time(tmp_path, monkeypatch):
 
 
 def test_summary_rows_and_html(tmp_path, monkeypatch):
-    fake(monkeypatch, FAKE_DONE.format(sleep=0) + "; (o / 'report.html').write_text('r'); "
+    fake(monkeypatch, FAKE_DONE + "; (o / 'report.html').write_text('r'); "
          "(o / 'wall_cut.png').write_bytes(b'png')")
     out = tmp_path / "out"
     case(tmp_path, "a")
@@ -323,4 +337,17 @@ def test_dask_cluster_gives_the_local_pool_walls(resumed, cohort, tmp_path):
                             scheduler=cluster.scheduler_address)
     assert [r.status for r in results.values()] == ["done", "done"]
     for c in cases:
-        assert (tmp_path / "dask" / c.id / "wall.vtu").read_bytes() == (out / c.id / "wall.vtu").read_bytes()
+        local, dask = out / c.id, tmp_path / "dask" / c.id
+        names = sorted(p.name for p in local.iterdir())
+        assert names == sorted(p.name for p in dask.iterdir()) and "wall.vtu" in names
+        for name in set(names) - {"report.json", runner.RECORD}:
+            assert (local / name).read_bytes() == (dask / name).read_bytes(), f"{c.id}/{name} differs"
+        reports = [json.loads((d / "report.json").read_text()) for d in (local, dask)]
+        assert untimed(reports[0]) == untimed(reports[1])
+
+
+def untimed(value):
+    """A report without its timings (keys naming seconds), which differ between any two runs."""
+    if isinstance(value, dict):
+        return {k: untimed(v) for k, v in value.items() if "second" not in k}
+    return [untimed(v) for v in value] if isinstance(value, list) else value

@@ -33,6 +33,9 @@ from .runner import RECORD, STAGING, CaseResult, Limits, run_case
 
 __all__ = ["run_batch", "finished_record"]
 
+#: How long to wait for a Dask scheduler to answer.
+CONNECT_TIMEOUT = "20s"
+
 
 def finished_record(directory, case_id: str) -> dict | None:
     """The ``.case.json`` of a finished case in ``directory``, or None."""
@@ -90,7 +93,7 @@ def _connect(address: str):
         raise InputError("--scheduler needs Dask distributed: pip install 'thickwall[cluster]' "
                          "(or pip install 'dask[distributed]')") from None
     try:
-        return Client(address, timeout="20s")
+        return Client(address, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as err:
         raise InputError(f"cannot reach the Dask scheduler at {address}: {err}") from None
 

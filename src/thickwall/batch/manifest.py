@@ -99,11 +99,13 @@ class Case:
             raise InputError(f"case {self.id}: options must be distinct '--flag' names, got {flags}")
 
     def build_args(self, output) -> list[str]:
-        """The ``thickwall build`` argument list that writes this case to ``output``."""
-        args = ["build", str(self.input), "-o", str(output)]
-        for flag, value in self.options:
-            args += [flag] if value is None else [flag, value]
-        return args
+        """The ``thickwall build`` argument list that writes this case to ``output``.
+
+        Values are joined to their flags (``--label=1``), so that no manifest text, not
+        even one starting with ``-``, can be read as a flag of its own.
+        """
+        return ["build", str(self.input), f"--output={output}",
+                *(flag if value is None else f"{flag}={value}" for flag, value in self.options)]
 
 
 def _cell(value) -> str | None:
