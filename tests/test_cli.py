@@ -165,7 +165,7 @@ def test_build_wall_reread_by_meshio(built):
         mesh = meshio.read(built / name)
         assert mesh.cells_dict["hexahedron"].shape == (cells, 8), name
         assert len(mesh.points) == report["wall"]["nodes"], name
-    elements = [e for e in ET.parse(built / "wall.feb").getroot().iter("elem")]
+    elements = [e for block in ET.parse(built / "wall.feb").getroot().iter("Elements") for e in block]
     assert len(elements) == cells
     inner = meshio.read(built / "inner.vtu")
     assert inner.cells_dict["quad"].shape == (report["fit"]["outer_surface"]["quads"], 4)

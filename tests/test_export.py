@@ -115,10 +115,6 @@ def test_boundary_faces_reject_foreign_faces():
 
 CCX_STEP = """*NSET, NSET=BOTTOM
 {bottom}
-*MATERIAL, NAME=TISSUE
-*ELASTIC
-1.0, 0.45
-*SOLID SECTION, ELSET=WALL, MATERIAL=TISSUE
 *BOUNDARY
 BOTTOM, 1, 3
 *STEP
@@ -136,7 +132,7 @@ U
 def _run_ccx(tmp_path, mesh, name):
     bottom = np.flatnonzero(np.isclose(mesh.points[:, 2], 0.0)) + 1
     rows = "\n".join(", ".join(map(str, bottom[i:i + 16])) for i in range(0, len(bottom), 16))
-    write(tmp_path / f"{name}.inp", mesh, extra=CCX_STEP.format(bottom=rows))
+    write(tmp_path / f"{name}.inp", mesh, extra=CCX_STEP.format(bottom=rows), materials="*ELASTIC\n1.0, 0.45")
     env = dict(os.environ, OMP_NUM_THREADS="1", CCX_NPROC_STIFFNESS="1")
     return subprocess.run(["ccx", "-i", name], cwd=tmp_path, capture_output=True, text=True, timeout=60, env=env)
 
@@ -179,8 +175,9 @@ def test_msh_round_trip_with_meshio_and_gmsh(tmp_path):
     assert len(back.points) == len(MESH.points)
     assert _corners(back.points, hexes) == _corners(MESH.points, MESH.hexahedra)
     quads = np.concatenate([c.data for c in back.cells if c.type == "quad"])
-    assert len(quads) == 2 * len(MESH.surface_quads)
-    assert set(back.field_data) == {"layer_1", "layer_2", "outer", "inner"}
+    rim_faces = 2 * 16 * MESH.n_layers  # two cut ends, 16 columns around, through both layers
+    assert len(quads) == 2 * len(MESH.surface_quads) + rim_faces
+    assert set(back.field_data) == {"layer_1", "layer_2", "outer", "inner", "END_1", "END_2"}
     gmsh = pytest.importorskip("gmsh", reason="the gmsh Python package is not installed (pip install gmsh)")
     gmsh.initialize(["-nopopup"])
     try:
@@ -191,9 +188,9 @@ def test_msh_round_trip_with_meshio_and_gmsh(tmp_path):
         np.testing.assert_array_equal(np.asarray(nodes[0]).reshape(-1, 8) - 1,
                                       MESH.hexahedra[np.argsort(MESH.layer, kind="stable")])
         types2, tags2, _ = gmsh.model.mesh.getElements(2)
-        assert list(types2) == [3] and len(tags2[0]) == 2 * len(MESH.surface_quads)
+        assert list(types2) == [3] and len(tags2[0]) == 2 * len(MESH.surface_quads) + rim_faces
         names = {gmsh.model.getPhysicalName(d, t) for d, t in gmsh.model.getPhysicalGroups()}
-        assert names == {"layer_1", "layer_2", "outer", "inner"}
+        assert names == {"layer_1", "layer_2", "outer", "inner", "END_1", "END_2"}
         outer_nodes, _, _ = gmsh.model.mesh.getNodes(2, 1)
         np.testing.assert_array_equal(np.sort(outer_nodes) - 1, MESH.outer_nodes)
         assert len(gmsh.model.mesh.getNodes()[0]) == len(MESH.points)

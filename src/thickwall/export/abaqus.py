@@ -1,19 +1,32 @@
-"""Abaqus / CalculiX input deck (``.inp``), flat (no parts, assembly or instances).
+"""Abaqus / CalculiX input deck (``.inp``), flat (no parts, assembly or instances), runnable as written.
 
-Contents: ``*HEADING``, ``*NODE`` (NSET=NALL), ``*ELEMENT, TYPE=C3D8,
-ELSET=WALL``, ``*ELSET`` LAYER1..LAYERL (LAYER1 outermost), ``*NSET`` OUTER and
-INNER, and element-based ``*SURFACE`` S_OUTER and S_INNER, then the optional
-``extra`` text (materials, sections, steps), so ``ccx -i job`` can run it.
+Contents, in order:
 
-Node order: Abaqus C3D8 numbers its nodes like VTK_HEXAHEDRON (face 1-2-3-4,
-then 5-6-7-8 above it, with the right-hand normal of 1-2-3-4 pointing to
-5-8), so the VTK connectivity of :class:`~thickwall.mesh.HexMesh` is written
-unchanged and valid cells have positive Jacobians. C3D8 faces (1-based):
-S1 = 1-2-3-4, S2 = 5-8-7-6, S3 = 1-5-6-2, S4 = 2-6-7-3, S5 = 3-7-8-4,
-S6 = 4-8-5-1. The surfaces are found by matching each boundary face of the
-mesh against the faces of its cells: for a HexMesh built as documented the
-lumen faces are S1 of the innermost layer and the outer faces S2 of the
-outermost layer.
+* ``*HEADING``; ``*NODE, NSET=NALL``; ``*ELEMENT, TYPE=C3D8, ELSET=WALL`` (``C3D20`` for
+  20-node cells; another type of the same node count with ``element=``);
+* ``*ELSET`` per layer, named from ``mesh.layer_names`` (upper case, e.g. ``MUCOSA``) or
+  ``LAYER1`` .. ``LAYERL`` (1 = outermost);
+* ``*NSET`` ``OUTER`` and ``INNER``, element-based ``*SURFACE`` ``S_OUTER`` and ``S_INNER``;
+* per cut end k (``point_data["end"]``, or derived: see :mod:`.sets`): ``*NSET, NSET=END_k``
+  (every node on that rim, through all layers), ``*ELSET, ELSET=END_k_ELEMENTS`` (the cells
+  with a rim face) and ``*SURFACE, TYPE=ELEMENT, NAME=S_END_k`` (those faces);
+* with material axes in ``cell_data`` (``e1``, ``e2``): ``*DISTRIBUTION TABLE`` +
+  ``*DISTRIBUTION, NAME=AXES, LOCATION=ELEMENT`` (per element a = e1, b = e2, so local 1 =
+  circumferential, 2 = longitudinal, 3 = radial) and ``*ORIENTATION, NAME=AXES_ORIENTATION,
+  SYSTEM=RECTANGULAR``, used by every section (CalculiX 2.20 honours it, and warns that it
+  cannot read the Abaqus table line ``COORD3D, COORD3D``, which it does not need);
+* per layer a ``*MATERIAL, NAME=MAT_<layer>`` and ``*SOLID SECTION, ELSET=<layer>``: by
+  default a neo-Hookean **placeholder** (``*HYPERELASTIC, NEO HOOKE``, C10 = 0.005 MPa,
+  D1 = 4 /MPa: shear modulus 10 kPa, bulk modulus 0.5 MPa, Poisson's ratio about 0.49, in
+  mm/N/MPa units; soft-tissue-like, to be replaced by the user);
+* the ``extra`` text (boundary conditions, steps), or, without it, a commented example step.
+
+Node order: Abaqus C3D8 numbers its nodes like VTK_HEXAHEDRON and C3D20 like
+VTK_QUADRATIC_HEXAHEDRON (corners, then mid-edge nodes of 1-2, 2-3, 3-4, 4-1, 5-6, 6-7, 7-8,
+8-5, 1-5, 2-6, 3-7, 4-8), so the connectivity of :class:`~thickwall.mesh.HexMesh` is written
+unchanged (a C3D20 line continues on a second line: Abaqus allows 16 entries per line). Faces
+(1-based): S1 = 1-2-3-4, S2 = 5-8-7-6, S3 = 1-5-6-2, S4 = 2-6-7-3, S5 = 3-7-8-4, S6 = 4-8-5-1,
+for both element types.
 """
 
 from __future__ import annotations
@@ -25,17 +38,39 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import HexMesh
+from ..mesh.topology import HEX_FACES
 from . import atomic_path
+from .sets import end_sets, layer_names, locate_faces, material_axes, skin_faces
 
-__all__ = ["write_inp", "C3D8_FACES", "boundary_element_faces"]
+__all__ = ["write_inp", "C3D8_FACES", "boundary_element_faces", "NEO_HOOKE_PLACEHOLDER"]
 
 log = logging.getLogger(__name__)
 
-#: 0-based VTK node indices of the C3D8 faces S1..S6.
-C3D8_FACES = np.array([[0, 1, 2, 3], [4, 7, 6, 5], [0, 4, 5, 1],
-                       [1, 5, 6, 2], [2, 6, 7, 3], [3, 7, 4, 0]])
+#: 0-based VTK node indices of the C3D8 (and C3D20) faces S1..S6.
+C3D8_FACES = HEX_FACES
+
+#: The material block written for every layer unless ``materials=`` says otherwise (units mm, N, MPa).
+NEO_HOOKE_PLACEHOLDER = "*HYPERELASTIC, NEO HOOKE\n0.005, 4.0\n"
 
 _PER_LINE = 16
+_ELEMENTS = {8: ("C3D8", "C3D8R", "C3D8I"), 20: ("C3D20", "C3D20R")}
+
+_EXAMPLE_STEP = """** Example step (uncomment to run): clamp the cut ends, pressurise the lumen (MPa).
+** *BOUNDARY
+** END_1, 1, 3
+** END_2, 1, 3
+** *STEP, NLGEOM
+** *STATIC
+** *DSLOAD
+** S_INNER, P, 0.0005
+** *NODE PRINT, NSET=NALL
+** U
+** *NODE FILE
+** U
+** *EL FILE
+** S
+** *END STEP
+"""
 
 
 def boundary_element_faces(mesh: HexMesh, faces: np.ndarray, name: str = "surface") -> tuple[np.ndarray, np.ndarray]:
@@ -52,16 +87,8 @@ def boundary_element_faces(mesh: HexMesh, faces: np.ndarray, name: str = "surfac
     elements : (s,) int array, 0-based cell indices
     labels : (s,) int array, face numbers 1..6
     """
-    all_faces = np.sort(mesh.hexahedra[:, C3D8_FACES].reshape(-1, 4), axis=1)
-    wanted = np.sort(np.asarray(faces), axis=1)
-    keys, inverse = np.unique(np.concatenate([all_faces, wanted]), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    owner = np.full(len(keys), -1, dtype=np.int64)
-    owner[inverse[:len(all_faces)][::-1]] = np.arange(len(all_faces))[::-1]
-    found = owner[inverse[len(all_faces):]]
-    if np.any(found < 0):
-        raise InputError(f"{name}: {int((found < 0).sum())} of its faces are not faces of any hexahedron")
-    return found // 6, found % 6 + 1
+    cells, local = locate_faces(mesh, faces, name)
+    return cells, local + 1
 
 
 def _rows(values, width: int = _PER_LINE) -> str:
@@ -69,7 +96,42 @@ def _rows(values, width: int = _PER_LINE) -> str:
     return "".join(", ".join(values[i:i + width]) + "\n" for i in range(0, len(values), width))
 
 
-def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None) -> Path:
+def _element_lines(ids: np.ndarray, cells: np.ndarray) -> str:
+    """One element per line, continued on the next line past 16 entries (C3D20)."""
+    rows = np.column_stack([ids, cells + 1]).astype(str)
+    first = [", ".join(r[:_PER_LINE]) for r in rows]
+    if rows.shape[1] <= _PER_LINE:
+        return "\n".join(first) + "\n"
+    return "".join(f"{a},\n{', '.join(r[_PER_LINE:])}\n" for a, r in zip(first, rows, strict=True))
+
+
+def _material_blocks(names: list[str], raw_names: tuple, materials) -> list[str]:
+    if materials is None:
+        return [NEO_HOOKE_PLACEHOLDER] * len(names)
+    if isinstance(materials, str):
+        return [materials] * len(names)
+    blocks = []
+    for name, raw in zip(names, raw_names or names, strict=True):
+        block = materials.get(raw, materials.get(name))
+        if block is None:
+            raise InputError(f"materials: no material given for layer {raw!r}")
+        blocks.append(block)
+    return blocks
+
+
+def _axes_text(axes: dict, eids: np.ndarray) -> str:
+    table = np.column_stack([eids, axes["e1"], axes["e2"]])
+    return ("** Material axes per element: local 1 = e1 (circumferential), 2 = e2 (longitudinal), "
+            "3 = e1 x e2 (radial, outward).\n"
+            "*DISTRIBUTION TABLE, NAME=AXES_TABLE\nCOORD3D, COORD3D\n"
+            "*DISTRIBUTION, NAME=AXES, LOCATION=ELEMENT, TABLE=AXES_TABLE\n"
+            ", 1., 0., 0., 0., 1., 0.\n"
+            + "".join(f"{int(r[0])}, " + ", ".join(f"{v:.9g}" for v in r[1:]) + "\n" for r in table)
+            + "*ORIENTATION, NAME=AXES_ORIENTATION, SYSTEM=RECTANGULAR\nAXES\n")
+
+
+def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None, materials=None,
+              sections: bool = True, element: str | None = None) -> Path:
     """Write the wall as a flat Abaqus/CalculiX input deck.
 
     Parameters
@@ -77,39 +139,69 @@ def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None) 
     path : str or Path
     mesh : HexMesh
     extra : str
-        Text appended verbatim after the mesh and sets: ``*MATERIAL``,
-        ``*SOLID SECTION, ELSET=WALL, MATERIAL=...``, ``*BOUNDARY``, ``*STEP`` ...
+        Text appended verbatim after the model: ``*BOUNDARY``, ``*STEP`` ... (without it, a
+        commented example step is written).
     heading : str, optional
         The ``*HEADING`` line (default: a summary of the mesh).
+    materials : None, str or dict of str to str
+        The material block(s) after each ``*MATERIAL`` line: None for the neo-Hookean
+        placeholder, one text for all layers, or one per layer name (as in ``mesh.layer_names``
+        or as written, e.g. ``LAYER1``).
+    sections : bool
+        Write the materials and ``*SOLID SECTION`` lines (False: ``extra`` defines them).
+    element : str, optional
+        Element type: C3D8 (default), C3D8R or C3D8I for 8-node cells; C3D20 (default) or
+        C3D20R for 20-node ones.
 
     Returns
     -------
     Path
     """
     path = Path(path)
-    n_layers = mesh.n_layers
-    inner_el, inner_face = boundary_element_faces(mesh, mesh.inner_faces(), f"{path}: inner surface")
-    outer_el, outer_face = boundary_element_faces(mesh, mesh.outer_faces(), f"{path}: outer surface")
+    width = mesh.hexahedra.shape[1]
+    element = (element or _ELEMENTS[width][0]).upper()
+    if element not in _ELEMENTS[width]:
+        raise InputError(f"element type {element} does not fit {width}-node cells; use one of "
+                         f"{', '.join(_ELEMENTS[width])}")
+    names = layer_names(mesh, upper=True, default="LAYER{}")
+    blocks = _material_blocks(names, mesh.layer_names, materials) if sections else []
+    inner, outer = skin_faces(mesh)
+    ends = end_sets(mesh)
+    axes = material_axes(mesh)
     if heading is None:
-        heading = (f"thickwall wall mesh: {len(mesh.points)} nodes, {len(mesh.hexahedra)} C3D8 elements, "
-                   f"{n_layers} layers")
+        heading = (f"thickwall wall mesh: {len(mesh.points)} nodes, {len(mesh.hexahedra)} {element} elements, "
+                   f"{mesh.n_layers} layers, {len(ends)} cut ends")
     ids = np.arange(1, len(mesh.points) + 1)
     eids = np.arange(1, len(mesh.hexahedra) + 1)
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as f:
         f.write("*HEADING\n" + heading.replace("\n", " ") + "\n")
-        f.write("** Written by thickwall. Units: mm. LAYER1 is the outermost layer.\n")
+        f.write(f"** Written by thickwall. Units: mm (N, MPa). Layers outermost first: {', '.join(names)}.\n")
         f.write("*NODE, NSET=NALL\n")
         np.savetxt(f, np.column_stack([ids, mesh.points]), fmt=["%d", "%.12g", "%.12g", "%.12g"], delimiter=", ")
-        f.write("*ELEMENT, TYPE=C3D8, ELSET=WALL\n")
-        np.savetxt(f, np.column_stack([eids, mesh.hexahedra + 1]), fmt="%d", delimiter=", ")
-        for layer in range(n_layers):
-            f.write(f"*ELSET, ELSET=LAYER{layer + 1}\n" + _rows(eids[mesh.layer == layer]))
-        f.write("*NSET, NSET=OUTER\n" + _rows(np.unique(mesh.outer_nodes) + 1))
-        f.write("*NSET, NSET=INNER\n" + _rows(np.unique(mesh.inner_nodes) + 1))
-        for name, elements, labels in (("S_INNER", inner_el, inner_face), ("S_OUTER", outer_el, outer_face)):
+        f.write(f"*ELEMENT, TYPE={element}, ELSET=WALL\n" + _element_lines(eids, mesh.hexahedra))
+        for layer, name in enumerate(names):
+            f.write(f"*ELSET, ELSET={name}\n" + _rows(eids[mesh.layer == layer]))
+        f.write("*NSET, NSET=OUTER\n" + _rows(outer.node_set + 1))
+        f.write("*NSET, NSET=INNER\n" + _rows(inner.node_set + 1))
+        for name, faces in (("S_INNER", inner), ("S_OUTER", outer)):
             f.write(f"*SURFACE, TYPE=ELEMENT, NAME={name}\n")
-            f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(elements, labels, strict=True))
-        if extra:
-            f.write(extra if extra.endswith("\n") else extra + "\n")
-    log.info("wrote %d nodes, %d C3D8 elements to %s", len(mesh.points), len(mesh.hexahedra), path)
+            f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(faces.cells, faces.faces, strict=True))
+        for end in ends:
+            f.write(f"** Cut end {end.name[4:]}: its rim nodes through all layers, the cells and faces on it.\n")
+            f.write(f"*NSET, NSET={end.name}\n" + _rows(end.node_set + 1))
+            f.write(f"*ELSET, ELSET={end.name}_ELEMENTS\n" + _rows(np.unique(end.cells) + 1))
+            f.write(f"*SURFACE, TYPE=ELEMENT, NAME=S_{end.name}\n")
+            f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(end.cells, end.faces, strict=True))
+        if axes:
+            f.write(_axes_text(axes, eids))
+        if blocks:
+            f.write("** Materials: placeholders unless given; replace them by the tissue's own.\n")
+        orientation = ", ORIENTATION=AXES_ORIENTATION" if axes else ""
+        for name, block in zip(names, blocks):
+            f.write(f"*MATERIAL, NAME=MAT_{name}\n" + (block if block.endswith("\n") else block + "\n"))
+            f.write(f"*SOLID SECTION, ELSET={name}, MATERIAL=MAT_{name}{orientation}\n")
+        text = extra or _EXAMPLE_STEP
+        f.write(text if text.endswith("\n") else text + "\n")
+    log.info("wrote %d nodes, %d %s elements, %d cut ends to %s", len(mesh.points), len(mesh.hexahedra), element,
+             len(ends), path)
     return path

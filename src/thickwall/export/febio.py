@@ -1,25 +1,37 @@
-"""FEBio input (``.feb``, febio_spec 4.0), the ``<Mesh>`` section, through xml.etree.
+"""FEBio input (``.feb``, febio_spec 4.0), through xml.etree.
 
 Written::
 
     <febio_spec version="4.0">
       <Module type="solid"/>
+      <Material>
+        <material id="1" name="mucosa" type="neo-Hookean"> density, E, v </material> ... one per layer
+      </Material>
       <Mesh>
         <Nodes name="all"> <node id="1">x,y,z</node> ... </Nodes>
-        <Elements type="hex8" name="layer_1"> <elem id="1">n1,...,n8</elem> ... </Elements>
-        ... one Elements block per layer (layer_1 outermost) ...
+        <Elements type="hex8" name="mucosa"> <elem id="1">n1,...,n8</elem> ... </Elements>
+        ... one Elements block (a part) per layer, outermost first ...
         <Surface name="inner"> <quad4 id="1">...</quad4> ... </Surface>
         <Surface name="outer"> ... </Surface>
-        <NodeSet name="inner">1,2,...</NodeSet>
-        <NodeSet name="outer">...</NodeSet>
+        <Surface name="END_1"> ... the rim faces of cut end 1 ... </Surface>
+        <NodeSet name="inner">1,2,...</NodeSet>   also "outer", "END_1", "END_2" ...
       </Mesh>
+      <MeshDomains> <SolidDomain name="mucosa" mat="mucosa"/> ... </MeshDomains>
+      <MeshData>   (with material axes in cell_data)
+        <ElementData type="mat_axis" elem_set="mucosa">
+          <elem lid="1"><a>e1</a><d>e2</d></elem> ...   (lid: position in the part)
+        </ElementData>
+      </MeshData>
     </febio_spec>
 
-FEBio's hex8 node order is VTK's; ids are 1-based. Both surfaces are oriented
-out of the wall (the inner one into the lumen), as FEBio's pressure loads
-expect. Materials, ``<MeshDomains>`` (one ``<SolidDomain name="layer_l">`` per
-block), boundary conditions and steps are left to the user (FEBio Studio can
-import this file), or can be appended with ``extra`` XML elements.
+Parts are named from ``mesh.layer_names`` (else ``layer_1`` .. ``layer_L``). FEBio's hex8 and
+hex20 node orders are VTK's (FEBio's FEHex20 shape functions put the mid-edge nodes on edges
+1-2, 2-3, 3-4, 4-1, 5-6, 6-7, 7-8, 8-5, 1-5, 2-6, 3-7, 4-8), so cells are written unchanged;
+surfaces of 20-node walls are quad8 (corners, then the sides' mid nodes). Ids are 1-based.
+The surfaces face out of the wall (the inner one into the lumen), as FEBio's pressure loads
+expect. The materials are **placeholders** (neo-Hookean, E = 0.0298 MPa and v = 0.49: shear
+modulus 10 kPa; density 1e-9 t/mm^3, in mm/N/s/MPa units) for the user to replace; boundary
+conditions, loads and steps are the user's (``extra`` XML elements are appended).
 """
 
 from __future__ import annotations
@@ -32,51 +44,83 @@ import numpy as np
 
 from ..mesh import HexMesh
 from . import atomic_path
+from .sets import end_sets, layer_names, material_axes, skin_faces
 
-__all__ = ["write_feb"]
+__all__ = ["write_feb", "NEO_HOOKEAN_PLACEHOLDER"]
 
 log = logging.getLogger(__name__)
+
+#: Parameters of the placeholder material of every layer (mm, N, s, MPa).
+NEO_HOOKEAN_PLACEHOLDER = {"density": "1e-09", "E": "0.0298", "v": "0.49"}
 
 
 def _csv(values) -> str:
     return ",".join(str(v) for v in values)
 
 
-def write_feb(path, mesh: HexMesh, extra: list | None = None) -> Path:
-    """Write the wall as an FEBio 4.0 file with its mesh, surfaces and node sets.
+def _vector(v) -> str:
+    return ",".join(f"{x:.9g}" for x in v)
+
+
+def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = True) -> Path:
+    """Write the wall as an FEBio 4.0 file: materials, parts per layer, surfaces, node sets, axes.
 
     Parameters
     ----------
     path : str or Path
     mesh : HexMesh
     extra : list of xml.etree.ElementTree.Element, optional
-        Sections appended after ``<Mesh>`` (e.g. ``<Material>``, ``<MeshDomains>``).
+        Sections appended at the end (e.g. ``<Boundary>``, ``<Loads>``, ``<Step>``).
+    materials : bool
+        Write the placeholder ``<Material>`` and the ``<MeshDomains>`` (False: ``extra`` does).
 
     Returns
     -------
     Path
     """
     path = Path(path)
+    names = layer_names(mesh)
+    elem_type, face_type = ("hex20", "quad8") if mesh.order == 2 else ("hex8", "quad4")
     root = ET.Element("febio_spec", version="4.0")
     ET.SubElement(root, "Module", type="solid")
+    if materials:
+        section = ET.SubElement(root, "Material")
+        for i, name in enumerate(names, start=1):
+            material = ET.SubElement(section, "material", id=str(i), name=name, type="neo-Hookean")
+            for key, value in NEO_HOOKEAN_PLACEHOLDER.items():
+                ET.SubElement(material, key).text = value
     xml_mesh = ET.SubElement(root, "Mesh")
     nodes = ET.SubElement(xml_mesh, "Nodes", name="all")
     for i, p in enumerate(mesh.points, start=1):
         ET.SubElement(nodes, "node", id=str(i)).text = ",".join(f"{v:.12g}" for v in p)
-    for layer in range(mesh.n_layers):
-        block = ET.SubElement(xml_mesh, "Elements", type="hex8", name=f"layer_{layer + 1}")
+    for layer, name in enumerate(names):
+        block = ET.SubElement(xml_mesh, "Elements", type=elem_type, name=name)
         for e in np.flatnonzero(mesh.layer == layer):
             ET.SubElement(block, "elem", id=str(e + 1)).text = _csv(mesh.hexahedra[e] + 1)
-    for name, faces in (("inner", mesh.inner_faces()), ("outer", mesh.outer_faces())):
-        surface = ET.SubElement(xml_mesh, "Surface", name=name)
-        for i, face in enumerate(faces, start=1):
-            ET.SubElement(surface, "quad4", id=str(i)).text = _csv(face + 1)
-    for name, ids in (("inner", mesh.inner_nodes), ("outer", mesh.outer_nodes)):
-        ET.SubElement(xml_mesh, "NodeSet", name=name).text = _csv(np.unique(ids) + 1)
+    sets = [*skin_faces(mesh), *end_sets(mesh)]
+    for faces in sets:
+        surface = ET.SubElement(xml_mesh, "Surface", name=faces.name)
+        for i, face in enumerate(faces.nodes, start=1):
+            ET.SubElement(surface, face_type, id=str(i)).text = _csv(face + 1)
+    for faces in sets:
+        ET.SubElement(xml_mesh, "NodeSet", name=faces.name).text = _csv(faces.node_set + 1)
+    if materials:
+        domains = ET.SubElement(root, "MeshDomains")
+        for name in names:
+            ET.SubElement(domains, "SolidDomain", name=name, mat=name)
+    axes = material_axes(mesh)
+    if axes:
+        data = ET.SubElement(root, "MeshData")
+        for layer, name in enumerate(names):
+            block = ET.SubElement(data, "ElementData", type="mat_axis", elem_set=name)
+            for lid, e in enumerate(np.flatnonzero(mesh.layer == layer), start=1):
+                elem = ET.SubElement(block, "elem", lid=str(lid))
+                ET.SubElement(elem, "a").text = _vector(axes["e1"][e])
+                ET.SubElement(elem, "d").text = _vector(axes["e2"][e])
     for element in extra or []:
         root.append(element)
     ET.indent(root, space="  ")
     with atomic_path(path) as tmp:
         ET.ElementTree(root).write(tmp, encoding="ISO-8859-1", xml_declaration=True)
-    log.info("wrote %d nodes, %d hex8 elements to %s", len(mesh.points), len(mesh.hexahedra), path)
+    log.info("wrote %d nodes, %d %s elements to %s", len(mesh.points), len(mesh.hexahedra), elem_type, path)
     return path

@@ -1,16 +1,21 @@
 """Gmsh MSH 4.1 ASCII (``.msh``), written by hand.
 
-Layout:
+Layout (L layers, E cut ends):
 
-* ``$PhysicalNames``: 3D groups ``layer_1`` .. ``layer_L`` (tags 1..L, layer_1
-  outermost) and 2D groups ``outer`` (tag L+1) and ``inner`` (tag L+2);
-* ``$Entities``: surface 1 (outer), surface 2 (inner), volume l+1 per layer l;
-* ``$Nodes``: outer-skin nodes classified on surface 1, inner-skin nodes on
-  surface 2, the others on the volume of the outermost layer using them; node
-  tag = index + 1;
-* ``$Elements``: hexahedra (type 5; Gmsh's 8-node hexahedron order is VTK's),
-  one block per layer, tags 1..m; then the boundary quads (type 3), outer
-  facing out of the wall and inner facing into the lumen (also out of the wall).
+* ``$PhysicalNames``: 3D groups named after the layers (``mesh.layer_names``, else
+  ``layer_1`` .. ``layer_L``; tags 1..L, outermost first), 2D groups ``outer`` (tag L+1),
+  ``inner`` (L+2) and ``END_1`` .. ``END_E`` (L+2+k): the rim faces of cut end k (see
+  :mod:`.sets`; its nodes are the nodes of those faces);
+* ``$Entities``: surface 1 (outer), 2 (inner), 2+k (cut end k); volume l+1 per layer l;
+* ``$Nodes``: outer-skin nodes classified on surface 1, inner-skin nodes on surface 2, the
+  others on the volume of the outermost layer using them; node tag = index + 1;
+* ``$Elements``: hexahedra, one block per layer, tags 1..m in layer order: type 5 (8 nodes,
+  Gmsh's order is VTK's) or type 17 (20 nodes: Gmsh orders the mid-edge nodes by edges 0-1,
+  0-3, 0-4, 1-2, 1-5, 2-3, 2-6, 3-7, 4-5, 4-7, 5-6, 6-7, VTK by 0-1, 1-2, 2-3, 3-0, 4-5, 5-6,
+  6-7, 7-4, 0-4, 1-5, 2-6, 3-7: converted here); then the boundary faces, type 3 (quad4) or 16
+  (quad8), facing out of the wall: outer, inner (into the lumen), each cut end;
+* with material axes in ``cell_data``: one ``$ElementData`` view per axis (``e1``, ``e2``,
+  ``e3``, and ``fibre`` if present), 3 components per hexahedron.
 """
 
 from __future__ import annotations
@@ -21,11 +26,19 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh import HexMesh
+from ..mesh.topology import HEX_EDGES
 from . import atomic_path
+from .sets import end_sets, layer_names, material_axes, skin_faces
 
-__all__ = ["write_msh"]
+__all__ = ["write_msh", "GMSH_HEX20_FROM_VTK"]
 
 log = logging.getLogger(__name__)
+
+_GMSH_HEX20_EDGES = [(0, 1), (0, 3), (0, 4), (1, 2), (1, 5), (2, 3), (2, 6), (3, 7), (4, 5), (4, 7), (5, 6), (6, 7)]
+
+#: Gmsh's 20-node hexahedron lists the VTK cell's nodes ``GMSH_HEX20_FROM_VTK``.
+GMSH_HEX20_FROM_VTK = np.array(list(range(8)) + [8 + int(np.flatnonzero((np.sort(HEX_EDGES, axis=1) == e).all(1))[0])
+                                                 for e in _GMSH_HEX20_EDGES])
 
 
 def _box(points: np.ndarray) -> str:
@@ -34,8 +47,14 @@ def _box(points: np.ndarray) -> str:
     return " ".join(f"{v:.16g}" for v in np.concatenate([points.min(axis=0), points.max(axis=0)]))
 
 
+def _element_data(f, name: str, tags: np.ndarray, values: np.ndarray) -> None:
+    f.write(f'$ElementData\n1\n"{name}"\n1\n0\n3\n0\n3\n{len(tags)}\n')
+    np.savetxt(f, np.column_stack([tags, values]), fmt=["%d", "%.9g", "%.9g", "%.9g"])
+    f.write("$EndElementData\n")
+
+
 def write_msh(path, mesh: HexMesh) -> Path:
-    """Write the wall as a Gmsh 4.1 ASCII mesh with physical groups.
+    """Write the wall as a Gmsh 4.1 ASCII mesh with physical groups (and axis views).
 
     Parameters
     ----------
@@ -49,35 +68,35 @@ def write_msh(path, mesh: HexMesh) -> Path:
     path = Path(path)
     n_layers = mesh.n_layers
     n_points, n_hex = len(mesh.points), len(mesh.hexahedra)
-    outer, inner = mesh.outer_faces(), mesh.inner_faces()
+    names = layer_names(mesh)
+    hex_type, quad_type = (17, 16) if mesh.order == 2 else (5, 3)
+    cells = mesh.hexahedra[:, GMSH_HEX20_FROM_VTK] if mesh.order == 2 else mesh.hexahedra
+    surfaces = [faces for faces in (*reversed(skin_faces(mesh)), *end_sets(mesh))]  # outer, inner, END_1 ..
 
     # Classify nodes: (dim, tag) of the entity each node lies on.
     entity = np.full((n_points, 2), (3, 1), dtype=np.int64)
     first_layer = np.full(n_points, n_layers, dtype=np.int64)
-    np.minimum.at(first_layer, mesh.hexahedra.ravel(), np.repeat(mesh.layer, 8))
+    np.minimum.at(first_layer, mesh.hexahedra.ravel(), np.repeat(mesh.layer, mesh.hexahedra.shape[1]))
     entity[:, 1] = np.where(first_layer < n_layers, first_layer + 1, 1)
     entity[mesh.inner_nodes] = (2, 2)
     entity[mesh.outer_nodes] = (2, 1)
-
-    volumes = []
-    for layer in range(n_layers):
-        cells = mesh.hexahedra[mesh.layer == layer]
-        bounding = ([1] if layer == 0 else []) + ([2] if layer == n_layers - 1 else [])
-        volumes.append((layer + 1, cells, bounding))
-    blocks = [(d, t) for d, t in ((2, 1), (2, 2)) + tuple((3, v[0]) for v in volumes)]
+    blocks = [(2, 1), (2, 2)] + [(3, layer + 1) for layer in range(n_layers)]
+    ends = list(range(3, len(surfaces) + 1))
 
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as f:
         f.write("$MeshFormat\n4.1 0 8\n$EndMeshFormat\n")
-        f.write(f"$PhysicalNames\n{n_layers + 2}\n")
-        f.writelines(f'3 {layer + 1} "layer_{layer + 1}"\n' for layer in range(n_layers))
-        f.write(f'2 {n_layers + 1} "outer"\n2 {n_layers + 2} "inner"\n$EndPhysicalNames\n')
+        f.write(f"$PhysicalNames\n{n_layers + len(surfaces)}\n")
+        f.writelines(f'3 {layer + 1} "{name}"\n' for layer, name in enumerate(names))
+        f.writelines(f'2 {n_layers + tag} "{faces.name}"\n' for tag, faces in enumerate(surfaces, start=1))
+        f.write("$EndPhysicalNames\n")
 
-        f.write(f"$Entities\n0 0 2 {n_layers}\n")
-        for tag, faces, phys in ((1, outer, n_layers + 1), (2, inner, n_layers + 2)):
-            f.write(f"{tag} {_box(mesh.points[np.unique(faces)])} 1 {phys} 0\n")
-        for tag, cells, bounding in volumes:
-            box = _box(mesh.points[np.unique(cells)])
-            f.write(f"{tag} {box} 1 {tag} {len(bounding)}" + "".join(f" {b}" for b in bounding) + "\n")
+        f.write(f"$Entities\n0 0 {len(surfaces)} {n_layers}\n")
+        for tag, faces in enumerate(surfaces, start=1):
+            f.write(f"{tag} {_box(mesh.points[faces.node_set])} 1 {n_layers + tag} 0\n")
+        for layer in range(n_layers):
+            box = _box(mesh.points[np.unique(mesh.hexahedra[mesh.layer == layer])])
+            bounding = ([1] if layer == 0 else []) + ([2] if layer == n_layers - 1 else []) + ends
+            f.write(f"{layer + 1} {box} 1 {layer + 1} {len(bounding)}" + "".join(f" {b}" for b in bounding) + "\n")
         f.write("$EndEntities\n")
 
         f.write(f"$Nodes\n{len(blocks)} {n_points} {1 if n_points else 0} {n_points}\n")
@@ -88,21 +107,24 @@ def write_msh(path, mesh: HexMesh) -> Path:
             np.savetxt(f, mesh.points[nodes], fmt="%.16g")
         f.write("$EndNodes\n")
 
-        n_elements = n_hex + len(outer) + len(inner)
-        f.write(f"$Elements\n{2 + n_layers} {n_elements} {1 if n_elements else 0} {n_elements}\n")
+        n_faces = sum(len(faces.cells) for faces in surfaces)
+        n_elements = n_hex + n_faces
+        f.write(f"$Elements\n{n_layers + len(surfaces)} {n_elements} {1 if n_elements else 0} {n_elements}\n")
         order = np.argsort(mesh.layer, kind="stable")
         hex_tags = np.empty(n_hex, dtype=np.int64)
         hex_tags[order] = np.arange(1, n_hex + 1)
         for layer in range(n_layers):
             sel = np.flatnonzero(mesh.layer == layer)
-            f.write(f"3 {layer + 1} 5 {len(sel)}\n")
-            np.savetxt(f, np.column_stack([hex_tags[sel], mesh.hexahedra[sel] + 1]), fmt="%d")
+            f.write(f"3 {layer + 1} {hex_type} {len(sel)}\n")
+            np.savetxt(f, np.column_stack([hex_tags[sel], cells[sel] + 1]), fmt="%d")
         tag = n_hex + 1
-        for entity_tag, faces in ((1, outer), (2, inner)):
-            f.write(f"2 {entity_tag} 3 {len(faces)}\n")
-            np.savetxt(f, np.column_stack([np.arange(tag, tag + len(faces)), faces + 1]), fmt="%d")
-            tag += len(faces)
+        for entity_tag, faces in enumerate(surfaces, start=1):
+            f.write(f"2 {entity_tag} {quad_type} {len(faces.cells)}\n")
+            if len(faces.cells):
+                np.savetxt(f, np.column_stack([np.arange(tag, tag + len(faces.cells)), faces.nodes + 1]), fmt="%d")
+            tag += len(faces.cells)
         f.write("$EndElements\n")
-    log.info("wrote %d nodes, %d hexahedra, %d boundary quads to %s", n_points, n_hex,
-             len(outer) + len(inner), path)
+        for name, values in material_axes(mesh).items():
+            _element_data(f, name, hex_tags, values)
+    log.info("wrote %d nodes, %d hexahedra, %d boundary faces to %s", n_points, n_hex, n_faces, path)
     return path

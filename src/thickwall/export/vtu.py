@@ -1,8 +1,13 @@
 """VTK XML unstructured grids (``.vtu``) through meshio, for ParaView.
 
-:func:`write_vtu` writes the wall as VTK_HEXAHEDRON cells with cell data
-``layer`` plus every array of ``mesh.cell_data``, and point data ``surface``
-(1 on the outer skin, 2 on the inner skin, 0 elsewhere).
+:func:`write_vtu` writes the wall as VTK_HEXAHEDRON cells (VTK_QUADRATIC_HEXAHEDRON,
+meshio's ``hexahedron20``, for 20-node cells: the node order of
+:class:`~thickwall.mesh.HexMesh` is VTK's) with cell data ``layer`` (0 = outermost) plus every
+array of ``mesh.cell_data`` (so the material axes ``e1``, ``e2``, ``e3`` and ``fibre``, which
+ParaView shows as glyphs), point data ``surface`` (1 on the outer skin, 2 on the inner skin,
+0 elsewhere), ``end`` (0 off the cut ends, k on the rim of end k; see :mod:`.sets`) and every
+array of ``mesh.point_data``, and field data naming the layers: one entry per layer, its name
+(``layer_names``, or ``layer_1`` ..) holding its ``layer`` number.
 :func:`write_surface_vtu` writes a :class:`~thickwall.mesh.QuadSurface` as
 VTK_QUAD cells with its ``normals`` (and ``uv``) as point data.
 """
@@ -17,6 +22,7 @@ import numpy as np
 from ..errors import InputError
 from ..mesh import HexMesh, QuadSurface
 from . import atomic_path
+from .sets import layer_names, mesh_ends
 
 __all__ = ["write_vtu", "write_surface_vtu"]
 
@@ -33,6 +39,15 @@ def _vtk_array(values: np.ndarray) -> np.ndarray:
     if values.dtype.kind not in "iuf":
         raise InputError(f"cannot write an array of dtype {values.dtype} to VTK")
     return values
+
+
+def _add_field_data(path: Path, names: list[str]) -> None:
+    """Name the layers in the grid's FieldData (meshio writes none): one Int32 array per layer."""
+    arrays = "".join(f'<DataArray type="Int32" Name="{name}" NumberOfTuples="1" format="ascii">{layer}</DataArray>\n'
+                     for layer, name in enumerate(names))
+    text = path.read_text(encoding="ascii")
+    tag = text.index("<UnstructuredGrid>") + len("<UnstructuredGrid>")
+    path.write_text(text[:tag] + "\n<FieldData>\n" + arrays + "</FieldData>" + text[tag:], encoding="ascii")
 
 
 def write_vtu(path, mesh: HexMesh) -> Path:
@@ -56,10 +71,14 @@ def write_vtu(path, mesh: HexMesh) -> Path:
     cell_data = {"layer": [_vtk_array(mesh.layer)]}
     for key, values in mesh.cell_data.items():
         cell_data[key] = [_vtk_array(values)]
-    out = meshio.Mesh(np.asarray(mesh.points), [("hexahedron", np.asarray(mesh.hexahedra))],
-                      point_data={"surface": surface}, cell_data=cell_data)
+    point_data = {key: _vtk_array(values) for key, values in mesh.point_data.items()}
+    point_data.update(surface=surface, end=_vtk_array(mesh_ends(mesh)))
+    kind = "hexahedron20" if mesh.order == 2 else "hexahedron"
+    out = meshio.Mesh(np.asarray(mesh.points), [(kind, np.asarray(mesh.hexahedra))],
+                      point_data=point_data, cell_data=cell_data)
     with atomic_path(path) as tmp:
         meshio.write(tmp, out, file_format="vtu")
+        _add_field_data(tmp, layer_names(mesh))
     log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
     return path
 
