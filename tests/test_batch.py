@@ -134,6 +134,18 @@ def test_folder_of_inputs(tmp_path):
         cases_from_folder(tmp_path, {"thickness": "3"})
 
 
+def test_folder_batch_leaves_its_own_output_out(tmp_path, monkeypatch):
+    fake(monkeypatch, FAKE_DONE)
+    for name in ("p1.xyz", "p2.xyz"):
+        (tmp_path / name).write_text("0 0 0\n")
+    out = tmp_path / "out"
+    for _ in range(2):  # the second run finds out/ in the folder, and neither builds nor lists it
+        assert cli(["batch", tmp_path, "-t", "3", "-l", "2", "-o", out, "-q"]) == 0
+    rows = summary(out)
+    assert list(rows) == ["p1", "p2"] and [r["run"] for r in rows.values()] == ["before", "before"]
+    assert json.loads((out / "p1" / runner.RECORD).read_text())["build"][3:] == ["--thickness=3.0", "--layers=2"]
+
+
 def test_case_key_follows_content_and_options_not_paths(tmp_path):
     a = case(tmp_path, "a", "1 2 3\n")
     moved = tmp_path / "moved" / "a.xyz"
@@ -264,9 +276,29 @@ def complete(folder: Path) -> bool:
     return (folder / runner.RECORD).is_file() and all((folder / name).is_file() for name in report["files"])
 
 
+def child_pids(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
 @pytest.fixture(scope="module")
 def resumed(cohort, tmp_path_factory):
-    """The cohort's batch, SIGKILLed after 5 cases ended, then run again: (out, stamps, killed listing)."""
+    """The cohort's batch, SIGKILLed after 5 cases ended, then run again.
+
+    Returns (out, stamps, killed, code): the output directory; (wall.vtu mtime, .case.json
+    inode) of each case folder there after the kill; whether each such folder was complete;
+    the rerun's exit code.
+    """
+    if sys.platform != "linux":
+        pytest.skip("reads /proc, and PR_SET_PDEATHSIG is Linux's")
     out = tmp_path_factory.mktemp("batch") / "out"
     argv = [sys.executable, "-m", "thickwall", "batch", cohort, "-o", out, "-j", "2", "--spacing", "5",
             "--no-report", "-q"]
@@ -280,12 +312,15 @@ def resumed(cohort, tmp_path_factory):
         except (OSError, KeyError):
             pass
     assert parent.poll() is None and ended >= 5, "the batch ended before it could be killed"
-    children = subprocess.run(["pgrep", "-P", str(parent.pid)], capture_output=True, text=True).stdout.split()
+    children = child_pids(parent.pid)
     parent.send_signal(signal.SIGKILL)
     parent.wait()
     for pid in children:  # each build dies with the batch (PR_SET_PDEATHSIG)
         for _ in range(100):
-            if not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]:
+            try:
+                if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+                    break
+            except (OSError, IndexError):
                 break
             time.sleep(0.05)
         else:

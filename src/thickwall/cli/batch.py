@@ -15,8 +15,7 @@ import os
 import re
 from pathlib import Path
 
-from ..batch import Limits, read_manifest, cases_from_folder, run_batch, write_summary
-from ..batch.runner import CaseResult
+from ..batch import CaseResult, Limits, cases_from_folder, read_manifest, run_batch, write_summary
 from ..errors import InputError
 from ..wall.offset import METHODS
 from .common import Progress
