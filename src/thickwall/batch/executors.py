@@ -167,11 +167,13 @@ def run_batch(cases: Iterable[Case], directory, limits: Limits = Limits(), jobs:
             results[result.id] = result
             if on_result is not None:
                 on_result(result, results)
-        if todo:
-            stream = _dask(todo, directory, limits, client) if client else _local(todo, directory, limits, jobs)
+        stream = _dask(todo, directory, limits, client) if client else _local(todo, directory, limits, jobs)
+        try:
             for result in stream:
                 results[result.id] = result
                 if on_result is not None:
                     on_result(result, results)
-        shutil.rmtree(directory / STAGING, ignore_errors=True)
+        finally:
+            stream.close()  # an interrupted batch stops its cases first (the executors' own finally)
+            shutil.rmtree(directory / STAGING, ignore_errors=True)
     return {case.id: results[case.id] for case in cases}
