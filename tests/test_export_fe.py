@@ -22,8 +22,8 @@ import pytest
 from thickwall.export import write
 from thickwall.export.abaqus import C3D8_FACES
 from thickwall.mesh import HexMesh, QuadSurface
-from thickwall.mesh.topology import HEX_EDGES, end_labels
-from thickwall.wall.hexmesh import build_hexmesh
+from thickwall.mesh.topology import HEX_EDGES
+from thickwall.wall.hexmesh import build_hexmesh, end_labels
 
 R_OUT, D, HEIGHT = 12.0, 2.0, 12.0
 needs_ccx = pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX ccx is not installed")
@@ -52,7 +52,8 @@ def with_tube_axes(mesh: HexMesh) -> HexMesh:
     t = np.arctan2(c[:, 1], c[:, 0])
     e1 = np.column_stack([-np.sin(t), np.cos(t), 0 * t])
     e2 = np.tile([0.0, 0.0, 1.0], (len(t), 1))
-    return mesh.replace(cell_data={**mesh.cell_data, "e1": e1, "e2": e2, "e3": np.cross(e1, e2)})
+    fibre = np.cos(np.radians(30)) * e1 + np.sin(np.radians(30)) * e2
+    return mesh.replace(cell_data={**mesh.cell_data, "e1": e1, "e2": e2, "e3": np.cross(e1, e2), "fibre": fibre})
 
 
 def torus_wall(n_u=12, n_v=16, layers=2) -> HexMesh:
@@ -245,7 +246,7 @@ def test_vtu_carries_ends_layer_names_and_axes(order, tmp_path):
     np.testing.assert_array_equal(back.cells_dict[kind], mesh.hexahedra)
     np.testing.assert_array_equal(back.point_data["end"], end_labels(mesh))
     assert {k: int(v[0]) for k, v in back.field_data.items()} == {"mucosa": 0, "muscularis": 1}
-    for key in ("e1", "e2", "e3"):
+    for key in ("e1", "e2", "e3", "fibre"):
         np.testing.assert_allclose(back.cell_data[key][0], mesh.cell_data[key])
 
 
@@ -283,7 +284,7 @@ def test_msh_opens_in_gmsh_with_groups_axes_and_20_node_cells(order, tmp_path):
         quality = gmsh.model.mesh.getElementQualities(tags[0], "minDetJac")
         assert quality.min() > 0
         views = {gmsh.option.getString(f"View[{gmsh.view.getIndex(v)}].Name"): v for v in gmsh.view.getTags()}
-        assert set(views) == {"e1", "e2", "e3"}
+        assert set(views) == {"e1", "e2", "e3", "fibre"}
         _, element_tags, data, _, components = gmsh.view.getModelData(views["e1"], 0)
         assert components == 3
         order_of = np.argsort(mesh.layer, kind="stable")  # hexahedra are tagged 1..m layer by layer
@@ -318,6 +319,9 @@ def test_feb_has_materials_domains_end_sets_and_axes(order, tmp_path):
         d = np.array([[float(v) for v in e.find("d").text.split(",")] for e in axes])
         np.testing.assert_allclose(a, mesh.cell_data["e1"][mesh.layer == layer], atol=1e-8)
         np.testing.assert_allclose(d, mesh.cell_data["e2"][mesh.layer == layer], atol=1e-8)
+        fibres = root.find(f"MeshData/ElementData[@type='fiber'][@elem_set='{name}']")
+        f = np.array([[float(v) for v in e.text.split(",")] for e in fibres])
+        np.testing.assert_allclose(f, mesh.cell_data["fibre"][mesh.layer == layer], atol=1e-8)
     z = mesh.points[:, 2]
     for k, level, outward in ((1, 0.0, -1.0), (2, HEIGHT, 1.0)):
         node_set = [int(v) - 1 for v in xml_mesh.find(f"NodeSet[@name='END_{k}']").text.split(",")]

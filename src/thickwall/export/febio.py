@@ -21,6 +21,7 @@ Written::
         <ElementData type="mat_axis" elem_set="mucosa">
           <elem lid="1"><a>e1</a><d>e2</d></elem> ...   (lid: position in the part)
         </ElementData>
+        <ElementData type="fiber" elem_set="mucosa"> <elem lid="1">fibre</elem> ... (with fibre)
       </MeshData>
     </febio_spec>
 
@@ -117,6 +118,10 @@ def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = 
                 elem = ET.SubElement(block, "elem", lid=str(lid))
                 ET.SubElement(elem, "a").text = _vector(axes["e1"][e])
                 ET.SubElement(elem, "d").text = _vector(axes["e2"][e])
+            if "fibre" in axes:
+                block = ET.SubElement(data, "ElementData", type="fiber", elem_set=name)
+                for lid, e in enumerate(np.flatnonzero(mesh.layer == layer), start=1):
+                    ET.SubElement(block, "elem", lid=str(lid)).text = _vector(axes["fibre"][e])
     for element in extra or []:
         root.append(element)
     ET.indent(root, space="  ")

@@ -3,7 +3,7 @@
 * **Layer names**: ``mesh.layer_names`` made safe for the format (letters, digits and ``_``;
   Abaqus upper-cases them), else the format's default ``LAYER1`` / ``layer_1`` .. (1 = outermost).
 * **Cut ends**: ``mesh.point_data["end"]`` (0 off the rims, k on the rim of end k), or, when the
-  mesh has none, :func:`thickwall.mesh.topology.end_labels` (end 1 = the rim with the most
+  mesh has none, :func:`thickwall.wall.hexmesh.end_labels` (end 1 = the rim with the most
   outer-surface vertices; ties by the lowest centroid x, then y, then z). For each end: its
   nodes, and its rim faces (boundary faces of the cells whose four corners are all on that end,
   other than the outer and lumen faces), each as (cell, Abaqus face id 1..6) and as node ids
@@ -22,7 +22,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import HexMesh
-from ..mesh.topology import HEX_FACES, end_labels, hex_boundary_faces, hex_face_nodes
+from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes
+from ..wall.hexmesh import end_labels
 
 __all__ = ["Faces", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
 

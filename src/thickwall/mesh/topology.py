@@ -1,4 +1,4 @@
-"""Boundaries and connected components of triangle meshes, and the cut ends of hexahedral walls."""
+"""Boundaries and connected components of triangle meshes; faces and edges of hexahedra."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components",
-           "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces", "end_labels"]
+           "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -145,51 +145,3 @@ def hex_boundary_faces(hexahedra) -> tuple[np.ndarray, np.ndarray]:
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     once = np.flatnonzero(counts[inverse.reshape(-1)] == 1)
     return once // 6, once % 6
-
-
-def _columns(hexahedra, n_points: int) -> np.ndarray:
-    """Component label (n,) of the node columns through the wall (cell node i joined to node i + 4)."""
-    h = np.asarray(hexahedra)
-    pairs = [h[:, [i, i + 4]] for i in range(4)]
-    if h.shape[1] == 20:  # mid-edge nodes 16..19 sit on the through-wall edges 0-4 .. 3-7
-        pairs += [h[:, [i, 16 + i]] for i in range(4)]
-    e = np.concatenate(pairs)
-    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_points, n_points))
-    return _components(graph, directed=False)[1]
-
-
-def end_labels(mesh) -> np.ndarray:
-    """Cut-end number of each node of an open wall: (n,) int, 0 off the rims, k on the rim of end k.
-
-    The rims are the open boundaries of ``mesh.surface_quads`` (see :func:`boundary_components`);
-    end k holds every node of the columns through the wall under rim k's outer nodes, and, for
-    20-node cells, the mid-edge nodes of the rim faces. Numbering: end 1 is the rim with the most
-    outer-surface vertices; ties go to the rim whose centroid has the lowest x, then y, then z.
-    A closed wall gives all zeros.
-
-    Parameters
-    ----------
-    mesh : HexMesh
-
-    Returns
-    -------
-    (n,) int64 array
-    """
-    n = len(mesh.points)
-    labels = np.zeros(n, dtype=np.int64)
-    q = mesh.surface_quads
-    rims = boundary_components(np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]), len(mesh.outer_nodes))
-    if not rims:
-        return labels
-    rims = [mesh.outer_nodes[r] for r in rims]
-    centroids = np.array([mesh.points[r].mean(axis=0) for r in rims])
-    order = np.lexsort((centroids[:, 2], centroids[:, 1], centroids[:, 0], -np.array([len(r) for r in rims])))
-    column = _columns(mesh.hexahedra, n)
-    for k, i in enumerate(order, start=1):
-        labels[np.isin(column, column[rims[i]])] = k
-    if mesh.hexahedra.shape[1] == 20:
-        nodes = hex_face_nodes(mesh.hexahedra, *hex_boundary_faces(mesh.hexahedra))
-        end = labels[nodes[:, 0]]
-        rim = (end > 0) & np.all(labels[nodes[:, :4]] == end[:, None], axis=1)
-        labels[nodes[rim, 4:]] = end[rim, None]
-    return labels
