@@ -1,5 +1,5 @@
 """What FE users need from every exporter: cut-end sets, named layers with materials, material axes,
-20-node cells; and CalculiX solving the decks (skipped where ccx is not installed).
+20-node cells (CalculiX solving the decks: test_calculix.py).
 
 The walls are built as the pipeline builds them (``wall.hexmesh.build_hexmesh`` between an
 outer and an inner quad surface): an open straight tube (r = 12 mm outside, d = 2 mm, cut at
@@ -9,10 +9,7 @@ e2 along the axis, e3 radial); 20-node cells get their mid-edge nodes at the edg
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
 import xml.etree.ElementTree as ET
 
 import meshio
@@ -26,7 +23,6 @@ from thickwall.mesh.topology import HEX_EDGES
 from thickwall.wall.hexmesh import build_hexmesh, end_labels
 
 R_OUT, D, HEIGHT = 12.0, 2.0, 12.0
-needs_ccx = pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX ccx is not installed")
 
 
 def _grid_quads(n_u, n_v, periodic_v):
@@ -36,13 +32,13 @@ def _grid_quads(n_u, n_v, periodic_v):
     return np.column_stack([j * n_u + i, j * n_u + ip, jp * n_u + ip, jp * n_u + i])
 
 
-def tube_wall(n_theta=16, n_z=5, layers=2, names=(), axes=True) -> HexMesh:
-    """Open straight tube along z, cut at both ends, with analytic frames per cell."""
-    theta, z = np.meshgrid(2 * np.pi * np.arange(n_theta) / n_theta, np.linspace(0, HEIGHT, n_z))
+def tube_wall(n_theta=16, n_z=5, layers=2, names=(), axes=True, r_out=R_OUT, d=D, height=HEIGHT) -> HexMesh:
+    """Open straight tube along z (``n_z`` rings of nodes), cut at both ends, with analytic frames per cell."""
+    theta, z = np.meshgrid(2 * np.pi * np.arange(n_theta) / n_theta, np.linspace(0, height, n_z))
     radial = np.column_stack([np.cos(theta.ravel()), np.sin(theta.ravel()), np.zeros(theta.size)])
-    points = R_OUT * radial + np.column_stack([np.zeros((theta.size, 2)), z.ravel()])
+    points = r_out * radial + np.column_stack([np.zeros((theta.size, 2)), z.ravel()])
     quads = _grid_quads(n_theta, n_z, False)
-    mesh = build_hexmesh(QuadSurface(points, quads, radial), QuadSurface(points - D * radial, quads, radial), layers)
+    mesh = build_hexmesh(QuadSurface(points, quads, radial), QuadSurface(points - d * radial, quads, radial), layers)
     mesh = mesh.replace(layer_names=names)
     return with_tube_axes(mesh) if axes else mesh
 
@@ -155,83 +151,6 @@ def test_inp_end_sets_layers_materials_and_axes(order, tmp_path):
     np.testing.assert_allclose(rows, np.hstack([mesh.cell_data["e1"], mesh.cell_data["e2"]]), atol=1e-8)
     back = meshio.read(tmp_path / "w.inp")  # other tools still read the deck
     assert len(back.points) == len(mesh.points)
-
-
-def _ccx(tmp_path, name, mesh, step, **options):
-    write(tmp_path / f"{name}.inp", mesh, extra=step, **options)
-    env = dict(os.environ, OMP_NUM_THREADS="1", CCX_NPROC_STIFFNESS="1")
-    run = subprocess.run(["ccx", "-i", name], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
-    log = run.stdout + run.stderr
-    assert run.returncode == 0 and "*ERROR" not in log, log[-2000:]
-    dat = (tmp_path / f"{name}.dat").read_text()
-    rows = np.array([[float(v) for v in line.split()] for line in dat.splitlines()
-                     if re.match(r"^\s+\d+\s+[-+\d.E]+\s+[-+\d.E]+\s+[-+\d.E]+\s*$", line)])
-    assert len(rows) == len(mesh.points)
-    return rows[np.argsort(rows[:, 0]), 1:]
-
-
-CLAMPED_UNDER_PRESSURE = """*BOUNDARY
-END_1, 1, 3
-END_2, 1, 3
-*STEP, NLGEOM
-*STATIC
-*DSLOAD
-S_INNER, P, 0.0005
-*NODE PRINT, NSET=NALL
-U
-*END STEP
-"""
-
-
-@needs_ccx
-@pytest.mark.parametrize("order", [1, 2])
-def test_calculix_inflates_the_open_segment_clamped_at_both_ends(order, tmp_path):
-    """Issue 10's acceptance: the deck as written (placeholder neo-Hookean layers, END sets) solves."""
-    mesh = tube_wall(names=("mucosa", "muscularis"))
-    mesh = quadratic(mesh) if order == 2 else mesh
-    u = _ccx(tmp_path, "segment", mesh, CLAMPED_UNDER_PRESSURE)
-    assert np.all(np.isfinite(u))
-    ends = end_labels(mesh) > 0
-    assert np.abs(u[ends]).max() == 0.0
-    inner = mesh.inner_nodes[~ends[mesh.inner_nodes]]
-    x = mesh.points[inner]
-    radial = np.einsum("ij,ij->i", u[inner, :2], x[:, :2]) / np.linalg.norm(x[:, :2], axis=1)
-    assert np.all(radial > 0)  # the cavity grows everywhere between the clamps
-    mid = np.isclose(x[:, 2], HEIGHT / 2) if order == 1 else np.abs(x[:, 2] - HEIGHT / 2) < 1.6
-    assert radial[mid].min() > radial.mean() * 0.9  # and most at mid-length
-
-
-ORTHOTROPIC = "*ELASTIC, TYPE=ENGINEERING CONSTANTS\n100., 1., 1., 0., 0., 0., 0.5, 0.5,\n0.5, 0.\n"
-
-PULL_X = """*NSET, NSET=X1
-2, 3, 6, 7
-*BOUNDARY
-1, 1, 3
-4, 1, 1
-4, 3, 3
-5, 1, 2
-8, 1, 1
-*STEP
-*STATIC
-*CLOAD
-X1, 1, 0.25
-*NODE PRINT, NSET=NALL
-U
-*END STEP
-"""
-
-
-@needs_ccx
-def test_calculix_honours_the_material_axes(tmp_path):
-    """One unit cube, E1 = 100 E2, pulled along x: turning e1 from x onto y makes it 100 times softer."""
-    corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1.0]])
-    cube = HexMesh(corners, [np.arange(8)], [0], [4, 5, 6, 7], [0, 1, 2, 3], [[0, 1, 2, 3]])
-    stretch = {}
-    for name, e1, e2 in (("along", [1, 0, 0], [0, 1, 0]), ("across", [0, 1, 0], [-1, 0, 0])):
-        oriented = cube.replace(cell_data={"e1": [e1], "e2": [e2]})
-        stretch[name] = _ccx(tmp_path, name, oriented, PULL_X, materials=ORTHOTROPIC)[1, 0]
-    assert stretch["along"] == pytest.approx(4 * 0.25 / 100, rel=0.02)  # 1 N on 1 mm^2, E1 = 100 MPa
-    assert stretch["across"] / stretch["along"] == pytest.approx(100, rel=0.05)
 
 
 # ----------------------------------------------------------------------------- VTU
