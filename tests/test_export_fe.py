@@ -265,3 +265,15 @@ def test_closed_wall_has_no_end_sets_and_given_ends_are_used(tmp_path):
     np.testing.assert_array_equal(_ids(_block(text, "*NSET, NSET=END_1")) - 1, np.flatnonzero(ends))
     assert "NSET=END_2" not in text
     assert "*DISTRIBUTION" not in text and "*ORIENTATION" not in text
+
+
+def test_layer_names_are_safe_unique_and_clear_of_other_sets(tmp_path):
+    mesh = tube_wall(layers=5, names=("wall", "End_1", "3rd layer", "mucosa", "Mucosa"), axes=False)
+    text = write(tmp_path / "w.inp", mesh).read_text()
+    for layer, name in enumerate(("WALL_LAYER", "END_1_LAYER", "L_3RD_LAYER", "MUCOSA", "MUCOSA_2")):
+        cells = _ids(_block(text, f"*ELSET, ELSET={name}")) - 1
+        np.testing.assert_array_equal(cells, np.flatnonzero(mesh.layer == layer))
+    assert "*ELSET, ELSET=WALL\n" not in text and "*ELSET, ELSET=END_1\n" not in text
+    feb = ET.parse(write(tmp_path / "w.feb", mesh)).getroot()
+    assert [e.get("name") for e in feb.iter("Elements")] == ["wall_layer", "End_1_layer", "L_3rd_layer", "mucosa",
+                                                             "Mucosa_2"]

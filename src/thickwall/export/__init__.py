@@ -9,6 +9,13 @@ extension   for                                 module
 .feb        FEBio 4.0 XML                       :mod:`.febio`
 ==========  ==================================  ==========================
 
+Every writer writes what the :class:`~thickwall.mesh.HexMesh` carries, converting
+VTK's node order (the one order in memory) to its format's: 8- or 20-node cells,
+one set (part, physical group) per layer named from ``layer_names``, a placeholder
+material per layer (Abaqus, FEBio), the outer and lumen surfaces, one node set and
+rim-face surface per cut end (``END_1``, ``END_2`` ..; see :mod:`.sets` for the
+numbering), and the material axes of ``cell_data`` (``e1``, ``e2``, ``e3``, ``fibre``).
+
 Every writer writes a temporary file in the target directory and renames it
 over the target with :func:`os.replace`, so a reader never sees a half-written
 file, and returns the final path.

@@ -25,7 +25,7 @@ from ..mesh import HexMesh
 from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes
 from ..wall.hexmesh import end_labels
 
-__all__ = ["Faces", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
+__all__ = ["Faces", "RESERVED", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
 
 
 @dataclass(frozen=True)
@@ -53,13 +53,22 @@ class Faces:
     node_set: np.ndarray
 
 
+#: Names the writers give other sets; a layer called so gets ``_layer`` appended.
+RESERVED = {"wall", "nall", "all", "outer", "inner", "s_outer", "s_inner", "axes", "axes_table",
+            "axes_orientation"}
+
+
 def _safe(name: str) -> str:
-    text = re.sub(r"[^A-Za-z0-9_]+", "_", str(name).strip()).strip("_")
-    return text if text[:1].isalpha() else "L_" + text
+    text = re.sub(r"[^A-Za-z0-9_]+", "_", str(name).strip()).strip("_")[:60]
+    text = text if text[:1].isalpha() else "L_" + text
+    return text + "_layer" if text.lower() in RESERVED or re.match(r"(s_)?end_\d", text.lower()) else text
 
 
 def layer_names(mesh: HexMesh, upper: bool = False, default: str = "layer_{}") -> list[str]:
     """One unique, format-safe name per layer (layer 0, the outermost, first).
+
+    Letters, digits and ``_`` only (others become ``_``), starting with a letter, at most about
+    60 characters, none of the writers' other set names (``RESERVED``, ``END_k``).
 
     Parameters
     ----------
