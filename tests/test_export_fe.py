@@ -16,6 +16,7 @@ import meshio
 import numpy as np
 import pytest
 
+from thickwall.errors import InputError
 from thickwall.export import write
 from thickwall.export.abaqus import C3D8_FACES
 from thickwall.mesh import HexMesh, QuadSurface
@@ -277,3 +278,20 @@ def test_layer_names_are_safe_unique_and_clear_of_other_sets(tmp_path):
     feb = ET.parse(write(tmp_path / "w.feb", mesh)).getroot()
     assert [e.get("name") for e in feb.iter("Elements")] == ["wall_layer", "End_1_layer", "L_3rd_layer", "mucosa",
                                                              "Mucosa_2"]
+
+
+def test_inp_materials_and_element_types_can_be_chosen(tmp_path):
+    mesh = tube_wall(names=("mucosa", "muscularis"), axes=False)
+    blocks = {"mucosa": "*ELASTIC\n0.1, 0.45", "MUSCULARIS": "*ELASTIC\n0.2, 0.45"}
+    text = write(tmp_path / "w.inp", mesh, materials=blocks, element="c3d8i").read_text()
+    assert "*ELEMENT, TYPE=C3D8I, ELSET=WALL" in text
+    assert "*MATERIAL, NAME=MAT_MUCOSA\n*ELASTIC\n0.1, 0.45\n" in text
+    assert "*MATERIAL, NAME=MAT_MUSCULARIS\n*ELASTIC\n0.2, 0.45\n" in text
+    assert "*SOLID SECTION, ELSET=MUSCULARIS, MATERIAL=MAT_MUSCULARIS\n" in text
+    with pytest.raises(InputError, match="no material given for layer 'muscularis'"):
+        write(tmp_path / "x.inp", mesh, materials={"mucosa": "*ELASTIC\n1, 0.3"})
+    with pytest.raises(InputError, match="C3D20 does not fit 8-node cells"):
+        write(tmp_path / "x.inp", mesh, element="C3D20")
+    bare = write(tmp_path / "bare.inp", mesh, sections=False).read_text()
+    assert "*MATERIAL" not in bare and "*SOLID SECTION" not in bare
+    assert not list(tmp_path.glob("x.inp*")) and not list(tmp_path.glob(".x.inp*"))  # nothing half-written
