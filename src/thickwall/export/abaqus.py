@@ -31,6 +31,7 @@ for both element types.
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
@@ -96,13 +97,19 @@ def _rows(values, width: int = _PER_LINE) -> str:
     return "".join(", ".join(values[i:i + width]) + "\n" for i in range(0, len(values), width))
 
 
+def _table(rows: np.ndarray, fmt) -> str:
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, fmt=fmt, delimiter=", ")
+    return buffer.getvalue()
+
+
 def _element_lines(ids: np.ndarray, cells: np.ndarray) -> str:
     """One element per line, continued on the next line past 16 entries (C3D20)."""
-    rows = np.column_stack([ids, cells + 1]).astype(str)
-    first = [", ".join(r[:_PER_LINE]) for r in rows]
+    rows = np.column_stack([ids, cells + 1])
     if rows.shape[1] <= _PER_LINE:
-        return "\n".join(first) + "\n"
-    return "".join(f"{a},\n{', '.join(r[_PER_LINE:])}\n" for a, r in zip(first, rows, strict=True))
+        return _table(rows, "%d")
+    first, rest = _table(rows[:, :_PER_LINE], "%d").splitlines(), _table(rows[:, _PER_LINE:], "%d").splitlines()
+    return "".join(f"{a},\n{b}\n" for a, b in zip(first, rest, strict=True))
 
 
 def _material_blocks(names: list[str], raw_names: tuple, materials) -> list[str]:
@@ -126,7 +133,7 @@ def _axes_text(axes: dict, eids: np.ndarray) -> str:
             "*DISTRIBUTION TABLE, NAME=AXES_TABLE\nCOORD3D, COORD3D\n"
             "*DISTRIBUTION, NAME=AXES, LOCATION=ELEMENT, TABLE=AXES_TABLE\n"
             ", 1., 0., 0., 0., 1., 0.\n"
-            + "".join(f"{int(r[0])}, " + ", ".join(f"{v:.9g}" for v in r[1:]) + "\n" for r in table)
+            + _table(table, ["%d"] + ["%.9g"] * 6)
             + "*ORIENTATION, NAME=AXES_ORIENTATION, SYSTEM=RECTANGULAR\nAXES\n")
 
 

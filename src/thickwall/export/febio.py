@@ -37,6 +37,7 @@ conditions, loads and steps are the user's (``extra`` XML elements are appended)
 
 from __future__ import annotations
 
+import io
 import logging
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -55,12 +56,11 @@ log = logging.getLogger(__name__)
 NEO_HOOKEAN_PLACEHOLDER = {"density": "1e-09", "E": "0.0298", "v": "0.49"}
 
 
-def _csv(values) -> str:
-    return ",".join(str(v) for v in values)
-
-
-def _vector(v) -> str:
-    return ",".join(f"{x:.9g}" for x in v)
+def _lines(rows: np.ndarray, fmt: str) -> list[str]:
+    """Each row of a 2-D array as comma-separated text (vectorised through np.savetxt)."""
+    buffer = io.StringIO()
+    np.savetxt(buffer, np.asarray(rows).reshape(len(rows), -1), fmt=fmt, delimiter=",")
+    return buffer.getvalue().splitlines()
 
 
 def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = True) -> Path:
@@ -92,19 +92,20 @@ def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = 
                 ET.SubElement(material, key).text = value
     xml_mesh = ET.SubElement(root, "Mesh")
     nodes = ET.SubElement(xml_mesh, "Nodes", name="all")
-    for i, p in enumerate(mesh.points, start=1):
-        ET.SubElement(nodes, "node", id=str(i)).text = ",".join(f"{v:.12g}" for v in p)
+    for i, text in enumerate(_lines(mesh.points, "%.12g"), start=1):
+        ET.SubElement(nodes, "node", id=str(i)).text = text
     for layer, name in enumerate(names):
         block = ET.SubElement(xml_mesh, "Elements", type=elem_type, name=name)
-        for e in np.flatnonzero(mesh.layer == layer):
-            ET.SubElement(block, "elem", id=str(e + 1)).text = _csv(mesh.hexahedra[e] + 1)
+        cells = np.flatnonzero(mesh.layer == layer)
+        for e, text in zip(cells, _lines(mesh.hexahedra[cells] + 1, "%d"), strict=True):
+            ET.SubElement(block, "elem", id=str(e + 1)).text = text
     sets = [*skin_faces(mesh), *end_sets(mesh)]
     for faces in sets:
         surface = ET.SubElement(xml_mesh, "Surface", name=faces.name)
-        for i, face in enumerate(faces.nodes, start=1):
-            ET.SubElement(surface, face_type, id=str(i)).text = _csv(face + 1)
+        for i, text in enumerate(_lines(faces.nodes + 1, "%d"), start=1):
+            ET.SubElement(surface, face_type, id=str(i)).text = text
     for faces in sets:
-        ET.SubElement(xml_mesh, "NodeSet", name=faces.name).text = _csv(faces.node_set + 1)
+        ET.SubElement(xml_mesh, "NodeSet", name=faces.name).text = ",".join(map(str, faces.node_set + 1))
     if materials:
         domains = ET.SubElement(root, "MeshDomains")
         for name in names:
@@ -113,15 +114,17 @@ def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = 
     if axes:
         data = ET.SubElement(root, "MeshData")
         for layer, name in enumerate(names):
+            cells = np.flatnonzero(mesh.layer == layer)
             block = ET.SubElement(data, "ElementData", type="mat_axis", elem_set=name)
-            for lid, e in enumerate(np.flatnonzero(mesh.layer == layer), start=1):
+            a, d = _lines(axes["e1"][cells], "%.9g"), _lines(axes["e2"][cells], "%.9g")
+            for lid, (a_text, d_text) in enumerate(zip(a, d, strict=True), start=1):
                 elem = ET.SubElement(block, "elem", lid=str(lid))
-                ET.SubElement(elem, "a").text = _vector(axes["e1"][e])
-                ET.SubElement(elem, "d").text = _vector(axes["e2"][e])
+                ET.SubElement(elem, "a").text = a_text
+                ET.SubElement(elem, "d").text = d_text
             if "fibre" in axes:
                 block = ET.SubElement(data, "ElementData", type="fiber", elem_set=name)
-                for lid, e in enumerate(np.flatnonzero(mesh.layer == layer), start=1):
-                    ET.SubElement(block, "elem", lid=str(lid)).text = _vector(axes["fibre"][e])
+                for lid, text in enumerate(_lines(axes["fibre"][cells], "%.9g"), start=1):
+                    ET.SubElement(block, "elem", lid=str(lid)).text = text
     for element in extra or []:
         root.append(element)
     ET.indent(root, space="  ")

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import HexMesh
-from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes
+from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes, row_ids
 from ..wall.hexmesh import end_labels
 
 __all__ = ["Faces", "RESERVED", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
@@ -107,14 +107,13 @@ def _faces(mesh: HexMesh, name: str, cells, faces, node_set) -> Faces:
 
 
 def locate_faces(mesh: HexMesh, quads, name: str = "surface") -> tuple[np.ndarray, np.ndarray]:
-    """Cell and local face (0..5) of each quad (corner ids, any order)."""
+    """Cell and local face (0..5) of each quad (corner ids, any order); the first cell if two share it."""
     all_faces = np.sort(mesh.hexahedra[:, HEX_FACES].reshape(-1, 4), axis=1)
-    wanted = np.sort(np.asarray(quads), axis=1)
-    keys, inverse = np.unique(np.concatenate([all_faces, wanted]), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    owner = np.full(len(keys), -1, dtype=np.int64)
-    owner[inverse[:len(all_faces)][::-1]] = np.arange(len(all_faces))[::-1]
-    found = owner[inverse[len(all_faces):]]
+    wanted = np.sort(np.asarray(quads).reshape(-1, 4), axis=1)
+    ids = row_ids(np.concatenate([all_faces, wanted]))
+    owner = np.full(ids.max() + 1 if len(ids) else 0, -1, dtype=np.int64)
+    owner[ids[:len(all_faces)][::-1]] = np.arange(len(all_faces))[::-1]
+    found = owner[ids[len(all_faces):]]
     if np.any(found < 0):
         raise InputError(f"{name}: {int((found < 0).sum())} of its faces are not faces of any hexahedron")
     return found // 6, found % 6

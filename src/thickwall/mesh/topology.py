@@ -10,7 +10,7 @@ from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components",
-           "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces"]
+           "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces", "row_ids"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -135,13 +135,29 @@ def hex_face_nodes(hexahedra, cells, faces, outward: bool = True) -> np.ndarray:
     return h[cells[:, None], local]
 
 
+def row_ids(rows) -> np.ndarray:
+    """An id per row of an (r, k) int array, equal for equal rows: (r,) int, 0.. in sorted order.
+
+    ``np.unique(rows, axis=0, return_inverse=True)[1]``, by a lexicographic sort of the columns
+    (several times faster on the millions of face keys of a large wall).
+    """
+    rows = np.asarray(rows)
+    if len(rows) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.lexsort(rows.T[::-1])
+    ordered = rows[order]
+    new = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    ids = np.empty(len(rows), dtype=np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
+
+
 def hex_boundary_faces(hexahedra) -> tuple[np.ndarray, np.ndarray]:
     """The hexahedron faces that no other cell shares: (cells (f,), local faces (f,) 0..5).
 
     Faces are matched by their four corners (nodes 0-7), so 20-node cells work too.
     """
     corners = np.asarray(hexahedra)[:, :8]
-    keys = np.sort(corners[:, HEX_FACES].reshape(-1, 4), axis=1)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    once = np.flatnonzero(counts[inverse.reshape(-1)] == 1)
+    ids = row_ids(np.sort(corners[:, HEX_FACES].reshape(-1, 4), axis=1))
+    once = np.flatnonzero(np.bincount(ids)[ids] == 1)
     return once // 6, once % 6
