@@ -32,8 +32,9 @@ from thickwall.wall.hexmesh import end_labels
 needs_ccx = pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX ccx is not installed")
 
 
-def _ccx(tmp_path, name, mesh, step, **options):
-    write(tmp_path / f"{name}.inp", mesh, extra=step, **options)
+def _solve(tmp_path, name, text, n_points):
+    """Run ccx on the deck ``text``; the displacement (n_points, 3) of every node, by node number."""
+    (tmp_path / f"{name}.inp").write_text(text)
     env = dict(os.environ, OMP_NUM_THREADS="1", CCX_NPROC_STIFFNESS="1")
     run = subprocess.run(["ccx", "-i", name], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
     log = run.stdout + run.stderr
@@ -41,30 +42,33 @@ def _ccx(tmp_path, name, mesh, step, **options):
     dat = (tmp_path / f"{name}.dat").read_text()
     rows = np.array([[float(v) for v in line.split()] for line in dat.splitlines()
                      if re.match(r"^\s+\d+\s+[-+\d.E]+\s+[-+\d.E]+\s+[-+\d.E]+\s*$", line)])
-    assert len(rows) == len(mesh.points)
+    assert len(rows) == n_points
     return rows[np.argsort(rows[:, 0]), 1:]
 
 
-CLAMPED_UNDER_PRESSURE = """*BOUNDARY
-END_1, 1, 3
-END_2, 1, 3
-*STEP, NLGEOM
-*STATIC
-*DSLOAD
-S_INNER, P, 0.0005
-*NODE PRINT, NSET=NALL
-U
-*END STEP
-"""
+def _ccx(tmp_path, name, mesh, step, **options):
+    """Write ``mesh`` with ``step`` appended and solve it."""
+    text = write(tmp_path / f"{name}.inp", mesh, extra=step, **options).read_text()
+    return _solve(tmp_path, name, text, len(mesh.points))
+
+
+def _uncomment_example(text):
+    """The deck as written, with its commented example step (clamp END_1 and END_2, pressurise S_INNER) on."""
+    head, example = text.split("** Example step", 1)
+    lines = example.splitlines()[1:]
+    assert lines and all(line.startswith("** ") for line in lines)
+    return head + "\n".join(line[3:] for line in lines) + "\n"
 
 
 @needs_ccx
 @pytest.mark.parametrize("order", [1, 2])
 def test_calculix_inflates_the_open_segment_clamped_at_both_ends(order, tmp_path):
-    """Issue 10's acceptance: the deck as written (placeholder neo-Hookean layers, END sets) solves."""
+    """Issue 10's acceptance: the deck as written (placeholder neo-Hookean layers, END sets), with its
+    example step uncommented (END_1 and END_2 clamped, 0.5 kPa on S_INNER, NLGEOM), solves."""
     mesh = tube_wall(names=("mucosa", "muscularis"))
     mesh = quadratic(mesh) if order == 2 else mesh
-    u = _ccx(tmp_path, "segment", mesh, CLAMPED_UNDER_PRESSURE)
+    deck = _uncomment_example(write(tmp_path / "segment.inp", mesh).read_text())
+    u = _solve(tmp_path, "segment", deck, len(mesh.points))
     assert np.all(np.isfinite(u))
     ends = end_labels(mesh) > 0
     assert np.abs(u[ends]).max() == 0.0
