@@ -24,7 +24,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from test_export_fe import HEIGHT, quadratic, tube_wall
+from test_export_fe import HEIGHT, quadratic, torus_wall, tube_wall
 from thickwall.export import write
 from thickwall.mesh import HexMesh
 from thickwall.wall.hexmesh import end_labels
@@ -78,6 +78,22 @@ def test_calculix_inflates_the_open_segment_clamped_at_both_ends(order, tmp_path
     assert np.all(radial > 0)  # the cavity grows everywhere between the clamps
     mid = np.isclose(x[:, 2], HEIGHT / 2) if order == 1 else np.abs(x[:, 2] - HEIGHT / 2) < 1.6
     assert radial[mid].min() > radial.mean() * 0.9  # and most at mid-length
+
+
+@needs_ccx
+def test_calculix_inflates_a_closed_wall_held_as_the_deck_says(tmp_path):
+    """A closed wall (a torus) has no END sets: its example step holds it by three nodes instead."""
+    mesh = torus_wall()
+    text = write(tmp_path / "closed.inp", mesh).read_text()
+    assert "END_" not in text
+    u = _solve(tmp_path, "closed", _uncomment_example(text), len(mesh.points))
+    assert np.all(np.isfinite(u))
+    centre = mesh.points[mesh.inner_nodes] * [1, 1, 0]
+    tube_axis = centre / np.linalg.norm(centre, axis=1, keepdims=True) * 30.0
+    outward = mesh.points[mesh.inner_nodes] - tube_axis
+    outward /= np.linalg.norm(outward, axis=1, keepdims=True)
+    radial = np.einsum("ij,ij->i", u[mesh.inner_nodes], outward)
+    assert radial.mean() > 0 and (radial > 0).mean() > 0.9  # the lumen widens
 
 
 ORTHOTROPIC = "*ELASTIC, TYPE=ENGINEERING CONSTANTS\n100., 1., 1., 0., 0., 0., 0.5, 0.5,\n0.5, 0.\n"

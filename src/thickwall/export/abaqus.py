@@ -19,7 +19,9 @@ Contents, in order:
   default a neo-Hookean **placeholder** (``*HYPERELASTIC, NEO HOOKE``, C10 = 0.005 MPa,
   D1 = 4 /MPa: shear modulus 10 kPa, bulk modulus 0.5 MPa, Poisson's ratio about 0.49, in
   mm/N/MPa units; soft-tissue-like, to be replaced by the user);
-* the ``extra`` text (boundary conditions, steps), or, without it, a commented example step.
+* the ``extra`` text (boundary conditions, steps), or, without it, a commented example step:
+  the cut ends clamped (a closed wall: held by three nodes, statically determinate) and 0.5 kPa
+  on the lumen, geometrically nonlinear.
 
 Node order: Abaqus C3D8 numbers its nodes like VTK_HEXAHEDRON and C3D20 like
 VTK_QUADRATIC_HEXAHEDRON (corners, then mid-edge nodes of 1-2, 2-3, 3-4, 4-1, 5-6, 6-7, 7-8,
@@ -56,11 +58,9 @@ NEO_HOOKE_PLACEHOLDER = "*HYPERELASTIC, NEO HOOKE\n0.005, 4.0\n"
 _PER_LINE = 16
 _ELEMENTS = {8: ("C3D8", "C3D8R", "C3D8I"), 20: ("C3D20", "C3D20R")}
 
-_EXAMPLE_STEP = """** Example step (uncomment to run): clamp the cut ends, pressurise the lumen (MPa).
+_EXAMPLE_STEP = """** Example step (uncomment to run): {support}, pressurise the lumen (MPa).
 ** *BOUNDARY
-** END_1, 1, 3
-** END_2, 1, 3
-** *STEP, NLGEOM
+{boundary}** *STEP, NLGEOM
 ** *STATIC
 ** *DSLOAD
 ** S_INNER, P, 0.0005
@@ -72,6 +72,20 @@ _EXAMPLE_STEP = """** Example step (uncomment to run): clamp the cut ends, press
 ** S
 ** *END STEP
 """
+
+
+def _example_step(points: np.ndarray, n_ends: int) -> str:
+    """A commented step: the cut ends clamped, or, for a closed wall, three nodes holding it statically
+    determinate (A fixed, B across from it along x fixed in y and z, C off the line AB fixed in z)."""
+    if n_ends:
+        boundary = "".join(f"** END_{k}, 1, 3\n" for k in range(1, n_ends + 1))
+        return _EXAMPLE_STEP.format(support="clamp the cut ends", boundary=boundary)
+    a, b = int(np.argmin(points[:, 0])), int(np.argmax(points[:, 0]))
+    across = np.cross([0.0, 0.0, 1.0], points[b] - points[a])
+    c = int(np.argmax(np.abs((points - points[a]) @ (across / max(np.linalg.norm(across), 1e-300)))))
+    boundary = f"** {a + 1}, 1, 3\n** {b + 1}, 2, 3\n** {c + 1}, 3, 3\n"
+    return _EXAMPLE_STEP.format(support="hold the closed wall by three nodes (no rigid motion, no reaction)",
+                                boundary=boundary)
 
 
 def boundary_element_faces(mesh: HexMesh, faces: np.ndarray, name: str = "surface") -> tuple[np.ndarray, np.ndarray]:
@@ -207,7 +221,7 @@ def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None, 
         for name, block in zip(names, blocks):
             f.write(f"*MATERIAL, NAME=MAT_{name}\n" + (block if block.endswith("\n") else block + "\n"))
             f.write(f"*SOLID SECTION, ELSET={name}, MATERIAL=MAT_{name}{orientation}\n")
-        text = extra or _EXAMPLE_STEP
+        text = extra or _example_step(mesh.points, len(ends))
         f.write(text if text.endswith("\n") else text + "\n")
     log.info("wrote %d nodes, %d %s elements, %d cut ends to %s", len(mesh.points), len(mesh.hexahedra), element,
              len(ends), path)
