@@ -295,3 +295,19 @@ def test_inp_materials_and_element_types_can_be_chosen(tmp_path):
     bare = write(tmp_path / "bare.inp", mesh, sections=False).read_text()
     assert "*MATERIAL" not in bare and "*SOLID SECTION" not in bare
     assert not list(tmp_path.glob("x.inp*")) and not list(tmp_path.glob(".x.inp*"))  # nothing half-written
+
+
+def test_end_nodes_without_rim_faces_still_give_node_sets(tmp_path, caplog):
+    mesh = tube_wall(axes=False)
+    ends = np.zeros(len(mesh.points))
+    ends[[0, 5]] = 1.0  # two isolated nodes, as floats (as read back from a file)
+    mesh = mesh.replace(point_data={"end": ends})
+    text = write(tmp_path / "w.inp", mesh).read_text()
+    np.testing.assert_array_equal(_ids(_block(text, "*NSET, NSET=END_1")), [1, 6])
+    assert "S_END_1" not in text and "END_1_ELEMENTS" not in text
+    assert "hold no rim face" in caplog.text
+    root = ET.parse(write(tmp_path / "w.feb", mesh)).getroot()
+    assert root.find("Mesh/NodeSet[@name='END_1']").text == "1,6" and root.find("Mesh/Surface[@name='END_1']") is None
+    assert "END_1" not in meshio.read(write(tmp_path / "w.msh", mesh)).field_data
+    with pytest.raises(InputError, match="non-negative integer"):
+        write(tmp_path / "x.inp", mesh.replace(point_data={"end": ends * 0.5}))

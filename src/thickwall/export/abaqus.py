@@ -210,9 +210,10 @@ def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None, 
         for end in ends:
             f.write(f"** Cut end {end.name[4:]}: its rim nodes through all layers, the cells and faces on it.\n")
             f.write(f"*NSET, NSET={end.name}\n" + _rows(end.node_set + 1))
-            f.write(f"*ELSET, ELSET={end.name}_ELEMENTS\n" + _rows(np.unique(end.cells) + 1))
-            f.write(f"*SURFACE, TYPE=ELEMENT, NAME=S_{end.name}\n")
-            f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(end.cells, end.faces, strict=True))
+            if len(end.cells):
+                f.write(f"*ELSET, ELSET={end.name}_ELEMENTS\n" + _rows(np.unique(end.cells) + 1))
+                f.write(f"*SURFACE, TYPE=ELEMENT, NAME=S_{end.name}\n")
+                f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(end.cells, end.faces, strict=True))
         if axes:
             f.write(_axes_text(axes, eids))
         if blocks:

@@ -100,7 +100,7 @@ def write_feb(path, mesh: HexMesh, extra: list | None = None, materials: bool = 
         for e, text in zip(cells, _lines(mesh.hexahedra[cells] + 1, "%d"), strict=True):
             ET.SubElement(block, "elem", id=str(e + 1)).text = text
     sets = [*skin_faces(mesh), *end_sets(mesh)]
-    for faces in sets:
+    for faces in (faces for faces in sets if len(faces.cells)):
         surface = ET.SubElement(xml_mesh, "Surface", name=faces.name)
         for i, text in enumerate(_lines(faces.nodes + 1, "%d"), start=1):
             ET.SubElement(surface, face_type, id=str(i)).text = text

@@ -71,7 +71,8 @@ def write_msh(path, mesh: HexMesh) -> Path:
     names = layer_names(mesh)
     hex_type, quad_type = (17, 16) if mesh.order == 2 else (5, 3)
     cells = mesh.hexahedra[:, GMSH_HEX20_FROM_VTK] if mesh.order == 2 else mesh.hexahedra
-    surfaces = [faces for faces in (*reversed(skin_faces(mesh)), *end_sets(mesh))]  # outer, inner, END_1 ..
+    ends = [end for end in end_sets(mesh) if len(end.cells)]
+    surfaces = [*reversed(skin_faces(mesh)), *ends]  # outer, inner, END_1 ..
 
     # Classify nodes: (dim, tag) of the entity each node lies on.
     entity = np.full((n_points, 2), (3, 1), dtype=np.int64)
@@ -81,7 +82,7 @@ def write_msh(path, mesh: HexMesh) -> Path:
     entity[mesh.inner_nodes] = (2, 2)
     entity[mesh.outer_nodes] = (2, 1)
     blocks = [(2, 1), (2, 2)] + [(3, layer + 1) for layer in range(n_layers)]
-    ends = list(range(3, len(surfaces) + 1))
+    end_tags = list(range(3, len(surfaces) + 1))
 
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as f:
         f.write("$MeshFormat\n4.1 0 8\n$EndMeshFormat\n")
@@ -95,7 +96,7 @@ def write_msh(path, mesh: HexMesh) -> Path:
             f.write(f"{tag} {_box(mesh.points[faces.node_set])} 1 {n_layers + tag} 0\n")
         for layer in range(n_layers):
             box = _box(mesh.points[np.unique(mesh.hexahedra[mesh.layer == layer])])
-            bounding = ([1] if layer == 0 else []) + ([2] if layer == n_layers - 1 else []) + ends
+            bounding = ([1] if layer == 0 else []) + ([2] if layer == n_layers - 1 else []) + end_tags
             f.write(f"{layer + 1} {box} 1 {layer + 1} {len(bounding)}" + "".join(f" {b}" for b in bounding) + "\n")
         f.write("$EndEntities\n")
 

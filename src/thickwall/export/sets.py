@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 
@@ -24,6 +25,8 @@ from ..errors import InputError
 from ..mesh import HexMesh
 from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes, row_ids
 from ..wall.hexmesh import end_labels
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Faces", "RESERVED", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
 
@@ -95,7 +98,8 @@ def mesh_ends(mesh: HexMesh) -> np.ndarray:
     """(n,) int: the cut end of each node, from ``point_data["end"]`` or derived from the rims."""
     if "end" in mesh.point_data:
         ends = np.asarray(mesh.point_data["end"])
-        if ends.ndim != 1 or ends.dtype.kind not in "iub" or (ends.size and ends.min() < 0):
+        if (ends.ndim != 1 or ends.dtype.kind not in "iubf" or not np.all(ends == np.round(ends))
+                or (ends.size and ends.min() < 0)):
             raise InputError("point_data['end'] must be one non-negative integer per node")
         return ends.astype(np.int64)
     return end_labels(mesh)
@@ -141,6 +145,9 @@ def end_sets(mesh: HexMesh) -> list[Faces]:
     result = []
     for k in range(1, int(ends.max()) + 1):
         on = lateral & (label == k) & np.all(ends[corners] == k, axis=1)
+        if not on.any():
+            log.warning("cut end %d: its %d nodes hold no rim face; END_%d has nodes only", k,
+                        int((ends == k).sum()), k)
         result.append(_faces(mesh, f"END_{k}", cells[on], faces[on], np.flatnonzero(ends == k)))
     return result
 
