@@ -55,6 +55,18 @@ class Faces:
     nodes: np.ndarray
     node_set: np.ndarray
 
+    def __post_init__(self):
+        for key in ("cells", "faces", "nodes", "node_set"):
+            value = np.array(getattr(self, key), dtype=np.int64)
+            value.setflags(write=False)
+            object.__setattr__(self, key, value)
+        f = len(self.cells)
+        if (self.faces.shape != (f,) or self.nodes.ndim != 2 or len(self.nodes) != f
+                or self.nodes.shape[1] not in (4, 8) or self.node_set.ndim != 1):
+            raise InputError(f"{self.name}: cells (f,), faces (f,), nodes (f, 4 or 8) and node_set (k,) expected")
+        if f and (self.faces.min() < 1 or self.faces.max() > 6):
+            raise InputError(f"{self.name}: face ids must be 1..6")
+
 
 #: Names the writers give other sets; a layer called so gets ``_layer`` appended.
 RESERVED = {"wall", "nall", "all", "outer", "inner", "s_outer", "s_inner", "axes", "axes_table",
