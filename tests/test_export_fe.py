@@ -1,5 +1,5 @@
 """What FE users need from every exporter: cut-end sets, named layers with materials, material axes,
-20-node cells; and CalculiX solving the decks (skipped where ccx is not installed).
+20-node cells (CalculiX solving the decks: test_calculix.py).
 
 The walls are built as the pipeline builds them (``wall.hexmesh.build_hexmesh`` between an
 outer and an inner quad surface): an open straight tube (r = 12 mm outside, d = 2 mm, cut at
@@ -9,24 +9,21 @@ e2 along the axis, e3 radial); 20-node cells get their mid-edge nodes at the edg
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
 import xml.etree.ElementTree as ET
 
 import meshio
 import numpy as np
 import pytest
 
+from thickwall.errors import InputError
 from thickwall.export import write
 from thickwall.export.abaqus import C3D8_FACES
 from thickwall.mesh import HexMesh, QuadSurface
-from thickwall.mesh.topology import HEX_EDGES, end_labels
-from thickwall.wall.hexmesh import build_hexmesh
+from thickwall.mesh.topology import HEX_EDGES
+from thickwall.wall.hexmesh import build_hexmesh, end_labels
 
 R_OUT, D, HEIGHT = 12.0, 2.0, 12.0
-needs_ccx = pytest.mark.skipif(shutil.which("ccx") is None, reason="CalculiX ccx is not installed")
 
 
 def _grid_quads(n_u, n_v, periodic_v):
@@ -36,13 +33,13 @@ def _grid_quads(n_u, n_v, periodic_v):
     return np.column_stack([j * n_u + i, j * n_u + ip, jp * n_u + ip, jp * n_u + i])
 
 
-def tube_wall(n_theta=16, n_z=5, layers=2, names=(), axes=True) -> HexMesh:
-    """Open straight tube along z, cut at both ends, with analytic frames per cell."""
-    theta, z = np.meshgrid(2 * np.pi * np.arange(n_theta) / n_theta, np.linspace(0, HEIGHT, n_z))
+def tube_wall(n_theta=16, n_z=5, layers=2, names=(), axes=True, r_out=R_OUT, d=D, height=HEIGHT) -> HexMesh:
+    """Open straight tube along z (``n_z`` rings of nodes), cut at both ends, with analytic frames per cell."""
+    theta, z = np.meshgrid(2 * np.pi * np.arange(n_theta) / n_theta, np.linspace(0, height, n_z))
     radial = np.column_stack([np.cos(theta.ravel()), np.sin(theta.ravel()), np.zeros(theta.size)])
-    points = R_OUT * radial + np.column_stack([np.zeros((theta.size, 2)), z.ravel()])
+    points = r_out * radial + np.column_stack([np.zeros((theta.size, 2)), z.ravel()])
     quads = _grid_quads(n_theta, n_z, False)
-    mesh = build_hexmesh(QuadSurface(points, quads, radial), QuadSurface(points - D * radial, quads, radial), layers)
+    mesh = build_hexmesh(QuadSurface(points, quads, radial), QuadSurface(points - d * radial, quads, radial), layers)
     mesh = mesh.replace(layer_names=names)
     return with_tube_axes(mesh) if axes else mesh
 
@@ -52,7 +49,8 @@ def with_tube_axes(mesh: HexMesh) -> HexMesh:
     t = np.arctan2(c[:, 1], c[:, 0])
     e1 = np.column_stack([-np.sin(t), np.cos(t), 0 * t])
     e2 = np.tile([0.0, 0.0, 1.0], (len(t), 1))
-    return mesh.replace(cell_data={**mesh.cell_data, "e1": e1, "e2": e2, "e3": np.cross(e1, e2)})
+    fibre = np.cos(np.radians(30)) * e1 + np.sin(np.radians(30)) * e2
+    return mesh.replace(cell_data={**mesh.cell_data, "e1": e1, "e2": e2, "e3": np.cross(e1, e2), "fibre": fibre})
 
 
 def torus_wall(n_u=12, n_v=16, layers=2) -> HexMesh:
@@ -156,83 +154,6 @@ def test_inp_end_sets_layers_materials_and_axes(order, tmp_path):
     assert len(back.points) == len(mesh.points)
 
 
-def _ccx(tmp_path, name, mesh, step, **options):
-    write(tmp_path / f"{name}.inp", mesh, extra=step, **options)
-    env = dict(os.environ, OMP_NUM_THREADS="1", CCX_NPROC_STIFFNESS="1")
-    run = subprocess.run(["ccx", "-i", name], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
-    log = run.stdout + run.stderr
-    assert run.returncode == 0 and "*ERROR" not in log, log[-2000:]
-    dat = (tmp_path / f"{name}.dat").read_text()
-    rows = np.array([[float(v) for v in line.split()] for line in dat.splitlines()
-                     if re.match(r"^\s+\d+\s+[-+\d.E]+\s+[-+\d.E]+\s+[-+\d.E]+\s*$", line)])
-    assert len(rows) == len(mesh.points)
-    return rows[np.argsort(rows[:, 0]), 1:]
-
-
-CLAMPED_UNDER_PRESSURE = """*BOUNDARY
-END_1, 1, 3
-END_2, 1, 3
-*STEP, NLGEOM
-*STATIC
-*DSLOAD
-S_INNER, P, 0.0005
-*NODE PRINT, NSET=NALL
-U
-*END STEP
-"""
-
-
-@needs_ccx
-@pytest.mark.parametrize("order", [1, 2])
-def test_calculix_inflates_the_open_segment_clamped_at_both_ends(order, tmp_path):
-    """Issue 10's acceptance: the deck as written (placeholder neo-Hookean layers, END sets) solves."""
-    mesh = tube_wall(names=("mucosa", "muscularis"))
-    mesh = quadratic(mesh) if order == 2 else mesh
-    u = _ccx(tmp_path, "segment", mesh, CLAMPED_UNDER_PRESSURE)
-    assert np.all(np.isfinite(u))
-    ends = end_labels(mesh) > 0
-    assert np.abs(u[ends]).max() == 0.0
-    inner = mesh.inner_nodes[~ends[mesh.inner_nodes]]
-    x = mesh.points[inner]
-    radial = np.einsum("ij,ij->i", u[inner, :2], x[:, :2]) / np.linalg.norm(x[:, :2], axis=1)
-    assert np.all(radial > 0)  # the cavity grows everywhere between the clamps
-    mid = np.isclose(x[:, 2], HEIGHT / 2) if order == 1 else np.abs(x[:, 2] - HEIGHT / 2) < 1.6
-    assert radial[mid].min() > radial.mean() * 0.9  # and most at mid-length
-
-
-ORTHOTROPIC = "*ELASTIC, TYPE=ENGINEERING CONSTANTS\n100., 1., 1., 0., 0., 0., 0.5, 0.5,\n0.5, 0.\n"
-
-PULL_X = """*NSET, NSET=X1
-2, 3, 6, 7
-*BOUNDARY
-1, 1, 3
-4, 1, 1
-4, 3, 3
-5, 1, 2
-8, 1, 1
-*STEP
-*STATIC
-*CLOAD
-X1, 1, 0.25
-*NODE PRINT, NSET=NALL
-U
-*END STEP
-"""
-
-
-@needs_ccx
-def test_calculix_honours_the_material_axes(tmp_path):
-    """One unit cube, E1 = 100 E2, pulled along x: turning e1 from x onto y makes it 100 times softer."""
-    corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1.0]])
-    cube = HexMesh(corners, [np.arange(8)], [0], [4, 5, 6, 7], [0, 1, 2, 3], [[0, 1, 2, 3]])
-    stretch = {}
-    for name, e1, e2 in (("along", [1, 0, 0], [0, 1, 0]), ("across", [0, 1, 0], [-1, 0, 0])):
-        oriented = cube.replace(cell_data={"e1": [e1], "e2": [e2]})
-        stretch[name] = _ccx(tmp_path, name, oriented, PULL_X, materials=ORTHOTROPIC)[1, 0]
-    assert stretch["along"] == pytest.approx(4 * 0.25 / 100, rel=0.02)  # 1 N on 1 mm^2, E1 = 100 MPa
-    assert stretch["across"] / stretch["along"] == pytest.approx(100, rel=0.05)
-
-
 # ----------------------------------------------------------------------------- VTU
 
 @pytest.mark.parametrize("order", [1, 2])
@@ -245,7 +166,7 @@ def test_vtu_carries_ends_layer_names_and_axes(order, tmp_path):
     np.testing.assert_array_equal(back.cells_dict[kind], mesh.hexahedra)
     np.testing.assert_array_equal(back.point_data["end"], end_labels(mesh))
     assert {k: int(v[0]) for k, v in back.field_data.items()} == {"mucosa": 0, "muscularis": 1}
-    for key in ("e1", "e2", "e3"):
+    for key in ("e1", "e2", "e3", "fibre"):
         np.testing.assert_allclose(back.cell_data[key][0], mesh.cell_data[key])
 
 
@@ -283,7 +204,7 @@ def test_msh_opens_in_gmsh_with_groups_axes_and_20_node_cells(order, tmp_path):
         quality = gmsh.model.mesh.getElementQualities(tags[0], "minDetJac")
         assert quality.min() > 0
         views = {gmsh.option.getString(f"View[{gmsh.view.getIndex(v)}].Name"): v for v in gmsh.view.getTags()}
-        assert set(views) == {"e1", "e2", "e3"}
+        assert set(views) == {"e1", "e2", "e3", "fibre"}
         _, element_tags, data, _, components = gmsh.view.getModelData(views["e1"], 0)
         assert components == 3
         order_of = np.argsort(mesh.layer, kind="stable")  # hexahedra are tagged 1..m layer by layer
@@ -318,6 +239,9 @@ def test_feb_has_materials_domains_end_sets_and_axes(order, tmp_path):
         d = np.array([[float(v) for v in e.find("d").text.split(",")] for e in axes])
         np.testing.assert_allclose(a, mesh.cell_data["e1"][mesh.layer == layer], atol=1e-8)
         np.testing.assert_allclose(d, mesh.cell_data["e2"][mesh.layer == layer], atol=1e-8)
+        fibres = root.find(f"MeshData/ElementData[@type='fiber'][@elem_set='{name}']")
+        f = np.array([[float(v) for v in e.text.split(",")] for e in fibres])
+        np.testing.assert_allclose(f, mesh.cell_data["fibre"][mesh.layer == layer], atol=1e-8)
     z = mesh.points[:, 2]
     for k, level, outward in ((1, 0.0, -1.0), (2, HEIGHT, 1.0)):
         node_set = [int(v) - 1 for v in xml_mesh.find(f"NodeSet[@name='END_{k}']").text.split(",")]
@@ -342,3 +266,48 @@ def test_closed_wall_has_no_end_sets_and_given_ends_are_used(tmp_path):
     np.testing.assert_array_equal(_ids(_block(text, "*NSET, NSET=END_1")) - 1, np.flatnonzero(ends))
     assert "NSET=END_2" not in text
     assert "*DISTRIBUTION" not in text and "*ORIENTATION" not in text
+
+
+def test_layer_names_are_safe_unique_and_clear_of_other_sets(tmp_path):
+    mesh = tube_wall(layers=5, names=("wall", "End_1", "3rd layer", "mucosa", "Mucosa"), axes=False)
+    text = write(tmp_path / "w.inp", mesh).read_text()
+    for layer, name in enumerate(("WALL_LAYER", "END_1_LAYER", "L_3RD_LAYER", "MUCOSA", "MUCOSA_2")):
+        cells = _ids(_block(text, f"*ELSET, ELSET={name}")) - 1
+        np.testing.assert_array_equal(cells, np.flatnonzero(mesh.layer == layer))
+    assert "*ELSET, ELSET=WALL\n" not in text and "*ELSET, ELSET=END_1\n" not in text
+    feb = ET.parse(write(tmp_path / "w.feb", mesh)).getroot()
+    assert [e.get("name") for e in feb.iter("Elements")] == ["wall_layer", "End_1_layer", "L_3rd_layer", "mucosa",
+                                                             "Mucosa_2"]
+
+
+def test_inp_materials_and_element_types_can_be_chosen(tmp_path):
+    mesh = tube_wall(names=("mucosa", "muscularis"), axes=False)
+    blocks = {"mucosa": "*ELASTIC\n0.1, 0.45", "MUSCULARIS": "*ELASTIC\n0.2, 0.45"}
+    text = write(tmp_path / "w.inp", mesh, materials=blocks, element="c3d8i").read_text()
+    assert "*ELEMENT, TYPE=C3D8I, ELSET=WALL" in text
+    assert "*MATERIAL, NAME=MAT_MUCOSA\n*ELASTIC\n0.1, 0.45\n" in text
+    assert "*MATERIAL, NAME=MAT_MUSCULARIS\n*ELASTIC\n0.2, 0.45\n" in text
+    assert "*SOLID SECTION, ELSET=MUSCULARIS, MATERIAL=MAT_MUSCULARIS\n" in text
+    with pytest.raises(InputError, match="no material given for layer 'muscularis'"):
+        write(tmp_path / "x.inp", mesh, materials={"mucosa": "*ELASTIC\n1, 0.3"})
+    with pytest.raises(InputError, match="C3D20 does not fit 8-node cells"):
+        write(tmp_path / "x.inp", mesh, element="C3D20")
+    bare = write(tmp_path / "bare.inp", mesh, sections=False).read_text()
+    assert "*MATERIAL" not in bare and "*SOLID SECTION" not in bare
+    assert not list(tmp_path.glob("x.inp*")) and not list(tmp_path.glob(".x.inp*"))  # nothing half-written
+
+
+def test_end_nodes_without_rim_faces_still_give_node_sets(tmp_path, caplog):
+    mesh = tube_wall(axes=False)
+    ends = np.zeros(len(mesh.points))
+    ends[[0, 5]] = 1.0  # two isolated nodes, as floats (as read back from a file)
+    mesh = mesh.replace(point_data={"end": ends})
+    text = write(tmp_path / "w.inp", mesh).read_text()
+    np.testing.assert_array_equal(_ids(_block(text, "*NSET, NSET=END_1")), [1, 6])
+    assert "S_END_1" not in text and "END_1_ELEMENTS" not in text
+    assert "hold no rim face" in caplog.text
+    root = ET.parse(write(tmp_path / "w.feb", mesh)).getroot()
+    assert root.find("Mesh/NodeSet[@name='END_1']").text == "1,6" and root.find("Mesh/Surface[@name='END_1']") is None
+    assert "END_1" not in meshio.read(write(tmp_path / "w.msh", mesh)).field_data
+    with pytest.raises(InputError, match="non-negative integer"):
+        write(tmp_path / "x.inp", mesh.replace(point_data={"end": ends * 0.5}))

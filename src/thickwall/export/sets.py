@@ -3,7 +3,7 @@
 * **Layer names**: ``mesh.layer_names`` made safe for the format (letters, digits and ``_``;
   Abaqus upper-cases them), else the format's default ``LAYER1`` / ``layer_1`` .. (1 = outermost).
 * **Cut ends**: ``mesh.point_data["end"]`` (0 off the rims, k on the rim of end k), or, when the
-  mesh has none, :func:`thickwall.mesh.topology.end_labels` (end 1 = the rim with the most
+  mesh has none, :func:`thickwall.wall.hexmesh.end_labels` (end 1 = the rim with the most
   outer-surface vertices; ties by the lowest centroid x, then y, then z). For each end: its
   nodes, and its rim faces (boundary faces of the cells whose four corners are all on that end,
   other than the outer and lumen faces), each as (cell, Abaqus face id 1..6) and as node ids
@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 
@@ -22,9 +23,12 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import HexMesh
-from ..mesh.topology import HEX_FACES, end_labels, hex_boundary_faces, hex_face_nodes
+from ..mesh.topology import HEX_FACES, hex_boundary_faces, hex_face_nodes, row_ids
+from ..wall.hexmesh import end_labels
 
-__all__ = ["Faces", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
+log = logging.getLogger(__name__)
+
+__all__ = ["Faces", "RESERVED", "layer_names", "end_sets", "skin_faces", "material_axes", "mesh_ends", "locate_faces"]
 
 
 @dataclass(frozen=True)
@@ -51,14 +55,35 @@ class Faces:
     nodes: np.ndarray
     node_set: np.ndarray
 
+    def __post_init__(self):
+        for key in ("cells", "faces", "nodes", "node_set"):
+            value = np.array(getattr(self, key), dtype=np.int64)
+            value.setflags(write=False)
+            object.__setattr__(self, key, value)
+        f = len(self.cells)
+        if (self.faces.shape != (f,) or self.nodes.ndim != 2 or len(self.nodes) != f
+                or self.nodes.shape[1] not in (4, 8) or self.node_set.ndim != 1):
+            raise InputError(f"{self.name}: cells (f,), faces (f,), nodes (f, 4 or 8) and node_set (k,) expected")
+        if f and (self.faces.min() < 1 or self.faces.max() > 6):
+            raise InputError(f"{self.name}: face ids must be 1..6")
+
+
+#: Names the writers give other sets; a layer called so gets ``_layer`` appended.
+RESERVED = {"wall", "nall", "all", "outer", "inner", "s_outer", "s_inner", "axes", "axes_table",
+            "axes_orientation"}
+
 
 def _safe(name: str) -> str:
-    text = re.sub(r"[^A-Za-z0-9_]+", "_", str(name).strip()).strip("_")
-    return text if text[:1].isalpha() else "L_" + text
+    text = re.sub(r"[^A-Za-z0-9_]+", "_", str(name).strip()).strip("_")[:60]
+    text = text if text[:1].isalpha() else "L_" + text
+    return text + "_layer" if text.lower() in RESERVED or re.match(r"(s_)?end_\d", text.lower()) else text
 
 
 def layer_names(mesh: HexMesh, upper: bool = False, default: str = "layer_{}") -> list[str]:
     """One unique, format-safe name per layer (layer 0, the outermost, first).
+
+    Letters, digits and ``_`` only (others become ``_``), starting with a letter, at most about
+    60 characters, none of the writers' other set names (``RESERVED``, ``END_k``).
 
     Parameters
     ----------
@@ -85,7 +110,8 @@ def mesh_ends(mesh: HexMesh) -> np.ndarray:
     """(n,) int: the cut end of each node, from ``point_data["end"]`` or derived from the rims."""
     if "end" in mesh.point_data:
         ends = np.asarray(mesh.point_data["end"])
-        if ends.ndim != 1 or ends.dtype.kind not in "iub" or (ends.size and ends.min() < 0):
+        if (ends.ndim != 1 or ends.dtype.kind not in "iubf" or not np.all(ends == np.round(ends))
+                or (ends.size and ends.min() < 0)):
             raise InputError("point_data['end'] must be one non-negative integer per node")
         return ends.astype(np.int64)
     return end_labels(mesh)
@@ -97,14 +123,13 @@ def _faces(mesh: HexMesh, name: str, cells, faces, node_set) -> Faces:
 
 
 def locate_faces(mesh: HexMesh, quads, name: str = "surface") -> tuple[np.ndarray, np.ndarray]:
-    """Cell and local face (0..5) of each quad (corner ids, any order)."""
+    """Cell and local face (0..5) of each quad (corner ids, any order); the first cell if two share it."""
     all_faces = np.sort(mesh.hexahedra[:, HEX_FACES].reshape(-1, 4), axis=1)
-    wanted = np.sort(np.asarray(quads), axis=1)
-    keys, inverse = np.unique(np.concatenate([all_faces, wanted]), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    owner = np.full(len(keys), -1, dtype=np.int64)
-    owner[inverse[:len(all_faces)][::-1]] = np.arange(len(all_faces))[::-1]
-    found = owner[inverse[len(all_faces):]]
+    wanted = np.sort(np.asarray(quads).reshape(-1, 4), axis=1)
+    ids = row_ids(np.concatenate([all_faces, wanted]))
+    owner = np.full(ids.max() + 1 if len(ids) else 0, -1, dtype=np.int64)
+    owner[ids[:len(all_faces)][::-1]] = np.arange(len(all_faces))[::-1]
+    found = owner[ids[len(all_faces):]]
     if np.any(found < 0):
         raise InputError(f"{name}: {int((found < 0).sum())} of its faces are not faces of any hexahedron")
     return found // 6, found % 6
@@ -132,6 +157,9 @@ def end_sets(mesh: HexMesh) -> list[Faces]:
     result = []
     for k in range(1, int(ends.max()) + 1):
         on = lateral & (label == k) & np.all(ends[corners] == k, axis=1)
+        if not on.any():
+            log.warning("cut end %d: its %d nodes hold no rim face; END_%d has nodes only", k,
+                        int((ends == k).sum()), k)
         result.append(_faces(mesh, f"END_{k}", cells[on], faces[on], np.flatnonzero(ends == k)))
     return result
 
