@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, io
-from ..errors import InputError, InvalidWallError
+from ..api import check_spacing, wall_problems
+from ..errors import InputError
 from ..export import FORMATS, write, write_surface_vtu
 from ..pipeline import FitStage, Wall, fit_stage, prepare
 
@@ -108,11 +109,6 @@ def check_output(path, overwrite: bool) -> None:
             break
 
 
-def check_spacing(spacing: float) -> None:
-    if not np.isfinite(spacing) or spacing <= 0:
-        raise InputError(f"--spacing must be a positive length in mm, got {spacing}")
-
-
 @contextmanager
 def output_directory(path, overwrite: bool):
     """Yield a temporary directory that becomes ``path`` only if the block succeeds."""
@@ -169,14 +165,6 @@ def base_report(args, command: str) -> dict:
             "input": str(getattr(args, "input", "")), "units": "mm"}
 
 
-def wall_problems(report: dict) -> str | None:
-    """One sentence on what makes a wall invalid, or None."""
-    parts = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
-                                                        ("degenerate_cells", "degenerate"),
-                                                        ("overlapping_cells", "overlapping")) if report[key]]
-    return None if not parts else ", ".join(parts) + " cells"
-
-
 def write_fit_files(directory: Path, stage: FitStage) -> None:
     stage.surface.save(directory / "surface.json")
     write_surface_vtu(directory / "outer.vtu", stage.outer)
@@ -191,12 +179,3 @@ def write_wall_files(directory: Path, stage: FitStage, wall: Wall, exports: list
         write(directory / f"wall.{fmt}", wall.mesh)
         names.append(f"wall.{fmt}")
     return names
-
-
-def require_valid(wall: Wall, allow_invalid: bool, log) -> None:
-    problem = wall_problems(wall.report)
-    if problem is None:
-        return
-    if not allow_invalid:
-        raise InvalidWallError(f"{problem}; no wall written (rerun with --allow-invalid to write it anyway)")
-    log.warning("the wall has %s; written anyway because of --allow-invalid", problem)

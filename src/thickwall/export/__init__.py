@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..mesh import HexMesh
 
 __all__ = ["FORMATS", "write", "atomic_path", "write_vtu", "write_surface_vtu", "write_inp",
-           "write_msh", "write_feb"]
+           "write_msh", "write_feb", "to_meshio"]
 
 FORMATS = ("vtu", "inp", "msh", "feb")
 
@@ -63,7 +63,7 @@ def atomic_path(path):
 from .abaqus import write_inp  # noqa: E402  (the writers use atomic_path above)
 from .febio import write_feb  # noqa: E402
 from .gmsh import write_msh  # noqa: E402
-from .vtu import write_surface_vtu, write_vtu  # noqa: E402
+from .vtu import to_meshio, write_surface_vtu, write_vtu  # noqa: E402
 
 _WRITERS = {"vtu": write_vtu, "inp": write_inp, "msh": write_msh, "feb": write_feb}
 

@@ -18,7 +18,7 @@ from ..errors import InputError
 from ..mesh import HexMesh, QuadSurface
 from . import atomic_path
 
-__all__ = ["write_vtu", "write_surface_vtu"]
+__all__ = ["write_vtu", "write_surface_vtu", "to_meshio"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,21 @@ def _vtk_array(values: np.ndarray) -> np.ndarray:
     if values.dtype.kind not in "iuf":
         raise InputError(f"cannot write an array of dtype {values.dtype} to VTK")
     return values
+
+
+def to_meshio(mesh: HexMesh):
+    """The wall as a :class:`meshio.Mesh`: hexahedra, cell data ``layer`` and ``mesh.cell_data``,
+    point data ``surface`` (1 outer skin, 2 inner skin, 0 elsewhere)."""
+    import meshio
+
+    surface = np.zeros(len(mesh.points), dtype=np.int32)
+    surface[mesh.inner_nodes] = 2
+    surface[mesh.outer_nodes] = 1
+    cell_data = {"layer": [_vtk_array(mesh.layer)]}
+    for key, values in mesh.cell_data.items():
+        cell_data[key] = [_vtk_array(values)]
+    return meshio.Mesh(np.asarray(mesh.points), [("hexahedron", np.asarray(mesh.hexahedra))],
+                       point_data={"surface": surface}, cell_data=cell_data)
 
 
 def write_vtu(path, mesh: HexMesh) -> Path:
@@ -50,16 +65,8 @@ def write_vtu(path, mesh: HexMesh) -> Path:
     import meshio
 
     path = Path(path)
-    surface = np.zeros(len(mesh.points), dtype=np.int32)
-    surface[mesh.inner_nodes] = 2
-    surface[mesh.outer_nodes] = 1
-    cell_data = {"layer": [_vtk_array(mesh.layer)]}
-    for key, values in mesh.cell_data.items():
-        cell_data[key] = [_vtk_array(values)]
-    out = meshio.Mesh(np.asarray(mesh.points), [("hexahedron", np.asarray(mesh.hexahedra))],
-                      point_data={"surface": surface}, cell_data=cell_data)
     with atomic_path(path) as tmp:
-        meshio.write(tmp, out, file_format="vtu")
+        meshio.write(tmp, to_meshio(mesh), file_format="vtu")
     log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
     return path
 

@@ -21,9 +21,11 @@ __all__ = ["surface_figure", "histogram_figure", "jacobian_figure", "cut_figure"
            "colour_limits", "MAX_QUADS", "DPI"]
 
 #: Most quads drawn per 3D view; more are subsampled at random (seeded).
-MAX_QUADS = 20_000
+MAX_QUADS = 8_000
 DPI = 100
 _VIEWS = ((20.0, -60.0), (20.0, 120.0))  # (elevation, azimuth), opposite sides
+#: Axes box of the 2D plots (figure fractions): a fixed layout, no layout engine to iterate.
+_PLOT_BOX = (0.08, 0.12, 0.9, 0.8)
 _LAYER_COLOURS = ((0.23, 0.30, 0.75), (0.35, 0.70, 0.90), (0.95, 0.75, 0.30), (0.85, 0.35, 0.30),
                   (0.45, 0.75, 0.45), (0.65, 0.45, 0.80))
 # The 12 edges of a VTK hexahedron.
@@ -174,8 +176,8 @@ def surface_figure(surface: QuadSurface, values: np.ndarray | None, cmap: str, l
 
 def histogram_figure(methods: dict, nominal: float) -> Figure:
     """The paper's Figure 2b: thickness distribution per method, d, 0.9 d and the bands."""
-    figure = _new_figure(9.0, 4.8, layout="constrained")
-    ax = figure.add_subplot()
+    figure = _new_figure(9.0, 4.8)
+    ax = figure.add_axes(_PLOT_BOX)
     data = [np.asarray(v, dtype=float) for v in methods.values()]
     low = min(min(float(v.min()) for v in data), 0.85 * nominal)
     high = max(max(float(v.max()) for v in data), 1.15 * nominal)
@@ -196,8 +198,8 @@ def histogram_figure(methods: dict, nominal: float) -> Figure:
 
 
 def jacobian_figure(scaled: np.ndarray) -> Figure:
-    figure = _new_figure(9.0, 4.5, layout="constrained")
-    ax = figure.add_subplot()
+    figure = _new_figure(9.0, 4.5)
+    ax = figure.add_axes(_PLOT_BOX)
     ax.hist(np.clip(scaled, -1, 1), bins=np.linspace(-1, 1, 101), color="tab:blue", alpha=0.8,
             label=f"{len(scaled)} cells, min {scaled.min():.3f}, mean {scaled.mean():.3f}")
     ax.axvline(0.3, color="tab:orange", linestyle="--", linewidth=1.5,

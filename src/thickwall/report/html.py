@@ -1,7 +1,10 @@
 """A headless HTML report of one wall: fit error, thickness, quality and a cut.
 
-:func:`write_report` renders five PNGs (drawn by :mod:`thickwall.report.figures` on
-matplotlib's Agg canvas) and one self-contained ``report.html`` linking them::
+:func:`write_report` writes one ``report.html`` that opens with a verdict (a red banner
+listing what is wrong with the wall, with the counts, or a green one), then an
+interactive 3D view (:mod:`thickwall.report.view`: plotly, its script inlined, so it
+works offline) and five PNGs for printing (drawn by :mod:`thickwall.report.figures` on
+matplotlib's Agg canvas)::
 
     outer_fit_error.png      outer surface coloured by fit error (two views)
     inner_thickness.png      inner surface coloured by wall thickness (two views)
@@ -43,7 +46,10 @@ _CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto
 h1{border-bottom:2px solid #456}h2{margin-top:1.6em;color:#345}img{max-width:100%;border:1px solid #ccc}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #bbb;padding:.2em .6em;
 text-align:right;vertical-align:top}th{background:#eef2f6}td.key{text-align:left;font-weight:600}
-caption{text-align:left;font-weight:600;padding:.3em 0}"""
+caption{text-align:left;font-weight:600;padding:.3em 0}
+.banner{padding:.8em 1.2em;margin:1em 0;border-radius:4px;font-size:1.05em}
+.banner.bad{background:#c62828;color:#fff}.banner.good{background:#e8f5e9;border:1px solid #2e7d32;color:#1b5e20}
+.banner ul{margin:.3em 0 0 1.2em;padding:0}"""
 
 
 def _format(value) -> str:
@@ -109,7 +115,8 @@ def _vector(values, length: int, name: str) -> np.ndarray:
 def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None, inner: QuadSurface,
                  thickness: np.ndarray, nominal: float, wall: HexMesh, scaled_jacobian: np.ndarray,
                  methods: dict[str, np.ndarray] | None = None, tables: dict | None = None,
-                 title: str = "thickwall report") -> Path:
+                 title: str = "thickwall report", problems: list[str] | None = None,
+                 fit_summary: dict | None = None, interactive: bool = True) -> Path:
     """Write ``report.html`` and its five PNGs (:data:`FIGURES`) into ``directory``.
 
     Parameters
@@ -135,6 +142,15 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
         JSON-like extra values (fit errors, quality counts, ...); nested dicts
         are shown as nested tables.
     title : str
+    problems : list of str, optional
+        What is wrong with the wall (invalid cells, too thin), one phrase each with its
+        counts: shown in a red banner at the top. None or empty: a green banner.
+    fit_summary : dict, optional
+        ``{"definition": str, "rms": float, "max": float}``: the fit error as the fit
+        measured it (the summary shows it, named). Without it the summary gives the RMS
+        of ``fit_error`` at the outer nodes, named as such.
+    interactive : bool
+        Embed the interactive 3D view (plotly, about 5 MB of page).
 
     Returns
     -------
@@ -180,26 +196,58 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
             t1 = time.perf_counter()
             render().savefig(temporary / name, dpi=DPI)
             log.debug("rendered %s in %.2f s", name, time.perf_counter() - t1)
-        page = _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables)
+        view = ""
+        if interactive:
+            from .view import view_html
+            t1 = time.perf_counter()
+            view = view_html(outer, inner, wall, thickness, fit_error, scaled, nominal)
+            log.debug("interactive view in %.2f s", time.perf_counter() - t1)
+        page = _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables,
+                     problems or [], fit_summary, view)
         (temporary / "report.html").write_text(page, encoding="utf-8")
         for name in (*FIGURES, "report.html"):  # the page last: it never links a missing picture
             os.replace(temporary / name, directory / name)
     finally:
         shutil.rmtree(temporary, ignore_errors=True)
-    log.info("report written to %s in %.2f s", directory, time.perf_counter() - t0)
+    log.info("report.html written in %.2f s", time.perf_counter() - t0)
     return directory / "report.html"
 
 
-def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables) -> str:
+def _banner(problems: list[str], scaled: np.ndarray, counts: dict) -> str:
+    """The verdict at the top: red with every problem, or green with the counts that make it valid."""
+    if problems:
+        items = "".join(f"<li>{html.escape(p)}</li>" for p in problems)
+        return f'<div class="banner bad"><strong>This wall is not the one asked for.</strong><ul>{items}</ul></div>'
+    cells = ", ".join(f"{counts[k]} {k.split('_')[0]}" for k in ("inverted_cells", "degenerate_cells",
+                                                                 "overlapping_cells") if k in counts)
+    return (f'<div class="banner good">Valid wall: {html.escape(cells or f"{int(np.sum(scaled <= 0))} inverted")}'
+            f" cells; min scaled Jacobian {float(scaled.min()):.3f}.</div>")
+
+
+def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables, problems, fit_summary,
+          view) -> str:
     summary = {"outer nodes": len(outer.points), "quads per skin": len(outer.quads), "hexahedra": len(wall.hexahedra),
                "layers": wall.n_layers, "nominal thickness d (mm)": nominal,
                "thickness min / mean / max (mm)": " / ".join(f"{f(thickness):.4g}" for f in (np.min, np.mean, np.max)),
                "scaled Jacobian min": float(scaled.min()), "cells with scaled Jacobian ≤ 0": int(np.sum(scaled <= 0)),
                "cells with scaled Jacobian < 0.3": int(np.sum(scaled < 0.3))}
-    if fit_error is not None:
+    counts = (tables or {}).get("wall", {}) if isinstance((tables or {}).get("wall"), dict) else {}
+    for key in ("inverted_cells", "degenerate_cells", "overlapping_cells"):
+        if key in counts:
+            summary[f"{key.replace('_', ' ')}"] = counts[key]
+    target = counts.get("thickness_vs_target", {})
+    if "share_within_10pct" in target:
+        summary["share of inner nodes within 10 % of their target thickness (%)"] = \
+            100 * target["share_within_10pct"]
+    if fit_summary is not None:
+        summary["fit error RMS / max (mm)"] = f"{fit_summary['rms']:.4g} / {fit_summary['max']:.4g}"
+        summary["fit error: definition"] = fit_summary["definition"]
+    elif fit_error is not None:
         rms, top = np.sqrt(np.mean(fit_error ** 2)), np.max(np.abs(fit_error))
-        summary["fit error RMS / max |e| (mm)"] = f"{rms:.4g} / {top:.4g}"
-    captions = ("Outer surface coloured by the signed fit error to the data (mm), two opposite views.",
+        summary["fit error RMS / max (mm)"] = f"{rms:.4g} / {top:.4g}"
+        summary["fit error: definition"] = "signed distance at the outer nodes, as coloured in the pictures (mm)"
+    captions = ("Outer surface coloured by the signed fit error (mm) of the data point nearest each node, "
+                "two opposite views.",
                 f"Inner surface coloured by wall thickness; the red mark on the colour bar is d = {nominal:g} mm.",
                 "Thickness at the inner nodes for each method, with d, 0.9 d and the ±5 % and ±10 % bands.",
                 "Scaled Jacobian of every hexahedron (log scale), with the 0.3 line.",
@@ -217,5 +265,9 @@ def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method,
             f"<style>{_CSS}</style></head>\n<body><h1>{html.escape(title)}</h1>\n<p>A thick-walled hexahedral mesh "
             f"built from the outer surface of a hollow organ by thickwall {html.escape(__version__)} ({when}): the "
             "fitted outer surface, the inner surface and its wall thickness, the element quality and a cut through "
-            f"the wall. Lengths are in millimetres.</p>\n<h2>Summary</h2>{_html_value(summary)}\n"
+            f"the wall. Lengths are in millimetres.</p>\n{_banner(problems, scaled, counts)}\n"
+            f"<h2>Summary</h2>{_html_value(summary)}\n"
+            + (f"<h2>Interactive 3D view</h2><p>Drag to turn, scroll to zoom; the buttons switch between the inner "
+               "surface by thickness, the outer surface by fit error, and the wall cut open by the plane through its "
+               "centroid across its longest axis, coloured by scaled Jacobian or by layer.</p>" + view if view else "")
             + "\n".join(body) + "\n</body></html>\n")

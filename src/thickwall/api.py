@@ -1,0 +1,371 @@
+"""The Python API: :func:`build` and :func:`fit`, one call each, as ``thickwall build`` and ``fit`` run them.
+
+::
+
+    import thickwall
+    wall = thickwall.build("bladder.nii.gz", thickness=3.5, layers=2, label=1)
+    wall.write("wall.inp")          # format by extension: .vtu .inp .msh .feb
+    wall.report["thickness"]        # the dict ``thickwall build`` writes as report.json
+    mesh = wall.to_meshio()
+
+    surface = thickwall.fit(points)             # an (n, 3) array, a path or a meshio mesh
+    xyz = surface.evaluate([0.1, 0.2], [0.5, 0.5])
+    quads = surface.sample(2.0)                 # all-quad outer surface, 2 mm edges
+
+The command line calls these same functions (:mod:`thickwall.cli.build` reads its
+arguments into :func:`build`'s keywords and writes the files), so both give the same wall.
+
+Keyword options pass through by name to the pipeline step that takes them:
+:func:`thickwall.io.read` (``label``, ``largest``), :func:`thickwall.pipeline.prepare`
+(``topology``, ``seed``, ``largest``), :func:`thickwall.pipeline.fit_stage` (``spacing``)
+and :func:`thickwall.pipeline.build_wall` (``method``, ``options``, ``gap``, ...). A step
+that grows a parameter gets it from here without a change; a keyword no step takes is
+an :class:`~thickwall.errors.InputError`.
+
+A wall is refused with :class:`~thickwall.errors.InvalidWallError` (the command line's
+exit code 3) when it has an inverted, degenerate or overlapping cell, or when it is too
+thin to be the wall asked for: under :data:`MIN_SHARE_ON_TARGET` of its inner nodes within
+10 % of their own target thickness (the target after capping where the lumen is narrow, so
+a legitimately capped organ passes). ``allow_invalid=True`` returns it anyway, its
+problems listed in ``report["problems"]``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, io
+from .errors import InputError, InvalidWallError
+from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
+from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
+
+__all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
+           "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET"]
+
+log = logging.getLogger(__name__)
+
+#: The fit error, in the log, report.json and report.html alike.
+FIT_ERROR = ("distance of each inlier data point to the fitted surface, along the surface normal at its "
+             "foot point (mm)")
+#: A wall with fewer inner nodes than this within 10 % of their target thickness is refused.
+MIN_SHARE_ON_TARGET = 0.9
+_FIRST_PARAMETER = {"data", "prepared", "stage", "path", "progress"}
+
+
+# ----------------------------------------------------------------------------- results
+
+@dataclass(frozen=True)
+class Fit:
+    """A fitted organ: the closed B-spline and the outer quad surface sampled from it.
+
+    Attributes
+    ----------
+    stage : thickwall.pipeline.FitStage
+        Everything the fit kept (points, weights, residuals, the reference triangulation).
+    report : dict
+        The ``fit`` part of report.json (:func:`fit_summary`).
+    """
+
+    stage: FitStage
+    report: dict
+
+    @property
+    def surface(self):
+        """The :class:`~thickwall.surface.bspline.BSplineSurface`."""
+        return self.stage.surface
+
+    @property
+    def outer(self) -> QuadSurface:
+        """The outer quad surface at the fit's spacing."""
+        return self.stage.outer
+
+    def evaluate(self, u, v) -> np.ndarray:
+        """Points of the surface at parameters ``u, v`` ((k,) arrays in [0, 1]): (k, 3) array."""
+        return self.surface.evaluate(np.atleast_1d(np.asarray(u, dtype=float)),
+                                     np.atleast_1d(np.asarray(v, dtype=float)))
+
+    def sample(self, spacing: float) -> QuadSurface:
+        """The all-quad surface with edges of about ``spacing`` mm (O-grid patches at the poles)."""
+        from .surface.sample import sample_quads
+        check_spacing(spacing)
+        return sample_quads(self.surface, spacing)
+
+    def write(self, path) -> Path:
+        """``.json``: the B-spline (``BSplineSurface.load`` reads it); ``.vtu``: the outer quads."""
+        path = Path(path)
+        if path.suffix.lower() == ".json":
+            return self.surface.save(path)
+        if path.suffix.lower() == ".vtu":
+            from .export import write_surface_vtu
+            return write_surface_vtu(path, self.outer)
+        raise InputError(f"{path}: a fit is written as .json (the B-spline) or .vtu (the outer quads)")
+
+
+@dataclass(frozen=True)
+class Build:
+    """A thick wall built by :func:`build`.
+
+    Attributes
+    ----------
+    fit : Fit
+    wall : thickwall.pipeline.Wall
+        Inner surface, hexahedra, measured and target thickness.
+    report : dict
+        What ``thickwall build`` writes as report.json (less its file list).
+    """
+
+    fit: Fit
+    wall: Wall
+    report: dict
+
+    @property
+    def mesh(self) -> HexMesh:
+        return self.wall.mesh
+
+    @property
+    def inner(self) -> QuadSurface:
+        return self.wall.inner
+
+    @property
+    def problems(self) -> list[str]:
+        """Why the wall is not the one asked for (empty for a good wall)."""
+        return list(self.report["problems"])
+
+    def write(self, path, **options) -> Path:
+        """Write the hexahedra by extension (.vtu .inp .msh .feb), as ``--export`` does."""
+        from .export import write
+        return write(path, self.mesh, **options)
+
+    def to_meshio(self):
+        """The hexahedra as a :class:`meshio.Mesh`, with the cell data of wall.vtu."""
+        from .export import to_meshio
+        return to_meshio(self.mesh)
+
+    def write_report(self, directory, title: str | None = None) -> Path:
+        """``report.html`` (interactive 3D view and printable PNGs) into an existing folder."""
+        return write_html(directory, self.fit.stage, {self.wall.method: self.wall}, self.wall.method,
+                          {"fit": self.report["fit"], "wall": self.report["wall"]}, self.problems, title)
+
+
+# ----------------------------------------------------------------------------- input
+
+def _as_data(source, read_options: dict):
+    """A Cloud or TriangleSurface from a path, an (n, 3) array, a meshio mesh or a thickwall mesh."""
+    if isinstance(source, (str, os.PathLike)):
+        read_options.setdefault("largest", False)
+        return io.read(Path(source), **read_options), str(source)
+    if read_options:
+        raise InputError(f"{', '.join(read_options)} only appl{'ies' if len(read_options) == 1 else 'y'} "
+                         "to files read from a path")
+    if isinstance(source, (Cloud, TriangleSurface)):
+        return source, type(source).__name__
+    if hasattr(source, "points") and hasattr(source, "cells_dict"):  # a meshio.Mesh
+        cells = source.cells_dict
+        triangles = [np.asarray(cells["triangle"])] if "triangle" in cells else []
+        if "quad" in cells:
+            quads = np.asarray(cells["quad"])
+            triangles += [quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]
+        points = np.asarray(source.points, dtype=float)[:, :3]
+        if triangles:
+            return TriangleSurface(points, np.concatenate(triangles)), "meshio mesh"
+        return Cloud(points), "meshio mesh (points)"
+    array = np.asarray(source, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise InputError(f"expected a path, an (n, 3) array of points or a meshio mesh, got shape {array.shape}")
+    return Cloud(array), f"array {array.shape}"
+
+
+def _route(options: dict, *steps) -> list[dict]:
+    """Split keyword ``options`` among ``steps`` by their parameter names (a name may go to several)."""
+    names = [set(inspect.signature(step).parameters) - _FIRST_PARAMETER for step in steps]
+    parts = [{} for _ in steps]
+    for key, value in options.items():
+        takers = [part for part, accepted in zip(parts, names) if key in accepted]
+        if not takers:
+            known = sorted(set().union(*names))
+            raise InputError(f"unknown option {key!r}; the options are {', '.join(known)}")
+        for part in takers:
+            part[key] = value
+    return parts
+
+
+def check_spacing(spacing: float) -> None:
+    """InputError unless ``spacing`` is a positive finite length (mm)."""
+    if not np.isfinite(spacing) or spacing <= 0:
+        raise InputError(f"--spacing must be a positive length in mm, got {spacing}")
+
+
+# ----------------------------------------------------------------------------- fit
+
+def fit(source, *, spacing: float = 2.0, progress=None, **options) -> Fit:
+    """Fit a closed (or cut) B-spline to an organ and sample its outer quad surface.
+
+    Parameters
+    ----------
+    source : str, Path, (n, 3) float array, meshio.Mesh, Cloud or TriangleSurface
+        A point cloud, surface or label volume file (as ``thickwall fit`` reads), points,
+        or a surface.
+    spacing : float
+        Edge length of the outer quads (mm).
+    progress : callable(step, total, message), optional
+    **options
+        ``label``, ``largest``, ``topology`` ("sphere" or "cylinder"), ``seed``, or any
+        parameter of :func:`thickwall.io.read`, :func:`~thickwall.pipeline.prepare`,
+        :func:`~thickwall.pipeline.fit_stage`.
+
+    Returns
+    -------
+    Fit
+
+    Raises
+    ------
+    InputError, GeometryError, FitError
+    """
+    return _fit(source, spacing, progress, options, ())[0]
+
+
+def _fit(source, spacing, progress, options: dict, later: tuple):
+    check_spacing(spacing)
+    read_options, prepare_options, fit_options, *rest = _route(options, io.read, prepare, fit_stage, *later)
+    if not isinstance(source, (str, os.PathLike)):  # what only the reader takes has no use here
+        read_options = {k: v for k, v in read_options.items()
+                        if k not in prepare_options and k not in fit_options and v is not None}
+    data, described = _as_data(source, read_options)
+    prepared = prepare(data, **prepare_options)
+    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    stage = fit_stage(prepared, spacing, progress, **fit_options)
+    done = getattr(progress, "done", None)
+    if done:
+        done()
+    summary = fit_summary(stage)
+    error = summary["fit_error"]
+    log.info("fit error (%s): RMS %.3f mm, max %.3f mm", FIT_ERROR, error["rms"], error["max"])
+    return Fit(stage, summary), described, rest
+
+
+def fit_summary(stage: FitStage) -> dict:
+    """The ``fit`` part of report.json: the fit's own report, the fit error, the outer quads."""
+    from .surface.sample import quad_angles
+    angles = quad_angles(stage.outer.points, stage.outer.quads)
+    report = dict(stage.fit.report)
+    inliers = report["data_to_surface_inliers"]
+    report["fit_error"] = {"definition": FIT_ERROR, "rms": inliers["rms"], "max": inliers["max"]}
+    report["outer_surface"] = {"nodes": len(stage.outer.points), "quads": len(stage.outer.quads),
+                               "spacing_mm": stage.spacing, "min_angle_deg": float(angles.min()),
+                               "max_angle_deg": float(angles.max())}
+    report["seconds_sample"] = stage.seconds["sample"]
+    return report
+
+
+def fit_error_at_nodes(stage: FitStage) -> np.ndarray:
+    """The fit error (:data:`FIT_ERROR`, signed) of the inlier data point nearest each outer node: (n_outer,)."""
+    from scipy.spatial import cKDTree
+    inlier = stage.fit.weights > 0
+    _, near = cKDTree(stage.prepared.points[inlier]).query(stage.outer.points)
+    return np.asarray(stage.fit.residuals[inlier][near], dtype=float)
+
+
+# ----------------------------------------------------------------------------- build
+
+def build(source, thickness: float, layers: int = 3, *, method: str = "mss", spacing: float = 2.0,
+          allow_invalid: bool = False, progress=None, **options) -> Build:
+    """Build the thick-walled hexahedral mesh of an organ, as ``thickwall build`` does.
+
+    Parameters
+    ----------
+    source : str, Path, (n, 3) float array, meshio.Mesh, Cloud or TriangleSurface
+    thickness : float
+        Wall thickness ``d`` (mm).
+    layers : int
+        Layers of hexahedra across the wall.
+    method : {"mss", "bspline", "normal"}
+        Offset method.
+    spacing : float
+        Edge length of the outer quads (mm).
+    allow_invalid : bool
+        Return a wall that has invalid cells or falls short of its target thickness
+        instead of raising (its ``report["problems"]`` says what is wrong).
+    progress : callable(step, total, message), optional
+    **options
+        ``label``, ``largest``, ``topology``, ``gap``, ``options`` (MSSOptions), or any
+        parameter of :func:`thickwall.io.read`, :func:`~thickwall.pipeline.prepare`,
+        :func:`~thickwall.pipeline.fit_stage`, :func:`~thickwall.pipeline.build_wall`.
+
+    Returns
+    -------
+    Build
+
+    Raises
+    ------
+    InputError, GeometryError, FitError
+        Bad input (the command line's exit code 2).
+    InvalidWallError
+        The wall is not valid or too thin, and ``allow_invalid`` is false (exit code 3).
+    """
+    check_wall_options(thickness, layers, method, spacing)
+    fitted, described, (wall_options,) = _fit(source, spacing, progress, options, (build_wall,))
+    log.info("offsetting by %s: d = %g mm, %d layers", method, thickness, layers)
+    if method == "mss":
+        _compile_notice()
+    wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)
+    done = getattr(progress, "done", None)
+    if done:
+        done()
+    problems = wall_problems(wall.report)
+    if problems and not allow_invalid:
+        raise InvalidWallError(f"{'; '.join(problems)}; no wall written (allow_invalid / --allow-invalid "
+                               "writes it anyway)")
+    for problem in problems:
+        log.warning("the wall has %s; kept anyway because of allow_invalid", problem)
+    report = {"thickwall": __version__, "command": "build", "input": described, "units": "mm",
+              "fit": fitted.report, "wall": wall.report, "thickness": wall.report["thickness"],
+              "thickness_vs_target": wall.report["thickness_vs_target"], "valid": not problems,
+              "problems": problems}
+    return Build(fitted, wall, report)
+
+
+def wall_problems(report: dict) -> list[str]:
+    """What keeps a wall (its quality ``report``) from being the one asked for: one phrase each.
+
+    Invalid cells (inverted, degenerate, overlapping), and a wall too thin for its own
+    target: under :data:`MIN_SHARE_ON_TARGET` of the inner nodes within 10 % of the
+    target thickness after capping (``report["thickness_vs_target"]``).
+    """
+    cells = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
+                                                       ("degenerate_cells", "degenerate"),
+                                                       ("overlapping_cells", "overlapping")) if report[key]]
+    problems = [", ".join(cells) + " cells"] if cells else []
+    share = report.get("thickness_vs_target", {}).get("share_within_10pct")
+    if share is not None and share < MIN_SHARE_ON_TARGET:
+        problems.append(f"only {100 * share:.1f} % of the inner nodes within 10 % of their target thickness "
+                        f"(at least {100 * MIN_SHARE_ON_TARGET:.0f} % needed): too thin to be the wall asked for")
+    return problems
+
+
+def _compile_notice() -> None:
+    """Say, before it happens, that numba compiles the mass-spring kernels: when the main
+    kernel's cache index (numba's own path for it, ``NUMBA_CACHE_DIR`` included) is not on disk yet."""
+    from .wall.offset import kernels
+    cache = getattr(kernels.mss_steps, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    if index and not os.path.exists(index):
+        log.info("compiling the mass-spring kernels once, about 15 s (numba caches them for the next runs)")
+
+
+def write_html(directory, stage: FitStage, walls: dict, chosen: str, tables: dict, problems=(),
+               title: str | None = None) -> Path:
+    """report.html of wall ``walls[chosen]`` (the others compared in its thickness plots)."""
+    from .report import write_report
+    wall = walls[chosen]
+    title = title or f"thickwall: {chosen} wall, d = {wall.thickness:g} mm, {wall.mesh.n_layers} layers"
+    return write_report(directory, outer=stage.outer, fit_error=fit_error_at_nodes(stage), inner=wall.inner,
+                        thickness=wall.measured_thickness, nominal=wall.thickness, wall=wall.mesh,
+                        scaled_jacobian=wall.mesh.cell_data["scaled_jacobian"],
+                        methods={m: w.measured_thickness for m, w in walls.items()}, tables=tables, title=title,
+                        problems=list(problems), fit_summary=fit_summary(stage)["fit_error"])

@@ -1,0 +1,173 @@
+"""The report's interactive 3D view: plotly figures embedded in report.html, offline.
+
+:func:`view_html` returns one ``<div>`` with plotly.js inlined (``include_plotlyjs=True``:
+the page needs no network), holding four views a user switches between with buttons,
+and can turn and zoom:
+
+* **thickness**: the inner (lumen) surface coloured by the measured wall thickness;
+* **fit error**: the outer surface coloured by the signed fit error;
+* **scaled Jacobian**: the wall cut open by the plane through its centroid across its
+  longest axis; the outer and inner skins on one side of the plane and the cut faces
+  of the hexahedra, each face coloured by its cell's scaled Jacobian;
+* **layers**: the same cut, the cut faces coloured by layer.
+
+The cut faces are :func:`thickwall.report.figures.hex_plane_sections` polygons lifted
+back into 3D and fanned into triangles. Surfaces with more than :data:`MAX_FACES`
+quads are subsampled (seeded; the subsample shows as scattered holes, never as a
+different shape), and coordinates are rounded to :data:`DECIMALS` places, so the page
+stays a few MB (plotly.js itself is about 4.8 MB).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import HexMesh, QuadSurface
+from .figures import colour_limits, hex_plane_sections
+
+__all__ = ["view_html", "view_figure", "cut_plane", "MAX_FACES", "DECIMALS", "VIEWS"]
+
+#: Most quads drawn per surface; more are subsampled at random (seeded).
+MAX_FACES = 15_000
+#: Decimal places of the coordinates (mm) in the page.
+DECIMALS = 2
+VIEWS = ("thickness", "fit error", "scaled Jacobian", "layers")
+_LAYER_SCALE = ["#3b4cc0", "#5ab3e6", "#f2bf4d", "#d95a4d", "#73bf73", "#a673cc"]
+
+
+def cut_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(origin, unit normal) of the plane through the centroid across the longest principal axis."""
+    centre = points.mean(axis=0)
+    axes = np.linalg.svd(points - centre, full_matrices=False)[2]
+    return centre, axes[0]
+
+
+def _quad_triangles(quads: np.ndarray) -> np.ndarray:
+    """(2k, 3) triangles of (k, 4) quads, quad q giving triangles 2q and 2q + 1."""
+    return np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1).reshape(-1, 3)
+
+
+def _subsample(count: int, limit: int, rng) -> np.ndarray:
+    return np.arange(count) if count <= limit else np.sort(rng.choice(count, limit, replace=False))
+
+
+def _mesh(points, quads, name, *, node_values=None, face_values=None, colorscale="Viridis", limits=None,
+          colour=None, label="", opacity=1.0, bar_x=1.0):
+    """One plotly Mesh3d of quads (two triangles each), coloured per node, per quad or plainly."""
+    import plotly.graph_objects as go
+
+    used, local = np.unique(quads, return_inverse=True)
+    triangles = _quad_triangles(local.reshape(quads.shape))
+    xyz = np.round(points[used], DECIMALS)
+    trace = dict(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
+                 name=name, opacity=opacity, flatshading=True, showlegend=False, hoverinfo="name",
+                 lighting=dict(ambient=0.55, diffuse=0.7, specular=0.1), visible=False)
+    if node_values is not None or face_values is not None:
+        values = node_values[used] if node_values is not None else np.repeat(face_values, 2)
+        trace.update(intensity=np.round(values, 4), intensitymode="vertex" if node_values is not None else "cell",
+                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], showscale=bool(label),
+                     colorbar=dict(title=dict(text=label), x=bar_x, len=0.75))
+    else:
+        trace.update(color=colour or "#c8c8cc")
+    return go.Mesh3d(**trace)
+
+
+def _cut_polygons(wall: HexMesh, origin, normal, values, name, colorscale, limits, label):
+    """Mesh3d of the cells' sections by the plane, fanned into triangles, one value per section."""
+    import plotly.graph_objects as go
+
+    first = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
+    first /= np.linalg.norm(first)
+    axes = np.stack([first, np.cross(normal, first)])
+    polygons, cells = hex_plane_sections(wall.points, wall.hexahedra[:, :8], origin, normal, axes)
+    if not len(cells):
+        return None
+    corners = origin + polygons @ axes  # (k, 12, 3); padding repeats the last vertex: zero-area triangles
+    k, p = polygons.shape[:2]
+    base = (np.arange(k) * p)[:, None]
+    fan = np.stack([np.zeros(p - 2, int), np.arange(1, p - 1), np.arange(2, p)], axis=1)  # (p-2, 3)
+    triangles = (base[:, None, :] + fan[None]).reshape(-1, 3)
+    xyz = np.round(corners.reshape(-1, 3), DECIMALS)
+    return go.Mesh3d(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
+                     intensity=np.repeat(np.asarray(values, dtype=float)[cells], p - 2), intensitymode="cell",
+                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], name=name, flatshading=True,
+                     showlegend=False, hoverinfo="name", visible=False,
+                     colorbar=dict(title=dict(text=label), x=1.0, len=0.75), showscale=True)
+
+
+def _layer_scale(n_layers: int) -> list:
+    """A stepped colour scale: one flat colour per layer on [-0.5, n - 0.5]."""
+    scale = []
+    for k in range(n_layers):
+        colour = _LAYER_SCALE[k % len(_LAYER_SCALE)]
+        scale += [[k / n_layers, colour], [(k + 1) / n_layers, colour]]
+    return scale
+
+
+def view_figure(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: np.ndarray,
+                fit_error: np.ndarray | None, scaled_jacobian: np.ndarray, nominal: float):
+    """The plotly figure of the four :data:`VIEWS` (the first one shown), with its switch buttons."""
+    import plotly.graph_objects as go
+
+    rng = np.random.default_rng(0)
+    quads = outer.quads
+    shown = _subsample(len(quads), MAX_FACES, rng)
+    views: dict[str, list] = {name: [] for name in VIEWS}
+    views["thickness"].append(_mesh(inner.points, quads[shown], "inner surface", node_values=thickness,
+                                    limits=colour_limits(thickness, include=nominal),
+                                    label="thickness (mm)"))
+    if fit_error is not None:
+        views["fit error"].append(_mesh(outer.points, quads[shown], "outer surface", node_values=fit_error,
+                                        colorscale="RdBu_r", limits=colour_limits(fit_error, True),
+                                        label="fit error (mm)"))
+    else:
+        views["fit error"].append(_mesh(outer.points, quads[shown], "outer surface"))
+
+    origin, normal = cut_plane(wall.points)
+    side = (outer.points - origin) @ normal
+    half = shown[np.all(side[quads[shown]] < 0, axis=1)]
+    n_layers = max(wall.n_layers, 1)
+    n_quads = len(quads)
+    # Cells are layer-major (cell = layer * quads + quad): the outer skin's cells, then the inner skin's.
+    outer_cells, inner_cells = half, (n_layers - 1) * n_quads + half
+    scaled = np.asarray(scaled_jacobian, dtype=float)
+    sj_limits = (min(0.0, float(scaled.min())), 1.0)
+    layer_limits = (-0.5, n_layers - 0.5)
+    for view, values, scale, limits, label in (
+            ("scaled Jacobian", scaled, "Turbo_r", sj_limits, "scaled Jacobian"),
+            ("layers", wall.layer, _layer_scale(n_layers), layer_limits, "layer (0 = outer)")):
+        if view == "scaled Jacobian":
+            views[view] += [_mesh(outer.points, quads[half], "outer skin", face_values=scaled[outer_cells],
+                                  colorscale=scale, limits=limits),
+                            _mesh(inner.points, quads[half], "inner skin", face_values=scaled[inner_cells],
+                                  colorscale=scale, limits=limits)]
+        else:
+            views[view] += [_mesh(outer.points, quads[half], "outer skin", opacity=0.35),
+                            _mesh(inner.points, quads[half], "inner skin", colour="#e0a899")]
+        cut = _cut_polygons(wall, origin, normal, values, "cut through the hexahedra", scale, limits, label)
+        if cut is not None:
+            views[view].append(cut)
+
+    traces, owner = [], []
+    for name, members in views.items():
+        traces += members
+        owner += [name] * len(members)
+    for trace, name in zip(traces, owner):
+        trace.visible = name == VIEWS[0]
+    buttons = [dict(label=name, method="update", args=[{"visible": [o == name for o in owner]},
+                                                      {"title.text": f"3D view: {name}"}]) for name in VIEWS]
+    figure = go.Figure(traces)
+    figure.update_layout(
+        title=dict(text=f"3D view: {VIEWS[0]}"), height=680, margin=dict(l=0, r=0, t=40, b=0),
+        scene=dict(aspectmode="data", xaxis_title="x (mm)", yaxis_title="y (mm)", zaxis_title="z (mm)"),
+        updatemenus=[dict(type="buttons", direction="right", buttons=buttons, x=0.0, y=1.0, xanchor="left",
+                          yanchor="top", showactive=True)])
+    return figure
+
+
+def view_html(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: np.ndarray,
+              fit_error: np.ndarray | None, scaled_jacobian: np.ndarray, nominal: float) -> str:
+    """The interactive view as an HTML fragment with plotly.js inlined (works offline)."""
+    figure = view_figure(outer, inner, wall, thickness, fit_error, scaled_jacobian, nominal)
+    return figure.to_html(full_html=False, include_plotlyjs=True, div_id="thickwall-view",
+                          config={"displaylogo": False, "responsive": True})
