@@ -32,14 +32,16 @@ MAX_FACES = 15_000
 #: Decimal places of the coordinates (mm) in the page.
 DECIMALS = 2
 VIEWS = ("thickness", "fit error", "scaled Jacobian", "layers")
+_LIGHTING = dict(ambient=0.6, diffuse=0.6, specular=0.05, facenormalsepsilon=0, vertexnormalsepsilon=0)
 _LAYER_SCALE = ["#3b4cc0", "#5ab3e6", "#f2bf4d", "#d95a4d", "#73bf73", "#a673cc"]
 
 
 def cut_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(origin, unit normal) of the plane through the centroid across the longest principal axis."""
+    """(origin, unit normal) of the plane through the centroid spanned by the two main principal
+    axes (the cut of ``wall_cut.png``): it opens the organ along its whole length."""
     centre = points.mean(axis=0)
     axes = np.linalg.svd(points - centre, full_matrices=False)[2]
-    return centre, axes[0]
+    return centre, axes[2]
 
 
 def _quad_triangles(quads: np.ndarray) -> np.ndarray:
@@ -60,8 +62,7 @@ def _mesh(points, quads, name, *, node_values=None, face_values=None, colorscale
     triangles = _quad_triangles(local.reshape(quads.shape))
     xyz = np.round(points[used], DECIMALS)
     trace = dict(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
-                 name=name, opacity=opacity, flatshading=True, showlegend=False, hoverinfo="name",
-                 lighting=dict(ambient=0.55, diffuse=0.7, specular=0.1), visible=False)
+                 name=name, opacity=opacity, showlegend=False, hoverinfo="name", lighting=_LIGHTING, visible=False)
     if node_values is not None or face_values is not None:
         values = node_values[used] if node_values is not None else np.repeat(face_values, 2)
         trace.update(intensity=np.round(values, 4), intensitymode="vertex" if node_values is not None else "cell",
@@ -90,7 +91,7 @@ def _cut_polygons(wall: HexMesh, origin, normal, values, name, colorscale, limit
     xyz = np.round(corners.reshape(-1, 3), DECIMALS)
     return go.Mesh3d(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
                      intensity=np.repeat(np.asarray(values, dtype=float)[cells], p - 2), intensitymode="cell",
-                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], name=name, flatshading=True,
+                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], name=name, lighting=_LIGHTING,
                      showlegend=False, hoverinfo="name", visible=False,
                      colorbar=dict(title=dict(text=label), x=1.0, len=0.75), showscale=True)
 
@@ -125,11 +126,11 @@ def view_figure(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness
 
     origin, normal = cut_plane(wall.points)
     side = (outer.points - origin) @ normal
-    half = shown[np.all(side[quads[shown]] < 0, axis=1)]
+    half = shown[np.all(side[quads[shown]] < 0, axis=1)]  # the half behind the cut, seen from the front
     n_layers = max(wall.n_layers, 1)
-    n_quads = len(quads)
-    # Cells are layer-major (cell = layer * quads + quad): the outer skin's cells, then the inner skin's.
-    outer_cells, inner_cells = half, (n_layers - 1) * n_quads + half
+    # The cells of the outermost and innermost layers, one per quad, in the quads' order.
+    outer_cells = np.flatnonzero(wall.layer == 0)[half]
+    inner_cells = np.flatnonzero(wall.layer == n_layers - 1)[half]
     scaled = np.asarray(scaled_jacobian, dtype=float)
     sj_limits = (min(0.0, float(scaled.min())), 1.0)
     layer_limits = (-0.5, n_layers - 0.5)
@@ -159,7 +160,8 @@ def view_figure(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness
     figure = go.Figure(traces)
     figure.update_layout(
         title=dict(text=f"3D view: {VIEWS[0]}"), height=680, margin=dict(l=0, r=0, t=40, b=0),
-        scene=dict(aspectmode="data", xaxis_title="x (mm)", yaxis_title="y (mm)", zaxis_title="z (mm)"),
+        scene=dict(aspectmode="data", xaxis_title="x (mm)", yaxis_title="y (mm)", zaxis_title="z (mm)",
+                   camera=dict(eye=dict(zip("xyz", (2.6 * normal).tolist())))),
         updatemenus=[dict(type="buttons", direction="right", buttons=buttons, x=0.0, y=1.0, xanchor="left",
                           yanchor="top", showactive=True)])
     return figure

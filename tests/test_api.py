@@ -1,0 +1,183 @@
+"""The Python API: thickwall.build and thickwall.fit, and what they share with the command line.
+
+A 3000-point sphere phantom (radius 20 mm), 3 mm quads, a 2 mm wall in 2 layers, as in
+test_cli.py, so that one build serves the whole file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import subprocess
+import sys
+
+import meshio
+import numpy as np
+import pytest
+
+import thickwall
+from thickwall import api, phantoms
+from thickwall.cli import main
+from thickwall.errors import GeometryError, InputError, InvalidWallError, ThickwallError
+
+RADIUS = 20.0
+KW = dict(thickness=2.0, layers=2, spacing=3.0)
+HEAVY = ("numpy", "scipy", "matplotlib", "numba", "plotly", "meshio")
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    return phantoms.sample_cloud(phantoms.sphere(), 3000, noise=0.1, outliers=0, seed=0).points
+
+
+@pytest.fixture(scope="module")
+def xyz(cloud, tmp_path_factory):
+    path = tmp_path_factory.mktemp("api") / "sphere.xyz"
+    np.savetxt(path, cloud)
+    return path
+
+
+@pytest.fixture(scope="module")
+def built(xyz):
+    return thickwall.build(str(xyz), **KW)
+
+
+def _loaded_after(code: str) -> list[str]:
+    script = f"import sys\n{code}\nprint('loaded:', *(m for m in {HEAVY!r} if m in sys.modules))"
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                            env={"PYTHONPATH": str(api.__file__).rsplit("/thickwall/", 1)[0]})
+    return result.stdout.splitlines()[-1].split()[1:]
+
+
+def test_import_and_help_load_no_heavy_module():
+    assert _loaded_after("import thickwall") == []
+    assert _loaded_after("import thickwall.cli as c\nc.main(['--help'])") == []
+    assert _loaded_after("import thickwall\nthickwall.HexMesh") == ["numpy"]
+
+
+def test_build_from_a_path(built):
+    mesh = built.mesh
+    assert mesh.n_layers == 2 and mesh.hexahedra.shape == (2 * len(built.fit.outer.quads), 8)
+    report = built.report
+    assert report["valid"] and report["problems"] == [] and built.problems == []
+    assert report["wall"]["inverted_cells"] == 0 and report["thickness"]["nominal_mm"] == 2.0
+    assert report["thickness_vs_target"]["share_within_10pct"] >= api.MIN_SHARE_ON_TARGET
+    radii = np.linalg.norm(mesh.points[mesh.inner_nodes] - mesh.points.mean(axis=0), axis=1)
+    assert abs(np.median(radii) - (RADIUS - 2.0)) < 0.3
+    json.dumps(report)  # report.json's dict, as it is
+
+
+def test_write_by_extension_and_to_meshio(built, tmp_path):
+    for suffix in (".vtu", ".inp", ".msh", ".feb"):
+        assert built.write(tmp_path / f"wall{suffix}").is_file()
+    back = meshio.read(tmp_path / "wall.vtu")
+    assert len(back.cells_dict["hexahedron"]) == len(built.mesh.hexahedra)
+    converted = built.to_meshio()
+    np.testing.assert_array_equal(converted.cells_dict["hexahedron"], built.mesh.hexahedra)
+    np.testing.assert_array_equal(converted.cell_data["layer"][0], built.mesh.layer)
+    with pytest.raises(InputError, match="unknown output format"):
+        built.write(tmp_path / "wall.obj")
+
+
+def test_cli_gives_the_same_wall(built, xyz, tmp_path):
+    out = tmp_path / "wall"
+    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "--no-report",
+                 "-q"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["thickness"] == built.report["thickness"]
+    assert report["fit"]["fit_error"] == built.report["fit"]["fit_error"]
+    np.testing.assert_array_equal(meshio.read(out / "wall.vtu").points, built.mesh.points)
+
+
+def test_arrays_and_meshio_meshes_in(cloud):
+    data, described = api._as_data(cloud, {})
+    assert isinstance(data, thickwall.Cloud) and described == "array (3000, 3)"
+    np.testing.assert_array_equal(data.points, cloud)
+    quads = meshio.Mesh(np.eye(4, 3), [("quad", np.array([[0, 1, 2, 3]]))])
+    assert api._as_data(quads, {})[0].triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert isinstance(api._as_data(meshio.Mesh(cloud, []), {})[0], thickwall.Cloud)
+    truth = phantoms.sphere().truth
+    fitted = thickwall.fit(meshio.Mesh(truth.points, [("triangle", truth.triangles)]), spacing=3.0)
+    outer = fitted.outer.points
+    assert np.abs(np.linalg.norm(outer - truth.points.mean(axis=0), axis=1) - RADIUS).max() < 0.2
+
+
+def test_fit_evaluates_and_samples(cloud):
+    fitted = thickwall.fit(cloud, spacing=3.0)
+    u = np.linspace(0.05, 0.95, 7)
+    xyz = fitted.evaluate(u, u[::-1])
+    assert xyz.shape == (7, 3)
+    centre = fitted.outer.points.mean(axis=0)
+    assert np.abs(np.linalg.norm(xyz - centre, axis=1) - RADIUS).max() < 0.3
+    coarse, fine = fitted.sample(4.0), fitted.sample(2.0)
+    assert 3 < len(fine.quads) / len(coarse.quads) < 5  # quads grow as 1 / spacing^2
+    error = fitted.report["fit_error"]
+    assert error["definition"] == api.FIT_ERROR
+    assert error["rms"] == fitted.report["data_to_surface_inliers"]["rms"]
+    with pytest.raises(InputError):
+        fitted.sample(0.0)
+
+
+def test_typed_errors(cloud, xyz):
+    with pytest.raises(InputError, match="unknown option 'colour'"):
+        thickwall.build(cloud, colour="red", **KW)
+    with pytest.raises(InputError, match="label only applies to files"):
+        thickwall.fit(cloud, label=1)
+    with pytest.raises(GeometryError):
+        thickwall.build(cloud, thickness=-1.0, layers=2)
+    with pytest.raises(InputError):
+        thickwall.build(np.zeros((10, 2)), **KW)
+    with pytest.raises(InputError):
+        thickwall.fit(str(xyz) + ".missing")
+    assert issubclass(InvalidWallError, ThickwallError)
+
+
+def test_options_reach_the_step_that_takes_them(cloud):
+    spread = api._route({"topology": "sphere", "largest": True, "gap": 1.0},
+                        thickwall.io.read, api.prepare, api.fit_stage, api.build_wall)
+    assert spread == [{"largest": True}, {"topology": "sphere", "largest": True}, {}, {"gap": 1.0}]
+
+
+@pytest.mark.parametrize("share, problems", [(0.95, 0), (0.5, 1)])
+def test_thin_walls_are_problems(share, problems):
+    report = {"inverted_cells": 0, "degenerate_cells": 0, "overlapping_cells": 0,
+              "thickness_vs_target": {"share_within_10pct": share}}
+    assert len(api.wall_problems(report)) == problems
+    report.update(inverted_cells=3, overlapping_cells=2)
+    found = api.wall_problems(report)
+    assert found[0] == "3 inverted, 2 overlapping cells" and len(found) == problems + 1
+
+
+def test_too_thin_wall_exits_3_unless_allowed(xyz, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(api, "MIN_SHARE_ON_TARGET", 1.01)  # no wall reaches it: the refusal path
+    out = tmp_path / "thin"
+    argv = ["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "-q"]
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert "too thin to be the wall asked for" in err and not out.exists()
+    assert main(argv + ["--allow-invalid"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert not report["valid"] and "too thin" in report["problems"][0]
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert 'class="banner bad"' in page and "too thin to be the wall asked for" in page
+
+
+def test_logs_name_the_final_folder_and_the_fit_error(xyz, tmp_path, capsys):
+    out = tmp_path / "named"
+    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"to {out}/wall.vtu" in err and f"-> {out}" in err
+    assert f"/.{out.name}." not in err  # the hidden temporary folder is never named
+    report = json.loads((out / "report.json").read_text())
+    rms = report["fit"]["fit_error"]["rms"]
+    assert f"fit error ({api.FIT_ERROR}): RMS {rms:.3f} mm" in err
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert f"{rms:.4g} / " in page and api.FIT_ERROR in page and 'class="banner good"' in page
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_compile_notice_only_without_numba_cache(cached, monkeypatch, caplog):
+    monkeypatch.setattr(api.os.path, "exists", lambda path: cached)
+    with caplog.at_level(logging.INFO, logger="thickwall"):
+        api._compile_notice()
+    assert ("compiling the mass-spring kernels once" in caplog.text) is not cached
