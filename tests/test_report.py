@@ -18,7 +18,8 @@ from thickwall.wall.hexmesh import build_hexmesh
 from thickwall.wall.offset.normal import offset_normal
 from thickwall.wall.quality import scaled_jacobians
 from thickwall.report.figures import colour_limits, hex_plane_sections, polygon_areas
-from thickwall.report.html import FIGURES, write_report
+from thickwall.report.html import FIGURES, SURFACE_FIGURES, write_report
+from thickwall.report.view import MAX_FACES, VIEWS, view_figure
 from thickwall.surface.sample import sample_quads
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -60,7 +61,7 @@ def test_report_writes_five_pngs_and_html(wall, tmp_path):
     kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
     tables = {"fit": wall["fit_report"], "quality": {"inverted_cells": 0, "scaled_jacobian": {"min": 0.7}},
               "note": "a < b & c"}
-    page = write_report(tmp_path, **kwargs, tables=tables, title="Sphere <wall> & co")
+    page = write_report(tmp_path, **kwargs, tables=tables, title="Sphere <wall> & co", surface_pictures=True)
     assert page == tmp_path / "report.html" and page.is_file()
     for name in FIGURES:
         _check_png(tmp_path / name)
@@ -96,7 +97,10 @@ def test_report_without_fit_error_and_overwrites(wall, tmp_path):
     assert "old" != (tmp_path / "report.html").read_text()
     assert (tmp_path / "keep.txt").read_text() == "mine"
     for name in FIGURES:
-        _check_png(tmp_path / name)
+        if name in SURFACE_FIGURES:  # by default the surfaces are drawn in the interactive view only
+            assert not (tmp_path / name).exists()
+        else:
+            _check_png(tmp_path / name)
     assert "fit error RMS" not in (tmp_path / "report.html").read_text(encoding="utf-8")
 
 
@@ -107,7 +111,7 @@ def test_failed_report_leaves_nothing(wall, tmp_path, monkeypatch):
     monkeypatch.setattr(report, "jacobian_figure", broken)
     kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
     with pytest.raises(RuntimeError, match="boom"):
-        write_report(tmp_path, **kwargs)
+        write_report(tmp_path, **kwargs, surface_pictures=True)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -122,6 +126,53 @@ def test_report_checks_its_inputs(wall, tmp_path):
     with pytest.raises(InputError):
         write_report(tmp_path, **{**kwargs, "nominal": -1.0})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_banner_tells_invalid_and_valid_walls_apart(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k != "fit_report"}
+    counts = {"inverted_cells": 4, "degenerate_cells": 0, "overlapping_cells": 7,
+              "thickness_vs_target": {"share_within_10pct": 0.42}}
+    problems = ["4 inverted, 7 overlapping cells", "only 42.0 % of the inner nodes within 10 % of their target"]
+    page = write_report(tmp_path, **kwargs, tables={"wall": counts}, problems=problems, interactive=False)
+    text = page.read_text(encoding="utf-8")
+    banner = text[text.index('<div class="banner bad">'):]
+    assert banner.index(problems[0]) < banner.index(problems[1]) < banner.index("</div>")
+    assert '<td class="key">overlapping cells</td><td>7</td>' in text and "<td>42</td>" in text
+    assert "thickwall-view" not in text
+    fit = {"definition": "distance of each inlier data point to the surface", "rms": 0.3, "max": 1.25}
+    text = write_report(tmp_path, **kwargs, tables={"wall": {**counts, "inverted_cells": 0, "overlapping_cells": 0}},
+                        fit_summary=fit, interactive=False).read_text(encoding="utf-8")
+    assert 'class="banner good"' in text and "banner bad" not in text
+    assert "<td>0.3 / 1.25</td>" in text and fit["definition"] in text
+
+
+def test_interactive_view_has_every_view_and_inlines_plotly(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k not in ("fit_report", "methods")}
+    text = write_report(tmp_path, **kwargs).read_text(encoding="utf-8")
+    assert 'id="thickwall-view"' in text and "Plotly.newPlot" in text and 'src="http' not in text
+    assert len(text) > 3e6  # plotly.js itself is inside
+    figure = view_figure(wall["outer"], wall["inner"], wall["wall"], wall["thickness"], wall["fit_error"],
+                         wall["scaled_jacobian"], NOMINAL)
+    buttons = figure.layout.updatemenus[0].buttons
+    assert [b.label for b in buttons] == list(VIEWS)
+    shown = [[t.name for t, on in zip(figure.data, b.args[0]["visible"]) if on] for b in buttons]
+    assert shown[0] == ["inner surface"] and shown[1] == ["outer surface"]
+    for cut in shown[2:]:
+        assert cut == ["outer skin", "inner skin", "cut through the hexahedra"]
+    layers = [t for t in figure.data if t.name == "cut through the hexahedra"][1]
+    assert set(np.unique(layers.intensity)) == {0.0, 1.0, 2.0}  # every layer is cut
+    jacobian = [t for t in figure.data if t.name == "cut through the hexahedra"][0]
+    assert set(np.unique(jacobian.intensity)) <= set(np.asarray(wall["scaled_jacobian"], dtype=float))
+
+
+def test_interactive_view_subsamples_big_surfaces(wall, monkeypatch):
+    from thickwall.report import view
+    monkeypatch.setattr(view, "MAX_FACES", 100)
+    figure = view.view_figure(wall["outer"], wall["inner"], wall["wall"], wall["thickness"], None,
+                              wall["scaled_jacobian"], NOMINAL)
+    inner = next(t for t in figure.data if t.name == "inner surface")
+    assert len(inner.i) == 2 * 100 < 2 * len(wall["inner"].quads)
+    assert MAX_FACES > 100
 
 
 # ----------------------------------------------------------------------------- colours

@@ -12,12 +12,12 @@ from matplotlib.collections import PolyCollection
 from matplotlib.colors import BoundaryNorm, ListedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from matplotlib.ticker import FuncFormatter
 
 from ..errors import InputError
 from ..mesh import HexMesh, QuadSurface
 
-__all__ = ["surface_figure", "histogram_figure", "jacobian_figure", "cut_figure", "hex_plane_sections", "polygon_areas",
+__all__ = ["save", "surface_figure", "histogram_figure", "jacobian_figure", "cut_figure", "hex_plane_sections", "polygon_areas",
            "colour_limits", "MAX_QUADS", "DPI"]
 
 #: Most quads drawn per 3D view; more are subsampled at random (seeded).
@@ -125,6 +125,12 @@ def _is_closed(quads: np.ndarray) -> bool:
 
 # ----------------------------------------------------------------------------- figures
 
+def save(figure: Figure, path) -> None:
+    """Write ``figure`` as a PNG at :data:`DPI`, with fast (level 1) compression: the rectum's
+    wall_cut.png encodes in 0.24 s instead of 0.34 s at the default level 6, 182 kB instead of 163 kB."""
+    figure.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
+
+
 def _new_figure(width: float, height: float, **kwargs) -> Figure:
     figure = Figure(figsize=(width, height), dpi=DPI, **kwargs)
     FigureCanvasAgg(figure)
@@ -134,6 +140,7 @@ def _new_figure(width: float, height: float, **kwargs) -> Figure:
 def surface_figure(surface: QuadSurface, values: np.ndarray | None, cmap: str, limits, label: str,
                     title: str, marker: float | None = None) -> Figure:
     """Two orthographic 3D views of a quad surface, faces coloured by node values."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # only here: its import is slow
     figure = _new_figure(11.0, 5.0)
     figure.suptitle(title)
     points, quads = surface.points, surface.quads
@@ -200,12 +207,13 @@ def histogram_figure(methods: dict, nominal: float) -> Figure:
 def jacobian_figure(scaled: np.ndarray) -> Figure:
     figure = _new_figure(9.0, 4.5)
     ax = figure.add_axes(_PLOT_BOX)
-    ax.hist(np.clip(scaled, -1, 1), bins=np.linspace(-1, 1, 101), color="tab:blue", alpha=0.8,
+    ax.hist(np.clip(scaled, -1, 1), bins=np.linspace(-1, 1, 101), color="tab:blue", alpha=0.8, histtype="stepfilled",
             label=f"{len(scaled)} cells, min {scaled.min():.3f}, mean {scaled.mean():.3f}")
     ax.axvline(0.3, color="tab:orange", linestyle="--", linewidth=1.5,
                label=f"0.3: {int(np.sum(scaled < 0.3))} cells below")
     ax.axvline(0.0, color="tab:red", linewidth=1.5, label=f"≤ 0 (inverted): {int(np.sum(scaled <= 0))} cells")
     ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))  # no mathtext to typeset
     ax.set(xlabel="scaled Jacobian (min over 8 corners)", ylabel="cells", xlim=(-1, 1),
            title="Element quality")
     ax.grid(alpha=0.3)

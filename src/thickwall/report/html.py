@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from .figures import DPI, cut_figure, histogram_figure, jacobian_figure, surface_figure, colour_limits
+from .figures import save, cut_figure, histogram_figure, jacobian_figure, surface_figure, colour_limits
 from ..mesh import HexMesh, QuadSurface
 from ..wall.quality import thickness_table
 
@@ -42,6 +42,9 @@ log = logging.getLogger(__name__)
 #: The PNGs of a report, in the order they appear.
 FIGURES = ("outer_fit_error.png", "inner_thickness.png", "thickness_histogram.png",
            "scaled_jacobian.png", "wall_cut.png")
+#: The two 3D surface pictures: drawn only with ``surface_pictures=True`` (the interactive view
+#: shows the same surfaces, and drawing them costs half the report's matplotlib time).
+SURFACE_FIGURES = FIGURES[:2]
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
 h1{border-bottom:2px solid #456}h2{margin-top:1.6em;color:#345}img{max-width:100%;border:1px solid #ccc}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #bbb;padding:.2em .6em;
@@ -116,8 +119,9 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
                  thickness: np.ndarray, nominal: float, wall: HexMesh, scaled_jacobian: np.ndarray,
                  methods: dict[str, np.ndarray] | None = None, tables: dict | None = None,
                  title: str = "thickwall report", problems: list[str] | None = None,
-                 fit_summary: dict | None = None, interactive: bool = True) -> Path:
-    """Write ``report.html`` and its five PNGs (:data:`FIGURES`) into ``directory``.
+                 fit_summary: dict | None = None, interactive: bool = True,
+                 surface_pictures: bool = False) -> Path:
+    """Write ``report.html`` and its PNGs (:data:`FIGURES`, less :data:`SURFACE_FIGURES` by default) into ``directory``.
 
     Parameters
     ----------
@@ -151,6 +155,8 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
         of ``fit_error`` at the outer nodes, named as such.
     interactive : bool
         Embed the interactive 3D view (plotly, about 5 MB of page).
+    surface_pictures : bool
+        Also draw :data:`SURFACE_FIGURES`, the outer and inner surfaces as static PNGs.
 
     Returns
     -------
@@ -190,11 +196,13 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
         "scaled_jacobian.png": lambda: jacobian_figure(scaled),
         "wall_cut.png": lambda: cut_figure(wall, nominal),
     }
+    names = [name for name in FIGURES if surface_pictures or name not in SURFACE_FIGURES]
+    renderers = {name: renderers[name] for name in names}
     temporary = Path(tempfile.mkdtemp(prefix=".report-", dir=directory))
     try:
         for name, render in renderers.items():
             t1 = time.perf_counter()
-            render().savefig(temporary / name, dpi=DPI)
+            save(render(), temporary / name)
             log.debug("rendered %s in %.2f s", name, time.perf_counter() - t1)
         view = ""
         if interactive:
@@ -203,9 +211,9 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
             view = view_html(outer, inner, wall, thickness, fit_error, scaled, nominal)
             log.debug("interactive view in %.2f s", time.perf_counter() - t1)
         page = _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables,
-                     problems or [], fit_summary, view)
+                     problems or [], fit_summary, view, names)
         (temporary / "report.html").write_text(page, encoding="utf-8")
-        for name in (*FIGURES, "report.html"):  # the page last: it never links a missing picture
+        for name in (*names, "report.html"):  # the page last: it never links a missing picture
             os.replace(temporary / name, directory / name)
     finally:
         shutil.rmtree(temporary, ignore_errors=True)
@@ -225,7 +233,7 @@ def _banner(problems: list[str], scaled: np.ndarray, counts: dict) -> str:
 
 
 def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables, problems, fit_summary,
-          view) -> str:
+          view, names) -> str:
     summary = {"outer nodes": len(outer.points), "quads per skin": len(outer.quads), "hexahedra": len(wall.hexahedra),
                "layers": wall.n_layers, "nominal thickness d (mm)": nominal,
                "thickness min / mean / max (mm)": " / ".join(f"{f(thickness):.4g}" for f in (np.min, np.mean, np.max)),
@@ -254,7 +262,10 @@ def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method,
                 "Cells cut by the plane through the wall's centroid spanned by its two main principal axes, by layer.")
     headings = ("1. Outer surface fit", "2. Inner surface thickness", "3. Thickness distribution",
                 "4. Element quality", "5. Cut through the wall")
-    body = [f"<h2>{h}</h2>{_figure_html(name, c)}" for h, name, c in zip(headings, FIGURES, captions)]
+    elsewhere = "<p>" + ("Shown in the interactive 3D view above; t" if view else "T") + \
+                "hickwall draws it as a PNG when asked (<code>write_report(..., surface_pictures=True)</code>).</p>"
+    body = [f"<h2>{h}</h2>" + (_figure_html(name, c) if name in names else elsewhere)
+            for h, name, c in zip(headings, FIGURES, captions)]
     body.insert(3, _thickness_tables(per_method, nominal))
     if tables:
         scalars = {k: v for k, v in tables.items() if not isinstance(v, dict)}
