@@ -2,7 +2,9 @@
 """Benchmarks of thickwall: per-stage time and memory, a comparison with Gmsh, and targets.
 
 Run ``python benchmarks/run.py``; it prints every table to stdout and needs nothing else
-(gmsh, the optional ``bench`` dependency, only for its row of the comparison).
+(gmsh, the optional ``bench`` dependency, only for its row of the comparison). It starts
+with :mod:`e2e` (``thickwall`` timed as a process, as ratios to a reference workload);
+``--e2e-only`` (or ``--quick``) stops there.
 
 Each measurement runs in a fresh worker process (this script, ``--worker ...``), one
 after another, so that ``ru_maxrss`` is that run's own high-water mark and runs do not
@@ -49,6 +51,8 @@ import numpy as np
 # Benchmark the checkout this script is in, not whatever thickwall is installed.
 SOURCE = Path(__file__).resolve().parents[1] / "src"
 sys.path.insert(0, str(SOURCE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import e2e  # noqa: E402  (beside this file)
 
 POINT_SIZES = (10_000, 40_000, 160_000)
 QUAD_TARGETS = (5_000, 20_000, 80_000)
@@ -410,7 +414,7 @@ def fmt_s(x):
     return f"{x:.3f}" if x < 10 else f"{x:.1f}"
 
 
-def main():
+def main(e2e_only: bool = False):
     start = time.perf_counter()
     print("# thickwall benchmarks (python benchmarks/run.py)")
     print()
@@ -425,6 +429,9 @@ def main():
           "after the pipeline call that ran the stage (fit_stage for fit+sample, build_wall for "
           "offset+hexahedra+quality): the whole-process high-water mark so far, C/Fortran allocations "
           "and the interpreter included.")
+    e2e.main()  # first: what a user runs, as ratios to the reference workload (BENCHMARKS.md leads with it)
+    if e2e_only:
+        return
     warnings = []
     warm, _ = call_worker("warmup")
     print(f"Compiled kernels: a small wall built first, in its own process, took {warm['seconds']:.1f} s "
@@ -602,8 +609,10 @@ def worker(args):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
+    parser.add_argument("--e2e-only", "--quick", action="store_true",
+                        help="only the end-to-end rows (benchmarks/e2e.py, about 2 minutes on 2 cores)")
     ns = parser.parse_args()
     if ns.worker:
         worker(ns.worker)
     else:
-        main()
+        main(ns.e2e_only)
