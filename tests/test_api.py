@@ -160,19 +160,19 @@ def test_too_thin_wall_exits_3_unless_allowed(xyz, tmp_path, monkeypatch, capsys
     assert not report["valid"] and "too thin" in report["problems"][0]
     page = (out / "report.html").read_text(encoding="utf-8")
     assert 'class="banner bad"' in page and "too thin to be the wall asked for" in page
+    rms = report["fit"]["fit_error"]["rms"]
+    assert f"<td>{rms:.4g} / " in page and api.FIT_ERROR in page  # the log's fit error, named alike
 
 
 def test_logs_name_the_final_folder_and_the_fit_error(xyz, tmp_path, capsys):
     out = tmp_path / "named"
-    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out)]) == 0
+    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "--no-report"]) == 0
     err = capsys.readouterr().err
     assert f"to {out}/wall.vtu" in err and f"-> {out}" in err
     assert f"/.{out.name}." not in err  # the hidden temporary folder is never named
     report = json.loads((out / "report.json").read_text())
     rms = report["fit"]["fit_error"]["rms"]
     assert f"fit error ({api.FIT_ERROR}): RMS {rms:.3f} mm" in err
-    page = (out / "report.html").read_text(encoding="utf-8")
-    assert f"{rms:.4g} / " in page and api.FIT_ERROR in page and 'class="banner good"' in page
 
 
 @pytest.mark.parametrize("cached", [False, True])
