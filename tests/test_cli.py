@@ -603,3 +603,9 @@ def test_no_command_is_an_error(capsys):
     assert run([]) == 2
     lines = stderr_lines(capsys)
     assert len(lines) == 1 and lines[0].startswith("thickwall: error:"), lines
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_listed_help_is_the_subcommands_own(command):
+    from thickwall.cli import command_module
+    assert COMMANDS[command] == command_module(command).HELP  # `thickwall --help` lists it unimported
