@@ -129,6 +129,8 @@ def test_folder_of_inputs(tmp_path):
     assert all(dict(c.options) == {"--thickness": "3", "--layers": "2"} for c in cases)
     with pytest.raises(InputError, match="needs --thickness"):
         cases_from_folder(tmp_path, {})
+    with pytest.raises(InputError, match="holds no file thickwall reads"):
+        cases_from_folder(tmp_path / "out", {"thickness": "3"})
     (tmp_path / "bad name.xyz").write_text("x")
     with pytest.raises(InputError, match="bad name.xyz.*rename it"):
         cases_from_folder(tmp_path, {"thickness": "3"})

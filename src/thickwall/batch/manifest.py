@@ -45,7 +45,6 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import InputError
-from ..io import SUPPORTED_SUFFIXES
 
 __all__ = ["Case", "COLUMNS", "RESERVED", "check_id", "read_manifest", "cases_from_folder", "case_key"]
 
@@ -226,6 +225,8 @@ def _refuse_duplicates(cases: list[Case], source) -> None:
 
 def _input_stem(path: Path) -> str | None:
     """The file name without its thickwall extension, or None for a file thickwall does not read."""
+    from ..io import SUPPORTED_SUFFIXES  # the readers load numpy, scipy and nibabel: only for a folder
+
     name = path.name
     for suffix in sorted(SUPPORTED_SUFFIXES, key=len, reverse=True):
         if name.lower().endswith(suffix) and len(name) > len(suffix):
@@ -266,6 +267,8 @@ def cases_from_folder(folder, defaults: dict, exclude=None) -> list[Case]:
             raise InputError(f"{entry}: {err}; rename it, or list the cases in a manifest") from None
         cases.append(_case({"id": stem, "input": entry.name}, str(entry), folder, dict(defaults)))
     if not cases:
+        from ..io import SUPPORTED_SUFFIXES
+
         raise InputError(f"{folder} holds no file thickwall reads ({', '.join(SUPPORTED_SUFFIXES)}) and no folder")
     _refuse_duplicates(cases, folder)
     return cases
