@@ -161,7 +161,7 @@ def test_cavity_is_filled():
      "corrupt or truncated"),
     ("noraw.mhd", lambda p: (write_metaimage(p, ball(), np.eye(4), local=False), p.with_suffix(".raw").unlink()),
      "does not exist"),
-    ("volume.dcm", lambda p: p.write_bytes(b"DICM"), r"unknown file type '\.dcm'"),
+    ("volume.dcm", lambda p: p.write_bytes(b"DICM"), r"volume\.dcm: not a readable DICOM SEG"),
 ], ids=lambda v: v if isinstance(v, str) and v.count(".") == 1 and " " not in v else "")
 def test_bad_volume_files(tmp_path, name, maker, message):
     path = tmp_path / name

@@ -47,8 +47,12 @@ class Progress:
 
 
 def add_input(p) -> None:
-    p.add_argument("input", help="point cloud, surface mesh or label volume")
-    p.add_argument("--label", type=int, default=None, help="organ label in a label volume")
+    p.add_argument("input", help="point cloud, surface mesh, label volume or segmentation (.seg.nrrd, DICOM SEG .dcm, "
+                                 "or a TotalSegmentator folder of one mask per organ)")
+    p.add_argument("--label", default=None,
+                   help="organ in a segmentation: a label value or a name (urinary_bladder, colon, ...)")
+    p.add_argument("--scale", default=None, metavar="S|SX,SY,SZ",
+                   help="multiply the coordinates first (files in voxel units: 0.8,0.8,1; in metres: 1000)")
     p.add_argument("--largest", action="store_true", help="keep the largest of several pieces")
     p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
                    help="closed organ or segment cut at both ends (default: from the input's open "
@@ -88,7 +92,7 @@ def fit_from_args(args, log):
 
 def read_prepared(args, seed: int = 0):
     """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
-    data = io.read(Path(args.input), label=args.label, largest=args.largest)
+    data = io.read(Path(args.input), label=args.label, largest=args.largest, scale=getattr(args, "scale", None))
     return prepare(data, args.topology, seed, largest=args.largest)
 
 

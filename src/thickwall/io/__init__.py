@@ -6,7 +6,13 @@
 * ``.xyz .txt .csv .npy`` and vertex-only ``.ply``: :class:`~thickwall.mesh.Cloud` (:mod:`.points`);
 * ``.stl .ply .obj .off .vtp .vtu .vtk``: :class:`~thickwall.mesh.TriangleSurface` (:mod:`.surfaces`);
 * ``.nii .nii.gz .nrrd .nhdr .mha .mhd`` label volumes: the organ's closed,
-  smoothed :class:`~thickwall.mesh.TriangleSurface` (:mod:`.volumes`).
+  smoothed :class:`~thickwall.mesh.TriangleSurface` (:mod:`.volumes`);
+* segmentations that name their organs (:mod:`.segmentations`): a 3D Slicer ``.seg.nrrd``,
+  a DICOM SEG ``.dcm``, or a folder of one NIfTI mask per organ (TotalSegmentator's output).
+
+``label`` picks the organ by number or by name (:mod:`.labels`); ``scale`` multiplies the
+coordinates first (:mod:`.scale`). A PLY whose faces all have fewer than three vertices
+(as meshio writes point clouds) is a point cloud.
 
 Every failure (missing, empty, truncated or malformed file, unknown extension,
 bad label) raises :class:`thickwall.errors.InputError` with one sentence that
@@ -19,14 +25,18 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..mesh import Cloud, TriangleSurface
-from .points import POINT_SUFFIXES, ply_has_faces, read_ply_points, read_points
-from .surfaces import SURFACE_SUFFIXES, read_ply_surface, read_surface
+from .labels import parse_label, totalsegmentator_classes
+from .points import POINT_SUFFIXES, read_points
+from .scale import parse_scale, scale_affine, scale_data
+from .segmentations import is_seg_nrrd, read_dicom_seg, read_seg_nrrd, read_totalsegmentator_folder
+from .surfaces import SURFACE_SUFFIXES, read_ply_any, read_surface
 from .volumes import VOLUME_SUFFIXES, label_surface, read_label_surface, read_volume
 
 __all__ = ["read", "SUPPORTED_SUFFIXES", "read_points", "read_surface", "read_volume",
-           "label_surface", "read_label_surface"]
+           "label_surface", "read_label_surface", "parse_label", "parse_scale", "totalsegmentator_classes"]
 
-SUPPORTED_SUFFIXES = tuple(dict.fromkeys(POINT_SUFFIXES + SURFACE_SUFFIXES + VOLUME_SUFFIXES))
+DICOM_SUFFIXES = (".dcm",)
+SUPPORTED_SUFFIXES = tuple(dict.fromkeys(POINT_SUFFIXES + SURFACE_SUFFIXES + VOLUME_SUFFIXES + DICOM_SUFFIXES))
 
 
 def _suffix(path: Path) -> str:
@@ -34,23 +44,26 @@ def _suffix(path: Path) -> str:
     return ".nii.gz" if name.endswith(".nii.gz") else path.suffix.lower()
 
 
-def read(path, label: int | None = None, largest: bool = True) -> Cloud | TriangleSurface:
-    """Read a point cloud, a surface or a label volume, by extension.
+def read(path, label=None, largest: bool = True, scale=None) -> Cloud | TriangleSurface:
+    """Read a point cloud, a surface or a segmentation, by extension (or a folder of masks).
 
     Parameters
     ----------
     path : str or Path
-    label : int or None
-        For label volumes only: the organ's label (default: the only non-zero one).
+        A file, or a folder of one NIfTI mask per organ (TotalSegmentator's output).
+    label : int, str or None
+        For segmentations only: the organ's label value or name (default: the only one).
     largest : bool
         For label volumes only: keep the largest connected component
         (otherwise several components are an error).
+    scale : float, (3,) floats, str or None
+        Multiplies the coordinates before anything else (:func:`.scale.parse_scale`).
 
     Returns
     -------
     Cloud or TriangleSurface
         A Cloud for point files and vertex-only PLY; a TriangleSurface for
-        meshes and label volumes (the organ's closed, smoothed surface).
+        meshes, and a LabelSurface (the organ's closed, smoothed surface) for segmentations.
 
     Raises
     ------
@@ -58,17 +71,29 @@ def read(path, label: int | None = None, largest: bool = True) -> Cloud | Triang
         Unknown extension, or a file that is missing or not what its extension says.
     """
     path = Path(path)
+    scale = parse_scale(scale)
+    label = parse_label(label)
     suffix = _suffix(path)
+    if path.is_dir() and suffix not in SUPPORTED_SUFFIXES:
+        return _mask_surface(path, *read_totalsegmentator_folder(path, label), largest, scale)
     if suffix not in SUPPORTED_SUFFIXES:
         raise InputError(f"{path}: unknown file type {suffix or '(no extension)'!r}, "
-                         f"expected one of {', '.join(SUPPORTED_SUFFIXES)}")
-    if label is not None and suffix not in VOLUME_SUFFIXES:
+                         f"expected one of {', '.join(SUPPORTED_SUFFIXES)} or a folder of organ masks")
+    if label is not None and suffix not in VOLUME_SUFFIXES + DICOM_SUFFIXES:
         raise InputError(f"{path}: a label can only be chosen for label volumes "
-                         f"({', '.join(VOLUME_SUFFIXES)})")
+                         f"({', '.join(VOLUME_SUFFIXES + DICOM_SUFFIXES)})")
+    if suffix in DICOM_SUFFIXES:
+        return _mask_surface(path, *read_dicom_seg(path, label), largest, scale)
+    if suffix in (".nrrd", ".nhdr") and path.is_file() and is_seg_nrrd(path):
+        return _mask_surface(path, *read_seg_nrrd(path, label), largest, scale)
     if suffix in VOLUME_SUFFIXES:
-        return read_label_surface(path, label=label, largest=largest)
+        return read_label_surface(path, label=label, largest=largest, scale=scale)
     if suffix == ".ply":
-        return read_ply_surface(path) if ply_has_faces(path) else read_ply_points(path)
+        return scale_data(read_ply_any(path), scale)
     if suffix in POINT_SUFFIXES:
-        return read_points(path)
-    return read_surface(path)
+        return scale_data(read_points(path), scale)
+    return scale_data(read_surface(path), scale)
+
+
+def _mask_surface(path, mask, affine, name, largest, scale):
+    return label_surface(mask, scale_affine(affine, scale), largest=largest, name=f"{path} ({name})")

@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..mesh import Cloud
 
 __all__ = ["POINT_SUFFIXES", "read_points", "read_text_points", "read_npy_points",
-           "read_ply_points", "read_ply", "ply_has_faces", "check_file"]
+           "read_ply_points", "read_ply", "ply_has_faces", "ply_cloud", "check_file"]
 
 log = logging.getLogger(__name__)
 
@@ -311,7 +311,11 @@ def ply_has_faces(path) -> bool:
 def read_ply_points(path) -> Cloud:
     """Read the vertices (and ``nx ny nz`` normals if present) of a PLY file as a Cloud."""
     path = check_file(path)
-    vertex, _ = read_ply(path)
+    return ply_cloud(path, read_ply(path)[0])
+
+
+def ply_cloud(path, vertex: dict) -> Cloud:
+    """A Cloud of PLY ``vertex`` properties (``x y z`` and, when all three are there, ``nx ny nz``)."""
     columns = ["x", "y", "z"] + (["nx", "ny", "nz"] if all(k in vertex for k in ("nx", "ny", "nz")) else [])
     return _cloud(path, np.column_stack([vertex[c] for c in columns]))
 

@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..mesh import TriangleSurface
-from .points import check_file, read_ply
+from ..mesh import Cloud, TriangleSurface
+from .points import check_file, ply_cloud, read_ply
 
 __all__ = ["SURFACE_SUFFIXES", "read_surface", "read_vtk_polydata", "read_obj", "read_off",
-           "read_meshio_surface", "read_vtp", "read_ply_surface", "triangulate", "clean_surface"]
+           "read_meshio_surface", "read_vtp", "read_ply_surface", "read_ply_any", "triangulate", "clean_surface"]
 
 log = logging.getLogger(__name__)
 
@@ -174,6 +174,24 @@ def read_vtp(path) -> TriangleSurface:
     if not points:
         raise InputError(f"{path}: the VTP file has no Piece with Points")
     return clean_surface(path, np.concatenate(points), np.concatenate(triangles or [np.empty((0, 3))]))
+
+
+def read_ply_any(path) -> TriangleSurface | Cloud:
+    """Read a PLY file as a surface, or as a point cloud when no face has three vertices.
+
+    meshio writes a point cloud as one ``vertex`` cell per point, which becomes a face
+    element whose faces all have one vertex: that file is a cloud, not a surface.
+    """
+    path = check_file(path)
+    vertex, faces = read_ply(path)
+    longest = 0 if faces is None else (faces.shape[1] if isinstance(faces, np.ndarray) and faces.ndim == 2
+                                       else max(len(f) for f in faces))
+    if longest < 3:
+        if faces is not None:
+            log.info("%s: its %d faces have fewer than 3 vertices: read as a point cloud", path, len(faces))
+        return ply_cloud(path, vertex)
+    points = np.column_stack([vertex["x"], vertex["y"], vertex["z"]])
+    return clean_surface(path, points, triangulate(faces))
 
 
 def read_ply_surface(path) -> TriangleSurface:

@@ -20,7 +20,6 @@ RAS/LPS flip ``diag(-1, -1, 1)``; convert explicitly if you mix them.
 from __future__ import annotations
 
 import logging
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,10 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..mesh import LabelSurface
+from .labels import as_labels, check_voxel_budget, choose_label, parse_label, totalsegmentator_classes
+from .metaimage import read_metaimage
 from .points import check_file
+from .scale import scale_affine
 
 __all__ = ["VOLUME_SUFFIXES", "read_volume", "read_nifti", "read_nrrd", "read_metaimage",
            "label_surface", "read_label_surface", "enclosed_volume", "taubin_smooth"]
@@ -41,30 +43,6 @@ log = logging.getLogger(__name__)
 ANISOTROPY = 1.5
 
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd")
-
-_MET_TYPES = {"MET_CHAR": "i1", "MET_UCHAR": "u1", "MET_SHORT": "i2", "MET_USHORT": "u2",
-              "MET_INT": "i4", "MET_UINT": "u4", "MET_LONG": "i4", "MET_ULONG": "u4",
-              "MET_LONG_LONG": "i8", "MET_ULONG_LONG": "u8", "MET_FLOAT": "f4", "MET_DOUBLE": "f8"}
-
-
-def _as_labels(path, data) -> np.ndarray:
-    """Check a 3D volume of integer labels (trailing singleton axes dropped)."""
-    data = np.asarray(data)
-    while data.ndim > 3 and data.shape[-1] == 1:
-        data = data[..., 0]
-    if data.ndim != 3:
-        raise InputError(f"{path}: expected a 3D label volume, got an array of shape {data.shape}")
-    if data.dtype.kind == "b":
-        return data.astype(np.uint8)
-    if data.dtype.kind == "f":
-        if not np.all(np.isfinite(data)) or not np.array_equal(data, np.round(data)):
-            raise InputError(f"{path}: expected a label volume of whole numbers, found fractional "
-                             "or NaN values (a probability map? threshold it first)")
-        return data.astype(np.int32)
-    if data.dtype.kind not in "iu":
-        raise InputError(f"{path}: expected a numeric label volume, got dtype {data.dtype}")
-    return data
-
 
 def read_nifti(path) -> tuple[np.ndarray, np.ndarray]:
     """Read a NIfTI label volume with nibabel.
@@ -80,155 +58,82 @@ def read_nifti(path) -> tuple[np.ndarray, np.ndarray]:
     path = check_file(path)
     try:
         img = nib.load(str(path))
+        check_voxel_budget(path, img.shape, img.get_data_dtype().itemsize)
         data = np.asanyarray(img.dataobj)
         affine = np.asarray(img.affine, dtype=np.float64)
+    except InputError:
+        raise
     except Exception as err:  # ImageFileError, EOFError, gzip/zlib errors, OSError...
         raise InputError(f"{path}: not a readable NIfTI image ({type(err).__name__}: {err})") from err
-    return _as_labels(path, data), affine
+    return as_labels(path, data), affine
 
 
-def read_nrrd(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read an NRRD label volume with pynrrd; the affine is in the file's ``space`` (often LPS).
+_NRRD_BYTES = {"int8": 1, "uint8": 1, "signed char": 1, "uchar": 1, "unsigned char": 1, "int16": 2,
+               "uint16": 2, "short": 2, "ushort": 2, "unsigned short": 2, "int32": 4, "uint32": 4, "int": 4,
+               "uint": 4, "unsigned int": 4, "float": 4}
 
-    ``space directions`` (rows = world vector of each axis) and ``space
-    origin`` give the affine; without them ``spacings`` (or unit spacing) and a
-    zero origin are used.
+
+def read_nrrd_data(path) -> tuple[np.ndarray, dict]:
+    """Data (index order ``F``: ``data[i, j, k]``) and header of an NRRD file, read with pynrrd.
+
+    The header's ``sizes`` are checked against the memory available before the data is read.
     """
     import nrrd
 
     path = check_file(path)
     try:
-        data, header = nrrd.read(str(path))  # index order 'F': data[i, j, k], i fastest
+        header = nrrd.read_header(str(path))
+        check_voxel_budget(path, np.ravel(header.get("sizes", [])), _NRRD_BYTES.get(str(header.get("type")), 8))
+        data, header = nrrd.read(str(path))
+    except InputError:
+        raise
     except Exception as err:  # NRRDError, ValueError, OSError, zlib errors...
         raise InputError(f"{path}: not a readable NRRD image ({type(err).__name__}: {err})") from err
-    data = np.asarray(data)
+    return np.asarray(data), header
+
+
+def nrrd_geometry(path, shape, header) -> tuple[np.ndarray, np.ndarray]:
+    """Which axes of an NRRD array are spatial, and the affine of those three.
+
+    ``space directions`` (rows = world vector of each axis, ``none`` for a list axis such as
+    3D Slicer's segment layers) and ``space origin`` give the affine; without them
+    ``spacings`` (or unit spacing) and a zero origin are used.
+
+    Returns
+    -------
+    spatial : (ndim,) bool array
+    affine : (4, 4) float array
+    """
     directions = header.get("space directions")
     if directions is not None:
         directions = np.array(directions, dtype=np.float64)
         spatial = np.all(np.isfinite(directions), axis=1)
-        if spatial.sum() != 3 or not np.all(np.array(data.shape)[~spatial] == 1):
+        if spatial.sum() != 3:
             raise InputError(f"{path}: expected 3 spatial axes in 'space directions', got {directions.tolist()}")
-        data = data.reshape(tuple(np.array(data.shape)[spatial]))
         directions = directions[spatial]
-    data = _as_labels(path, data)
-    if directions is None:
+    else:
+        spatial = np.arange(len(shape)) < 3
         spacings = np.array(header.get("spacings", np.ones(3)), dtype=np.float64).ravel()[:3]
         directions = np.diag(np.where(np.isfinite(spacings), spacings, 1.0))
     affine = np.eye(4)
     affine[:3, :3] = directions.T
     affine[:3, 3] = np.asarray(header.get("space origin", np.zeros(3)), dtype=np.float64)[:3]
+    return spatial, affine
+
+
+def read_nrrd(path) -> tuple[np.ndarray, np.ndarray]:
+    """Read an NRRD label volume with pynrrd; the affine is in the file's ``space`` (often LPS).
+
+    See :func:`nrrd_geometry` for the affine. Axes that are not spatial must have size 1
+    (a 3D Slicer ``.seg.nrrd`` with several layers is read by :mod:`.segmentations`).
+    """
+    data, header = read_nrrd_data(path)
+    spatial, affine = nrrd_geometry(path, data.shape, header)
+    if not np.all(np.array(data.shape)[~spatial] == 1):
+        raise InputError(f"{path}: expected 3 spatial axes, got an array of shape {data.shape}")
+    data = as_labels(path, data.reshape(tuple(np.array(data.shape)[spatial])))
     log.info("%s: NRRD in space %r", path, header.get("space", "unspecified"))
     return data, affine
-
-
-def _metaimage_header(path: Path, raw: bytes) -> tuple[dict, int]:
-    """Parse ``Key = Value`` lines up to ElementDataFile; returns (header, data offset)."""
-    header, pos = {}, 0
-    while True:
-        end = raw.find(b"\n", pos)
-        end = len(raw) if end < 0 else end
-        try:
-            line = raw[pos:end].decode("ascii").strip()
-            if not line.isprintable():
-                raise UnicodeDecodeError("ascii", raw[pos:end], 0, 1, "control characters")
-        except UnicodeDecodeError as err:
-            raise InputError(f"{path}: not a MetaImage header (binary data before ElementDataFile)") from err
-        pos = end + 1
-        if line:
-            key, sep, value = line.partition("=")
-            if not sep:
-                raise InputError(f"{path}: MetaImage header line {line[:40]!r} is not 'Key = Value'")
-            header[key.strip().lower()] = value.strip()
-            if key.strip().lower() == "elementdatafile":
-                return header, pos
-        if pos >= len(raw) or pos > 1 << 16:
-            raise InputError(f"{path}: the MetaImage header has no ElementDataFile line")
-
-
-def read_metaimage(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a MetaImage (``.mha`` with LOCAL data, or ``.mhd`` plus a raw file).
-
-    Supports NDims 3, DimSize, ElementSpacing, Offset/Origin/Position,
-    TransformMatrix/Rotation/Orientation (stored axis by axis: values 3i..3i+2
-    are the world direction of axis i, as ITK reads them), ElementType,
-    BinaryDataByteOrderMSB/ElementByteOrderMSB, CompressedData (zlib),
-    HeaderSize and ASCII data (BinaryData = False). The affine is in ITK's LPS frame.
-    """
-    path = check_file(path)
-    raw = path.read_bytes()
-    h, pos = _metaimage_header(path, raw)
-
-    def get(keys, default=None):
-        return next((h[k.lower()] for k in keys if k.lower() in h), default)
-
-    def floats(keys, n, default):
-        text = get(keys)
-        try:
-            values = np.array(text.split(), dtype=np.float64) if text is not None else np.asarray(default, float)
-        except ValueError as err:
-            raise InputError(f"{path}: MetaImage field {keys[0]} is not numeric: {text!r}") from err
-        if values.size != n:
-            raise InputError(f"{path}: MetaImage field {keys[0]} must have {n} values, got {values.size}")
-        return values
-
-    def flag(keys):
-        return get(keys, "False").lower() in ("true", "1", "yes")
-
-    if get(["ObjectType"], "Image").lower() != "image":
-        raise InputError(f"{path}: expected MetaImage ObjectType = Image, got {get(['ObjectType'])}")
-    if get(["NDims"]) != "3":
-        raise InputError(f"{path}: expected a 3D MetaImage (NDims = 3), got NDims = {get(['NDims'])}")
-    if get(["DimSize"]) is None:
-        raise InputError(f"{path}: the MetaImage header has no DimSize")
-    dims = floats(["DimSize"], 3, None).astype(int)
-    if np.any(dims <= 0):
-        raise InputError(f"{path}: MetaImage DimSize must be positive, got {dims.tolist()}")
-    spacing = floats(["ElementSpacing", "ElementSize"], 3, [1, 1, 1])
-    origin = floats(["Offset", "Origin", "Position"], 3, [0, 0, 0])
-    matrix = floats(["TransformMatrix", "Rotation", "Orientation"], 9, np.eye(3).ravel()).reshape(3, 3)
-    etype = get(["ElementType"], "")
-    if etype.upper() not in _MET_TYPES:
-        raise InputError(f"{path}: unsupported MetaImage ElementType {etype!r}, expected one of "
-                         f"{', '.join(_MET_TYPES)}")
-    if int(float(get(["ElementNumberOfChannels"], "1"))) != 1:
-        raise InputError(f"{path}: expected a single-channel label image (ElementNumberOfChannels = 1)")
-    dtype = np.dtype((">" if flag(["BinaryDataByteOrderMSB", "ElementByteOrderMSB"]) else "<")
-                     + _MET_TYPES[etype.upper()])
-    source = get(["ElementDataFile"])
-    if source.upper() == "LOCAL":
-        payload = raw[pos:]
-    elif source.upper().startswith("LIST") or "%" in source or len(source.split()) > 1:
-        raise InputError(f"{path}: MetaImage with several data files ({source!r}) is not supported")
-    else:
-        data_path = path.parent / source
-        if not data_path.is_file():
-            raise InputError(f"{path}: its data file {data_path} does not exist")
-        payload = data_path.read_bytes()
-    count = int(np.prod(dims))
-    if flag(["CompressedData"]):
-        try:
-            payload = zlib.decompress(payload)
-        except zlib.error as err:
-            raise InputError(f"{path}: the zlib-compressed MetaImage data is corrupt or truncated") from err
-    if not flag(["BinaryData"]) and "binarydata" in h:
-        try:
-            flat = np.array(payload.split()[:count], dtype=np.float64)
-        except ValueError as err:
-            raise InputError(f"{path}: the ASCII MetaImage data is not numeric") from err
-    else:
-        skip = int(float(get(["HeaderSize"], "0")))
-        nbytes = count * dtype.itemsize
-        payload = payload[len(payload) - nbytes:] if skip == -1 else payload[skip:]
-        if len(payload) < nbytes:
-            raise InputError(f"{path}: the MetaImage data is truncated ({len(payload)} of {nbytes} bytes)")
-        flat = np.frombuffer(payload, dtype=dtype, count=count)
-    if flat.size != count:
-        raise InputError(f"{path}: the MetaImage data is truncated ({flat.size} of {count} values)")
-    data = flat.reshape(dims[::-1]).transpose(2, 1, 0)  # x fastest on disk -> data[i, j, k]
-    affine = np.eye(4)
-    affine[:3, :3] = matrix.T * spacing[None, :]  # column i = spacing_i * direction of axis i
-    affine[:3, 3] = origin
-    return _as_labels(path, data), affine
 
 
 def read_volume(path) -> tuple[np.ndarray, np.ndarray]:
@@ -292,7 +197,7 @@ def taubin_smooth(points, triangles, iterations: int = 30, lam: float = 0.5, mu:
 
 
 def label_surface(volume, affine, label=None, largest: bool = True, iterations: int = 30,
-                  name: str = "the volume") -> LabelSurface:
+                  name: str = "the volume", names: dict | None = None) -> LabelSurface:
     """Closed, smoothed outer surface of one label of a label volume.
 
     The binary mask of ``label`` (6-connected components; enclosed cavities
@@ -334,12 +239,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     present = [int(v) for v in present if v != 0]
     if not present:
         raise InputError(f"{name}: the label volume is empty (no non-zero voxel)")
-    if label is None:
-        if len(present) > 1:
-            raise InputError(f"{name}: has several labels {_list(present)}; choose one with --label")
-        label = present[0]
-    elif int(label) not in present:
-        raise InputError(f"{name}: label {label} is absent; labels present are {_list(present)}")
+    label = choose_label(parse_label(label), names or {}, present, name)
     mask = volume == label
     components, count = ndi.label(mask)
     if count > 1:
@@ -420,7 +320,19 @@ def _list(values, limit: int = 10) -> str:
     return text + (f", ... ({len(values)} in all)" if len(values) > limit else "")
 
 
-def read_label_surface(path, label=None, largest: bool = True, iterations: int = 30) -> LabelSurface:
-    """Read a label volume and return the surface of ``label`` (see :func:`label_surface`)."""
+def read_label_surface(path, label=None, largest: bool = True, iterations: int = 30,
+                       scale=None) -> LabelSurface:
+    """Read a label volume and return the surface of ``label`` (see :func:`label_surface`).
+
+    ``label`` may be a number or a name; a name is looked up in TotalSegmentator's class
+    map of its ``total`` task (:func:`thickwall.io.labels.totalsegmentator_classes`), as its
+    multilabel NIfTI files carry no names. ``scale`` (3,) multiplies the world coordinates.
+    """
     volume, affine = read_volume(path)
-    return label_surface(volume, affine, label=label, largest=largest, iterations=iterations, name=str(path))
+    label = parse_label(label)
+    names = None
+    if isinstance(label, str):
+        names = totalsegmentator_classes()
+        log.info("%s: organ names from TotalSegmentator's class map (task 'total', v2)", path)
+    return label_surface(volume, scale_affine(affine, scale), label=label, largest=largest, iterations=iterations,
+                         name=str(path), names=names)
