@@ -413,6 +413,13 @@ def broken_surfaces(work):
     meshio.write_points_cells(d / "cup.stl", cup_v, [("triangle", kept)])
     both = np.concatenate([20 * v, 15 * v + [25.0, 0, 0]])                        # two overlapping spheres
     meshio.write_points_cells(d / "overlap.stl", both, [("triangle", np.concatenate([f, f + len(v)]))])
+    crumpled = 20 * v + np.random.default_rng(0).normal(scale=1.5, size=v.shape)  # 18 % of triangles cross
+    _write_obj(d / "crumpled.obj", crumpled, f)
+    nested = np.concatenate([20 * v, 12 * v + [2.0, 0, 0]])                       # an outer and a lumen surface
+    meshio.write_points_cells(d / "nested.stl", nested, [("triangle", np.concatenate([f, f[:, ::-1] + len(v)]))])
+    lumen = cup_v * [0.75, 0.75, 0.9]                                               # two cups, rims paired
+    _write_obj(d / "cups.obj", np.concatenate([cup_v, lumen]),
+               np.concatenate([kept, cup_f[lumen[cup_f].mean(axis=1)[:, 2] < 18][:, ::-1] + len(cup_v)]))
     return d
 
 
@@ -420,8 +427,10 @@ BROKEN = {
     "edge.stl": "not a manifold: 1 edge shared by more than two triangles",
     "pinched.ply": "not a manifold: 1 pinched vertex",
     "flipped.obj": "not a manifold: 3 edges between triangles of opposite orientation",
-    "folded.obj": "the surface intersects itself",
-    "overlap.stl": "the surface intersects itself",
+    "overlap.stl": "the surface intersects itself too much to be one organ",
+    "crumpled.obj": "the surface intersects itself too much to be one organ",
+    "nested.stl": "the file holds an outer surface (642 vertices) and an inner (lumen) surface inside it",
+    "cups.obj": "an inner (lumen) cup inside it (2225 vertices) whose rims pair up",
     "cup.stl": "the surface has 1 open boundary",
 }
 
@@ -435,6 +444,28 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=False)
     assert BROKEN[name] in error, error
+
+
+def test_a_few_crossings_are_fitted_through_with_a_warning(broken_surfaces, tmp_path, capsys):
+    """One vertex pushed through the far side: 9 of 1280 triangles cross; dropped, the holes closed."""
+    out = tmp_path / "folded"
+    capsys.readouterr()
+    assert run(["fit", broken_surfaces / "folded.obj", "-o", out, "--spacing", SPACING, "-q"]) == 0
+    lines = stderr_lines(capsys)
+    assert any("the surface crosses itself in 1 place" in line and "around (" in line for line in lines), lines
+    outer = meshio.read(out / "outer.vtu").points
+    assert np.linalg.norm(outer, axis=1).max() < 20.5                   # no spike followed
+
+
+def test_largest_keeps_the_outer_of_nested_surfaces(broken_surfaces, tmp_path, capsys):
+    """(The cups: tests/test_repair.py.)"""
+    out = tmp_path / "outer"
+    capsys.readouterr()
+    assert run(["fit", broken_surfaces / "nested.stl", "--largest", "-o", out, "--spacing", SPACING, "-q"]) == 0
+    lines = stderr_lines(capsys)
+    assert any("an outer surface (642 vertices)" in line and "kept the outer one" in line for line in lines), lines
+    outer = meshio.read(out / "outer.vtu").points
+    assert np.percentile(np.linalg.norm(outer[:, :2], axis=1), 90) > 18      # the outer side, not the lumen
 
 
 def test_a_cut_end_is_capped_when_asked(broken_surfaces, tmp_path, capsys):

@@ -170,14 +170,17 @@ def _pushed_through_sphere():
     return v, f
 
 
-def test_broken_surfaces_are_refused():
+def test_a_few_crossings_are_repaired_a_tangle_is_refused(caplog):
     v, f = _pushed_through_sphere()
-    with pytest.raises(GeometryError, match="intersects itself"):
-        prepare(TriangleSurface(v, f))
+    with caplog.at_level("WARNING"):
+        prepared = prepare(TriangleSurface(v, f))
+    assert prepared.topology == "sphere"
+    assert "the surface crosses itself in 1 place (7 triangles), around (" in caplog.text
+    assert np.linalg.norm(prepared.points, axis=1).max() < 20.01                # the spike is gone
     # two overlapping spheres in one mesh: the crossing is named, not the two pieces
     w, g = phantoms._icosphere(4)
     both = TriangleSurface(np.concatenate([20 * w, 15 * w + [25.0, 0, 0]]), np.concatenate([g, g + len(w)]))
-    with pytest.raises(GeometryError, match="intersects itself"):
+    with pytest.raises(GeometryError, match="intersects itself too much"):
         prepare(both)
     glued = np.concatenate([g, g[:40]])                            # triangles given twice
     with pytest.raises(GeometryError, match="not a manifold: .* shared by more than two triangles"):

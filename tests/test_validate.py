@@ -1,4 +1,4 @@
-"""Tests of thickwall.validate: non-manifold and self-intersecting surfaces are named, clean ones pass."""
+"""Tests of thickwall.validate: non-manifold and tangled surfaces are named, clean ones pass, a few crossings are found."""
 
 from pathlib import Path
 
@@ -8,7 +8,7 @@ import pytest
 from thickwall import io, phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import TriangleSurface
-from thickwall.mesh.validate import check_surface, surface_defects
+from thickwall.mesh.validate import check_surface, crossing_places, surface_defects
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -89,17 +89,26 @@ def test_pinched_vertex_inside_but_not_on_a_boundary():
     assert surface_defects(fans).ok
 
 
-def test_self_intersecting_surfaces():
+def test_a_few_crossings_are_returned_a_tangle_is_refused():
     v, f = sphere(3)
     top = int(np.argmax(v[:, 2]))
     v[top] = [0.2, 0.4, -26.0]                         # pushed through the south pole: still one piece
-    with pytest.raises(GeometryError, match=r"intersects itself: \d+ pairs of triangles cross"):
-        check_surface(TriangleSurface(v, f))
+    pairs = check_surface(TriangleSurface(v, f))       # 9 of 1280 triangles cross: under 1 %
+    assert len(pairs) > 0 and len(np.unique(pairs)) < 0.01 * len(f)
+    assert np.all(np.isin(np.unique(pairs), np.flatnonzero((f == top).any(axis=1)))
+                  | (v[f[np.unique(pairs)]].mean(axis=1)[:, 2] < -15))     # the spike and the pole it pierces
+    places = crossing_places(v, f, pairs)
+    assert len(places) == 1 and places[0][2] < 0
     a, b = sphere(3), sphere(3, 18.0, (15.0, 2.0, 1.0))   # two overlapping closed spheres in one mesh
     merged = TriangleSurface(np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1] + len(a[0])]))
     assert surface_defects(merged.triangles).ok
-    with pytest.raises(GeometryError, match="intersects itself"):
+    with pytest.raises(GeometryError, match=r"intersects itself too much to be one organ: \d+ pairs of triangles "
+                                            r"cross \(\d.* % of its triangles, over 1 %\) in 1 place, around \("):
         check_surface(merged)
+    crumpled = sphere(3)[0] + np.random.default_rng(0).normal(scale=1.5, size=a[0].shape)
+    with pytest.raises(GeometryError, match="intersects itself too much"):
+        check_surface(TriangleSurface(crumpled, a[1]))
+    assert len(check_surface(TriangleSurface(*sphere(3)))) == 0
 
 
 @pytest.mark.parametrize("name", sorted(phantoms.PHANTOMS))

@@ -22,11 +22,11 @@ from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset
 from .mesh.cloud import graph_nodes, pieces
 from .mesh.sampling import sample_surface
 from .wall.quality import wall_quality
-from .mesh.repair import fill_small_holes
+from .mesh.repair import fill_small_holes, repair_surface
 from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .wall.thickness import plan_thickness
 from .mesh.topology import boundary_components
-from .mesh.validate import check_surface, surface_defects
+from .mesh.validate import surface_defects
 
 log = logging.getLogger(__name__)
 
@@ -159,9 +159,10 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     ------
     GeometryError
         For clouds and surfaces no organ can come from (:func:`check_points`), and for
-        triangle surfaces that are not a manifold or intersect themselves
-        (:func:`thickwall.mesh.validate.check_surface`; not for a :class:`LabelSurface`,
-        which thickwall made itself from a label volume).
+        triangle surfaces that are not a manifold, too tangled, or of several pieces
+        (:func:`thickwall.mesh.repair.repair_surface`, which also repairs a few crossings,
+        touching holes and small holes; not for a :class:`LabelSurface`, which thickwall
+        made itself from a label volume).
     """
     if isinstance(data, Cloud):
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
@@ -169,8 +170,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
     _check_size(np.asarray(data.points))
     if not isinstance(data, LabelSurface):
-        check_surface(data)
-        data = fill_small_holes(data)[0]
+        data = repair_surface(data, largest)
     loops = boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
