@@ -129,6 +129,23 @@ def test_multilabel_nifti_names(files):
         io.read(files / "total_ml.nii.gz", label="liver")
 
 
+def test_multilabel_nifti_label_table_wins(files, tmp_path):
+    """TotalSegmentator's --ml files carry a CaretExtension label table: its names, not the class map."""
+    volume = np.asarray(nib.load(files / "total_ml.nii.gz").dataobj)
+    image = nib.Nifti1Image(np.where(volume == 21, 5, np.where(volume == 20, 9, 0)).astype(np.uint8), AFFINE)
+    table = ('<?xml version="1.0" encoding="UTF-8"?> <CaretExtension> <VolumeInformation Index="0"> <LabelTable>\n'
+             '<Label Key="5" Red="1" Green="0" Blue="0" Alpha="1"><![CDATA[urinary_bladder]]></Label>\n'
+             '<Label Key="9" Red="0" Green="1" Blue="0" Alpha="1"><![CDATA[colon]]></Label>\n'
+             '</LabelTable> </VolumeInformation></CaretExtension>')
+    image.header.extensions.append(nib.nifti1.Nifti1Extension(0, table.encode()))
+    nib.save(image, tmp_path / "own_names.nii.gz")
+    surface = io.read(tmp_path / "own_names.nii.gz", label="urinary_bladder")
+    assert np.allclose(centre_and_radius(surface)[0], BLADDER_CENTRE, atol=0.3)
+    with pytest.raises(InputError, match=r"label 'spleen' is not in this file; names present are urinary_bladder, "
+                                         r"colon"):
+        io.read(tmp_path / "own_names.nii.gz", label="spleen")
+
+
 def test_dicom_seg(tmp_path):
     hd = pytest.importorskip("highdicom")
     from pydicom.sr.codedict import codes
@@ -241,6 +258,9 @@ def test_scale_surfaces_clouds_and_volumes(tmp_path, files):
     small = io.read(files / "total_ml.nii.gz", label="urinary_bladder")
     assert np.allclose(np.ptp(big.points, axis=0) / np.ptp(small.points, axis=0), [1, 1, 2], rtol=0.02)
     assert np.allclose(centre_and_radius(big)[0], BLADDER_CENTRE * [1, 1, 2], atol=0.3)
+    mirrored = io.read(files / "case.seg.nrrd", label="urinary_bladder", scale="-1,1,1")
+    assert enclosed_volume(mirrored.points, mirrored.triangles) > 0
+    assert np.allclose(centre_and_radius(mirrored)[0], BLADDER_CENTRE * [-1, 1, 1], atol=0.3)
 
 
 @pytest.mark.parametrize("text, words", [("0", "finite and non-zero"), ("1,2", "1 or 3 factors"),

@@ -5,9 +5,12 @@ A segmentation says which organ a label value is in one of three ways, and
 
 * the file names its segments itself (3D Slicer ``.seg.nrrd``, DICOM SEG): those names;
 * one file per organ (a TotalSegmentator output folder): the file names;
-* a multilabel volume without names (TotalSegmentator's ``--ml`` NIfTI): the published
-  class map of TotalSegmentator v2's ``total`` task, kept in ``data/totalsegmentator_total.csv``
-  (from ``totalsegmentator/map_to_binary.py``, ``class_map["total"]``).
+* a multilabel NIfTI (TotalSegmentator's ``--ml`` output): the label table of its header
+  extension (the CaretExtension XML, ``<Label Key="21">urinary_bladder</Label>``, that
+  TotalSegmentator, MITK and Slicer write: :func:`label_table_names`) or, when the file has
+  none, the published class map of TotalSegmentator v2's ``total`` task, kept in
+  ``data/totalsegmentator_total.csv`` (from ``totalsegmentator/map_to_binary.py``,
+  ``class_map["total"]``).
 
 Names are matched without regard to case, spaces, hyphens or underscores
 (``"Urinary bladder"`` is ``urinary_bladder``). An unknown name lists the names present.
@@ -29,7 +32,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["as_labels", "parse_label", "choose_label", "totalsegmentator_classes", "normalise_name", "check_voxel_budget",
+__all__ = ["as_labels", "label_table_names", "parse_label", "choose_label", "totalsegmentator_classes", "normalise_name", "check_voxel_budget",
            "BYTES_PER_VOXEL"]
 
 log = logging.getLogger(__name__)
@@ -72,6 +75,22 @@ def totalsegmentator_classes() -> dict[int, str]:
     with open(path, newline="", encoding="utf-8") as handle:
         rows = csv.DictReader(line for line in handle if not line.startswith("#"))
         return {int(row["label"]): row["name"] for row in rows}
+
+
+_LABEL_ENTRY = re.compile(r"<Label\b[^>]*?\bKey=\"(-?\d+)\"[^>]*>\s*(?:<!\[CDATA\[(.*?)\]\]>|([^<]*))\s*</Label>",
+                          re.DOTALL)
+
+
+def label_table_names(text) -> dict[int, str]:
+    """Label value -> name from a CaretExtension label table (bytes or str); ``{}`` when there is none."""
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", errors="replace")
+    names = {}
+    for key, cdata, plain in _LABEL_ENTRY.findall(str(text)):
+        name = (cdata or plain).strip()
+        if name and int(key) != 0:
+            names[int(key)] = name
+    return names
 
 
 def _listing(names, limit: int = 20) -> str:

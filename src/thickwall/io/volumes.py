@@ -28,7 +28,8 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..mesh import LabelSurface
-from .labels import as_labels, check_voxel_budget, choose_label, parse_label, totalsegmentator_classes
+from .labels import as_labels, check_voxel_budget, choose_label, label_table_names, parse_label, \
+    totalsegmentator_classes
 from .metaimage import read_metaimage
 from .points import check_file
 from .scale import scale_affine
@@ -71,6 +72,22 @@ def read_nifti(path) -> tuple[np.ndarray, np.ndarray]:
 _NRRD_BYTES = {"int8": 1, "uint8": 1, "signed char": 1, "uchar": 1, "unsigned char": 1, "int16": 2,
                "uint16": 2, "short": 2, "ushort": 2, "unsigned short": 2, "int32": 4, "uint32": 4, "int": 4,
                "uint": 4, "unsigned int": 4, "float": 4}
+
+
+def nifti_label_names(path) -> dict[int, str]:
+    """Label names in a NIfTI header extension (:func:`thickwall.io.labels.label_table_names`)."""
+    import nibabel as nib
+
+    try:
+        extensions = nib.load(str(path)).header.extensions
+    except Exception:  # read_nifti has already said what is wrong with the file
+        return {}
+    for extension in extensions:
+        names = label_table_names(extension.get_content())
+        if names:
+            log.info("%s: organ names from the label table in its header", path)
+            return names
+    return {}
 
 
 def read_nrrd_data(path) -> tuple[np.ndarray, dict]:
@@ -332,7 +349,9 @@ def read_label_surface(path, label=None, largest: bool = True, iterations: int =
     label = parse_label(label)
     names = None
     if isinstance(label, str):
-        names = totalsegmentator_classes()
-        log.info("%s: organ names from TotalSegmentator's class map (task 'total', v2)", path)
+        names = nifti_label_names(path) if Path(path).name.lower().endswith((".nii", ".nii.gz")) else {}
+        if not names:
+            names = totalsegmentator_classes()
+            log.info("%s: organ names from TotalSegmentator's class map (task 'total', v2)", path)
     return label_surface(volume, scale_affine(affine, scale), label=label, largest=largest, iterations=iterations,
                          name=str(path), names=names)
