@@ -206,3 +206,20 @@ def test_real_data_is_prepared(name, asked):
     if not path.exists():
         pytest.skip(f"real data not found at {path}")
     assert prepare(io.read(path), asked).topology == "sphere"
+
+
+def test_nested_clouds_are_named(caplog):
+    """An outer and a lumen surface given as points: named as such, or --largest keeps the outer."""
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    nested = np.r_[20 * d[:2500], 12 * d[2500:] + [2.0, 0, 0]]
+    with pytest.raises(GeometryError, match=r"the points hold an outer surface \(2500 points\) and an inner \(lumen\) "
+                                            r"surface inside it \(1500 points, 100 % of them inside its hull\)"):
+        prepare(Cloud(nested))
+    with caplog.at_level("WARNING"):
+        kept = prepare(Cloud(nested), largest=True).points
+    assert len(kept) == 2500 and np.allclose(np.linalg.norm(kept, axis=1), 20) and "kept the outer one" in caplog.text
+    apart = np.r_[20 * d[:2500], 12 * d[2500:] + [60.0, 0, 0]]
+    with pytest.raises(GeometryError, match="the input has 2 separate pieces"):
+        prepare(Cloud(apart))

@@ -20,6 +20,7 @@ from .wall.hexmesh import MAX_LAYERS, build_hexmesh
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .mesh.cloud import graph_nodes, pieces
+from .mesh.nesting import cloud_nesting
 from .mesh.sampling import sample_surface
 from .wall.quality import wall_quality
 from .mesh.repair import fill_small_holes, repair_surface
@@ -128,6 +129,15 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     big = np.flatnonzero(sizes >= 0.02 * len(points))
     if len(big) > 1:
         order = big[np.argsort(-sizes[big])]
+        nested = cloud_nesting(points, piece[owner], order)
+        if nested is not None:
+            outer, inner, share = nested
+            what = (f"the points hold an outer surface ({sizes[outer]} points) and an inner (lumen) surface inside "
+                    f"it ({sizes[inner]} points, {100 * share:.0f} % of them inside its hull): the two sides of one organ")
+            if not largest:
+                raise GeometryError(f"{what}; pass --largest to keep the outer one, or give one side only")
+            log.warning("%s; kept the outer one (--largest)", what)
+            return points[piece[owner] == outer]
         if not largest:
             listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[piece[owner] == k].mean(0))})"
                                 for k in order[:5])

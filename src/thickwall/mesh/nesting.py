@@ -23,7 +23,8 @@ import numpy as np
 from .topology import boundary_components, connected_components
 from .types import TriangleSurface
 
-__all__ = ["surface_pieces", "winding_numbers", "Nesting", "find_nesting", "MIN_PIECE_SHARE", "INSIDE_SHARE"]
+__all__ = ["surface_pieces", "winding_numbers", "Nesting", "find_nesting", "cloud_nesting", "MIN_PIECE_SHARE",
+           "INSIDE_SHARE"]
 
 #: Pieces with fewer than this share of the vertices are debris, not a second surface.
 MIN_PIECE_SHARE = 0.02
@@ -151,4 +152,43 @@ def find_nesting(pieces: list[TriangleSurface]) -> Nesting | None:
                 share = _inside_share(inner, outer)
                 if share >= INSIDE_SHARE:
                     return Nesting(outer, inner, share, _rims_pair(outer, inner))
+    return None
+
+
+def _hull_share(inner: np.ndarray, outer: np.ndarray) -> float:
+    """Share of the ``inner`` points inside the convex hull of the ``outer`` points."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(outer)
+    except (QhullError, ValueError):            # flat or too few points: nothing is inside
+        return 0.0
+    pts = inner[np.linspace(0, len(inner) - 1, min(4 * _SAMPLES, len(inner))).astype(int)]
+    scale = float(np.ptp(outer, axis=0).max())
+    return float(np.mean(np.all(pts @ hull.equations[:, :3].T + hull.equations[:, 3] <= 1e-9 * scale, axis=1)))
+
+
+def cloud_nesting(points: np.ndarray, label: np.ndarray, candidates) -> tuple[int, int, float] | None:
+    """The first pair of cloud pieces of which one lies inside the other's convex hull.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    label : (n,) int array
+        Piece of each point.
+    candidates : sequence of int
+        The pieces to test, largest first.
+
+    Returns
+    -------
+    (outer, inner, share) or None
+        Piece labels and the share of the inner piece's points inside the outer's hull.
+    """
+    candidates = list(candidates)
+    for i, first in enumerate(candidates):
+        for second in candidates[i + 1:]:
+            for outer, inner in ((first, second), (second, first)):
+                share = _hull_share(points[label == inner], points[label == outer])
+                if share >= INSIDE_SHARE:
+                    return int(outer), int(inner), share
     return None
