@@ -30,6 +30,8 @@ __all__ = ["surface_pieces", "winding_numbers", "Nesting", "find_nesting", "clou
 MIN_PIECE_SHARE = 0.02
 #: A piece is inside another when at least this share of its vertices are.
 INSIDE_SHARE = 0.75
+#: ... or this share, for two open pieces whose rims pair up (a lumen cup may reach past the outer rim).
+CUP_INSIDE_SHARE = 0.5
 #: Vertices of a piece tested against the other (evenly spread by index).
 _SAMPLES = 200
 
@@ -145,12 +147,16 @@ def _rims_pair(outer: TriangleSurface, inner: TriangleSurface) -> bool:
 
 
 def find_nesting(pieces: list[TriangleSurface]) -> Nesting | None:
-    """The first pair of ``pieces`` (most vertices first) of which one lies inside the other, or None."""
+    """The first pair of ``pieces`` (most vertices first) of which one lies inside the other, or None.
+
+    Inside: ``INSIDE_SHARE`` of its vertices, or ``CUP_INSIDE_SHARE`` when both are open and
+    each rim of the inner piece has its centre within the span of a rim of the outer one.
+    """
     for i, first in enumerate(pieces):
         for second in pieces[i + 1:]:
             for outer, inner in ((first, second), (second, first)):
                 share = _inside_share(inner, outer)
-                if share >= INSIDE_SHARE:
+                if share >= INSIDE_SHARE or share >= CUP_INSIDE_SHARE and _rims_pair(outer, inner):
                     return Nesting(outer, inner, share, _rims_pair(outer, inner))
     return None
 
