@@ -14,7 +14,7 @@ from thickwall.mesh import TriangleSurface
 from thickwall.pipeline import prepare
 from thickwall.mesh.topology import boundary_components, is_closed_manifold
 from thickwall.mesh.intersect import self_intersections
-from thickwall.mesh.nesting import winding_numbers
+from thickwall.mesh.nesting import find_nesting, winding_numbers
 from thickwall.mesh.repair import fill_small_holes, fill_touching_holes, remove_crossings, repair_surface
 from thickwall.mesh.validate import surface_defects
 
@@ -187,6 +187,10 @@ def test_nested_surfaces_are_named_and_refused_or_the_outer_kept(caplog):
                                             r"inside it \(\d+ vertices\) whose rims pair up"):
         repair_surface(both)
     assert len(repair_surface(both, largest=True).points) == len(cup.points)
+    longer = _cup(cut=24.0)                                   # a lumen cup reaching 3 mm past the outer rim
+    longer = TriangleSurface(longer.points * [0.75, 0.75, 0.9], longer.triangles[:, ::-1])
+    found = find_nesting([longer, cup])
+    assert found is not None and found.cups and found.outer is cup and 0.5 < found.inside_share < 0.95
     # side by side: separate pieces, not nested
     apart = _pieces((v, f), (0.5 * v + [50.0, 0, 0], f))
     with pytest.raises(GeometryError, match=r"the surface has 2 separate pieces \(642 vertices around \(0, 0, 0\), "
