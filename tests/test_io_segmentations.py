@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from thickwall import io
-from thickwall.cli import main
+from thickwall.cli import main, parser
+from thickwall.cli.common import read_prepared
 from thickwall.errors import InputError
 from thickwall.io.labels import check_voxel_budget, parse_label, totalsegmentator_classes
 from thickwall.io.volumes import enclosed_volume
@@ -289,12 +290,21 @@ def test_meshio_point_cloud_ply_is_a_cloud(tmp_path):
 
 # ----------------------------------------------------------------------------- command line
 
-@pytest.mark.parametrize("source", ["case", "total_ml.nii.gz", "case.seg.nrrd"])
-def test_cli_label_by_name(files, tmp_path, source):
+def test_cli_label_by_name(files, tmp_path):
     out = tmp_path / "fit"
-    assert run(["fit", files / source, "--label", "urinary_bladder", "-o", out, "--spacing", "3", "-q"]) == 0
+    assert run(["fit", files / "case", "--label", "urinary_bladder", "-o", out, "--spacing", "5", "-q"]) == 0
     outer = meshio.read(out / "outer.vtu").points
     assert np.allclose(outer.mean(axis=0), BLADDER_CENTRE, atol=0.5)
+
+
+@pytest.mark.parametrize("source", ["case", "total_ml.nii.gz", "case.seg.nrrd"])
+def test_cli_input_options_reach_the_reader(files, source):
+    """--label NAME and --scale as the command line parses them, up to the points to fit (no fit: see above)."""
+    args = parser().parse_args(["fit", str(files / source), "--label", "urinary_bladder", "--scale", "1,1,2",
+                                "-o", "unused"])
+    prepared = read_prepared(args)
+    assert prepared.topology == "sphere"
+    assert np.allclose(prepared.points.mean(axis=0), BLADDER_CENTRE * [1, 1, 2], atol=0.5)
 
 
 def test_cli_unknown_name_lists_names(files, tmp_path, capsys):

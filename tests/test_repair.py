@@ -131,6 +131,11 @@ def test_a_hole_touching_the_rim_is_closed(caplog):
     top, bottom = 11, 0                                              # ids[0, -1] and ids[0, 0]
     glued = TriangleSurface(tube.points, np.where(tube.triangles == top, bottom, tube.triangles))
     assert fill_touching_holes(glued)[1] == 0
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        kept = repair_surface(glued)
+    assert "open boundaries touch at 1 vertex, around (10, 0, 0); they are kept as separate cut ends" in caplog.text
+    assert len(boundary_components(kept.triangles, len(kept.points))) == 2
 
 
 # ----------------------------------------------------------------------------- crossings

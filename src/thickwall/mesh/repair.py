@@ -259,4 +259,10 @@ def repair_surface(surface: TriangleSurface, largest: bool = False) -> TriangleS
     if len(pieces) > 1:
         surface, pairs = kept, None
     surface, _ = remove_crossings(surface, pairs)
-    return fill_small_holes(surface)[0]
+    surface = fill_small_holes(surface)[0]
+    degree = np.bincount(boundary_edges(surface.triangles).ravel(), minlength=len(surface.points))
+    if np.any(degree > 2):
+        log.warning("open boundaries touch at %d vertex%s, around %s; they are kept as separate cut ends",
+                    int(np.sum(degree > 2)), "" if np.sum(degree > 2) == 1 else "es",
+                    _places(surface.points[degree > 2]))
+    return surface
