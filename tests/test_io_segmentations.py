@@ -110,6 +110,17 @@ def test_seg_nrrd_layers_and_values(files):
         io.read(path, label=7)
 
 
+def test_old_seg_nrrd_one_layer_per_segment(tmp_path):
+    """3D Slicer before 4.11: one 0/1 layer per segment, no _Layer or _LabelValue fields."""
+    bladder, colon = ball(), ball(centre=(5, 5, 18), radius=3)
+    header = {"kinds": ["list", "domain", "domain", "domain"], "space": "left-posterior-superior",
+              "space directions": [[np.nan] * 3, [SPACING, 0, 0], [0, SPACING, 0], [0, 0, SPACING]],
+              "space origin": [0.0, 0.0, 0.0], "Segment0_Name": "colon", "Segment1_Name": "urinary_bladder"}
+    nrrd.write(str(tmp_path / "old.seg.nrrd"), np.stack([colon, bladder]).astype(np.uint8), header)
+    surface = io.read(tmp_path / "old.seg.nrrd", label="urinary_bladder")
+    assert np.allclose(centre_and_radius(surface)[0], BLADDER_CENTRE, atol=0.3)
+
+
 def test_folder_names(files):
     with pytest.raises(InputError, match=r"organ 'kidney_left' is not in this file; names present are colon, "
                                          r"liver, urinary_bladder"):

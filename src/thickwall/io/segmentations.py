@@ -45,18 +45,25 @@ def is_seg_nrrd(path) -> bool:
     return any(_SEGMENT_KEY.match(str(key)) for key in header)
 
 
-def _segments(header) -> list[dict]:
-    """``[{"name", "value", "layer"}, ...]`` from a Slicer header, in segment order."""
+def _segments(header, n_layers: int) -> list[dict]:
+    """``[{"name", "value", "layer"}, ...]`` from a Slicer header, in segment order.
+
+    Without ``_Layer`` and ``_LabelValue`` fields (3D Slicer before 4.11 wrote one layer per
+    segment, each a 0/1 mask) segment ``i`` is the voxels equal to 1 in layer ``i``.
+    """
     found: dict[int, dict] = {}
     for key, value in header.items():
         match = _SEGMENT_KEY.match(str(key))
         if match:
             found.setdefault(int(match.group(1)), {})[match.group(2).lower()] = str(value).strip()
+    one_per_layer = (n_layers == len(found) > 1
+                     and not any("layer" in f or "labelvalue" in f for f in found.values()))
     segments = []
-    for index in sorted(found):
+    for k, index in enumerate(sorted(found)):
         fields = found[index]
         try:
-            value, layer = int(fields.get("labelvalue", index + 1)), int(fields.get("layer", 0))
+            value = int(fields.get("labelvalue", 1 if one_per_layer else index + 1))
+            layer = int(fields.get("layer", k if one_per_layer else 0))
         except ValueError as err:
             raise InputError(f"segment {index} has a label value or layer that is not a number") from err
         segments.append({"name": fields.get("name", f"Segment_{index + 1}"), "value": value, "layer": layer})
@@ -81,10 +88,6 @@ def read_seg_nrrd(path, label=None) -> tuple[np.ndarray, np.ndarray, str]:
         The segment's name.
     """
     data, header = read_nrrd_data(path)
-    try:
-        segments = _segments(header)
-    except InputError as err:
-        raise InputError(f"{path}: {err}") from err
     spatial, affine = nrrd_geometry(path, data.shape, header)
     if data.ndim == 3:
         layers = data[None]
@@ -92,6 +95,10 @@ def read_seg_nrrd(path, label=None) -> tuple[np.ndarray, np.ndarray, str]:
         layers = np.moveaxis(data, int(np.flatnonzero(~spatial)[0]), 0)
     else:
         raise InputError(f"{path}: expected a 3D segmentation or a 4D one of layers, got shape {data.shape}")
+    try:
+        segments = _segments(header, len(layers))
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from err
     if data.dtype.kind not in "iub":
         raise InputError(f"{path}: expected integer segment labels, got dtype {data.dtype}")
     segments = [s for s in segments if 0 <= s["layer"] < len(layers)]
@@ -184,4 +191,6 @@ def read_dicom_seg(path, label=None) -> tuple[np.ndarray, np.ndarray, str]:
         raise
     except Exception as err:  # InvalidDicomError, AttributeError, ValueError (not a regular volume)...
         raise InputError(f"{path}: not a readable DICOM SEG volume ({type(err).__name__}: {err})") from err
-    return (np.asarray(volume.array) != 0).astype(np.uint8), np.asarray(volume.affine, dtype=np.float64), names[number]
+    array = np.asarray(volume.array)
+    mask = array > 0.5 if array.dtype.kind == "f" else array != 0      # FRACTIONAL segments: over one half
+    return mask.astype(np.uint8), np.asarray(volume.affine, dtype=np.float64), names[number]
