@@ -237,10 +237,15 @@ def test_decompression_bomb_refused_before_reading(tmp_path, capsys, name, make)
     assert not out.exists()
 
 
-def test_voxel_budget():
+def test_voxel_budget(monkeypatch):
     check_voxel_budget("x", (100, 100, 100), 1, available=100**3 * 13)
     with pytest.raises(InputError, match=r"declares 100 x 100 x 100 voxels"):
         check_voxel_budget("x", (100, 100, 100), 2, available=100**3 * 13)
+    # a worker's address-space cap (a batch's memory per job) is the budget when it is smaller
+    import resource
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (2**30, resource.RLIM_INFINITY))
+    with pytest.raises(InputError, match=r"\(1 GiB available\)"):
+        check_voxel_budget("x", (500, 500, 500), 1)
 
 
 # ----------------------------------------------------------------------------- --scale and PLY clouds

@@ -150,18 +150,31 @@ def choose_label(label, names: dict[int, str], present, source: str, what: str =
 
 
 def _available_memory() -> int:
-    """Bytes of memory available now (MemAvailable on Linux, else the physical memory)."""
+    """Bytes of memory available now: MemAvailable on Linux (else the physical memory), capped
+    by this process's address-space limit when one is set (a batch worker's memory cap)."""
+    available = None
     try:
         with open("/proc/meminfo", encoding="ascii") as handle:
             for line in handle:
                 if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+                    available = int(line.split()[1]) * 1024
+                    break
     except (OSError, ValueError, IndexError):
         pass
+    if available is None:
+        try:
+            available = int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            available = 1 << 34
     try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return 1 << 34
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY and soft > 0:
+            available = min(available, int(soft))
+    except (ImportError, OSError, ValueError):
+        pass
+    return available
 
 
 def check_voxel_budget(source, shape, itemsize: int, available: int | None = None) -> None:
