@@ -173,7 +173,8 @@ def test_dicom_seg(tmp_path):
         ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, generate_uid()
         ds.file_meta.MediaStorageSOPInstanceUID = ds.SOPInstanceUID
         ds.StudyInstanceUID, ds.SeriesInstanceUID, ds.FrameOfReferenceUID = study, series, frame
-        ds.Modality, ds.PatientName, ds.PatientID, ds.PatientBirthDate, ds.PatientSex = "CT", "Phantom^Ball", "1", "", "O"
+        ds.Modality, ds.PatientName, ds.PatientID = "CT", "Phantom^Ball", "1"
+        ds.PatientBirthDate, ds.PatientSex = "", "O"
         ds.StudyDate, ds.StudyTime, ds.AccessionNumber, ds.ReferringPhysicianName = "20260101", "000000", "", ""
         ds.StudyID, ds.SeriesNumber, ds.InstanceNumber, ds.Manufacturer = "1", 1, k + 1, "thickwall"
         ds.ImagePositionPatient, ds.ImageOrientationPatient = [0.0, 0.0, k * SPACING], [1, 0, 0, 0, 1, 0]

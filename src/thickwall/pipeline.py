@@ -132,8 +132,9 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
         nested = cloud_nesting(points, piece[owner], order)
         if nested is not None:
             outer, inner, share = nested
-            what = (f"the points hold an outer surface ({sizes[outer]} points) and an inner (lumen) surface inside "
-                    f"it ({sizes[inner]} points, {100 * share:.0f} % of them inside its hull): the two sides of one organ")
+            what = (f"the points hold an outer surface ({sizes[outer]} points) and an inner (lumen) surface "
+                    f"inside it ({sizes[inner]} points, {100 * share:.0f} % of them inside its hull): the two sides "
+                    "of one organ")
             if not largest:
                 raise GeometryError(f"{what}; pass --largest to keep the outer one, or give one side only")
             log.warning("%s; kept the outer one (--largest)", what)

@@ -32,8 +32,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["as_labels", "label_table_names", "parse_label", "choose_label", "totalsegmentator_classes", "normalise_name", "check_voxel_budget",
-           "BYTES_PER_VOXEL"]
+__all__ = ["as_labels", "label_table_names", "parse_label", "choose_label", "totalsegmentator_classes",
+           "normalise_name", "check_voxel_budget", "BYTES_PER_VOXEL"]
 
 log = logging.getLogger(__name__)
 
