@@ -19,7 +19,9 @@ Contents, in order:
   default a neo-Hookean **placeholder** (``*HYPERELASTIC, NEO HOOKE``, C10 = 0.005 MPa,
   D1 = 4 /MPa: shear modulus 10 kPa, bulk modulus 0.5 MPa, Poisson's ratio about 0.49, in
   mm/N/MPa units; soft-tissue-like, to be replaced by the user);
-* the ``extra`` text (boundary conditions, steps), or, without it, a commented example step.
+* the ``extra`` text (boundary conditions, steps), or, without it, a commented example step:
+  the cut ends clamped (a closed wall: held by three nodes, statically determinate) and 0.5 kPa
+  on the lumen, geometrically nonlinear.
 
 Node order: Abaqus C3D8 numbers its nodes like VTK_HEXAHEDRON and C3D20 like
 VTK_QUADRATIC_HEXAHEDRON (corners, then mid-edge nodes of 1-2, 2-3, 3-4, 4-1, 5-6, 6-7, 7-8,
@@ -31,6 +33,7 @@ for both element types.
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
@@ -55,11 +58,9 @@ NEO_HOOKE_PLACEHOLDER = "*HYPERELASTIC, NEO HOOKE\n0.005, 4.0\n"
 _PER_LINE = 16
 _ELEMENTS = {8: ("C3D8", "C3D8R", "C3D8I"), 20: ("C3D20", "C3D20R")}
 
-_EXAMPLE_STEP = """** Example step (uncomment to run): clamp the cut ends, pressurise the lumen (MPa).
+_EXAMPLE_STEP = """** Example step (uncomment to run): {support}, pressurise the lumen (MPa).
 ** *BOUNDARY
-** END_1, 1, 3
-** END_2, 1, 3
-** *STEP, NLGEOM
+{boundary}** *STEP, NLGEOM
 ** *STATIC
 ** *DSLOAD
 ** S_INNER, P, 0.0005
@@ -71,6 +72,20 @@ _EXAMPLE_STEP = """** Example step (uncomment to run): clamp the cut ends, press
 ** S
 ** *END STEP
 """
+
+
+def _example_step(points: np.ndarray, n_ends: int) -> str:
+    """A commented step: the cut ends clamped, or, for a closed wall, three nodes holding it statically
+    determinate (A fixed, B across from it along x fixed in y and z, C off the line AB fixed in z)."""
+    if n_ends:
+        boundary = "".join(f"** END_{k}, 1, 3\n" for k in range(1, n_ends + 1))
+        return _EXAMPLE_STEP.format(support="clamp the cut ends", boundary=boundary)
+    a, b = int(np.argmin(points[:, 0])), int(np.argmax(points[:, 0]))
+    across = np.cross([0.0, 0.0, 1.0], points[b] - points[a])
+    c = int(np.argmax(np.abs((points - points[a]) @ (across / max(np.linalg.norm(across), 1e-300)))))
+    boundary = f"** {a + 1}, 1, 3\n** {b + 1}, 2, 3\n** {c + 1}, 3, 3\n"
+    return _EXAMPLE_STEP.format(support="hold the closed wall by three nodes (no rigid motion, no reaction)",
+                                boundary=boundary)
 
 
 def boundary_element_faces(mesh: HexMesh, faces: np.ndarray, name: str = "surface") -> tuple[np.ndarray, np.ndarray]:
@@ -96,13 +111,19 @@ def _rows(values, width: int = _PER_LINE) -> str:
     return "".join(", ".join(values[i:i + width]) + "\n" for i in range(0, len(values), width))
 
 
+def _table(rows: np.ndarray, fmt) -> str:
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, fmt=fmt, delimiter=", ")
+    return buffer.getvalue()
+
+
 def _element_lines(ids: np.ndarray, cells: np.ndarray) -> str:
     """One element per line, continued on the next line past 16 entries (C3D20)."""
-    rows = np.column_stack([ids, cells + 1]).astype(str)
-    first = [", ".join(r[:_PER_LINE]) for r in rows]
+    rows = np.column_stack([ids, cells + 1])
     if rows.shape[1] <= _PER_LINE:
-        return "\n".join(first) + "\n"
-    return "".join(f"{a},\n{', '.join(r[_PER_LINE:])}\n" for a, r in zip(first, rows, strict=True))
+        return _table(rows, "%d")
+    first, rest = _table(rows[:, :_PER_LINE], "%d").splitlines(), _table(rows[:, _PER_LINE:], "%d").splitlines()
+    return "".join(f"{a},\n{b}\n" for a, b in zip(first, rest, strict=True))
 
 
 def _material_blocks(names: list[str], raw_names: tuple, materials) -> list[str]:
@@ -126,7 +147,7 @@ def _axes_text(axes: dict, eids: np.ndarray) -> str:
             "*DISTRIBUTION TABLE, NAME=AXES_TABLE\nCOORD3D, COORD3D\n"
             "*DISTRIBUTION, NAME=AXES, LOCATION=ELEMENT, TABLE=AXES_TABLE\n"
             ", 1., 0., 0., 0., 1., 0.\n"
-            + "".join(f"{int(r[0])}, " + ", ".join(f"{v:.9g}" for v in r[1:]) + "\n" for r in table)
+            + _table(table, ["%d"] + ["%.9g"] * 6)
             + "*ORIENTATION, NAME=AXES_ORIENTATION, SYSTEM=RECTANGULAR\nAXES\n")
 
 
@@ -189,9 +210,10 @@ def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None, 
         for end in ends:
             f.write(f"** Cut end {end.name[4:]}: its rim nodes through all layers, the cells and faces on it.\n")
             f.write(f"*NSET, NSET={end.name}\n" + _rows(end.node_set + 1))
-            f.write(f"*ELSET, ELSET={end.name}_ELEMENTS\n" + _rows(np.unique(end.cells) + 1))
-            f.write(f"*SURFACE, TYPE=ELEMENT, NAME=S_{end.name}\n")
-            f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(end.cells, end.faces, strict=True))
+            if len(end.cells):
+                f.write(f"*ELSET, ELSET={end.name}_ELEMENTS\n" + _rows(np.unique(end.cells) + 1))
+                f.write(f"*SURFACE, TYPE=ELEMENT, NAME=S_{end.name}\n")
+                f.writelines(f"{e + 1}, S{s}\n" for e, s in zip(end.cells, end.faces, strict=True))
         if axes:
             f.write(_axes_text(axes, eids))
         if blocks:
@@ -200,7 +222,7 @@ def write_inp(path, mesh: HexMesh, extra: str = "", heading: str | None = None, 
         for name, block in zip(names, blocks):
             f.write(f"*MATERIAL, NAME=MAT_{name}\n" + (block if block.endswith("\n") else block + "\n"))
             f.write(f"*SOLID SECTION, ELSET={name}, MATERIAL=MAT_{name}{orientation}\n")
-        text = extra or _EXAMPLE_STEP
+        text = extra or _example_step(mesh.points, len(ends))
         f.write(text if text.endswith("\n") else text + "\n")
     log.info("wrote %d nodes, %d %s elements, %d cut ends to %s", len(mesh.points), len(mesh.hexahedra), element,
              len(ends), path)
