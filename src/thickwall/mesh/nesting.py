@@ -33,7 +33,7 @@ INSIDE_SHARE = 0.75
 #: ... or this share, for two open pieces whose rims pair up (a lumen cup may reach past the outer rim).
 CUP_INSIDE_SHARE = 0.5
 #: Vertices of a piece tested against the other (evenly spread by index).
-_SAMPLES = 200
+_SAMPLES = 120
 
 
 def surface_pieces(surface: TriangleSurface) -> list[TriangleSurface]:
@@ -79,13 +79,14 @@ def winding_numbers(queries, points, triangles, chunk: int = 250_000) -> np.ndar
     out = np.zeros(len(queries))
     step = max(1, chunk // max(len(corners), 1))
     for s in range(0, len(queries), step):
-        rel = corners[None] - queries[s:s + step, None, None, :]            # (q, m, 3, 3)
-        a, b, c = rel[..., 0, :], rel[..., 1, :], rel[..., 2, :]
-        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-        det = np.einsum("qmi,qmi->qm", a, np.cross(b, c))
+        q = queries[s:s + step, None, :]
+        a, b, c = corners[None, :, 0] - q, corners[None, :, 1] - q, corners[None, :, 2] - q    # (q, m, 3)
+        la, lb, lc = (np.sqrt(np.einsum("qmi,qmi->qm", x, x)) for x in (a, b, c))
+        bc = np.cross(b, c)
+        det = np.einsum("qmi,qmi->qm", a, bc)
         den = (la * lb * lc + np.einsum("qmi,qmi->qm", a, b) * lc + np.einsum("qmi,qmi->qm", b, c) * la
                + np.einsum("qmi,qmi->qm", c, a) * lb)
-        out[s:s + step] = 2.0 * np.arctan2(det, den).sum(axis=1) / (4.0 * np.pi)
+        out[s:s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
     return out
 
 
@@ -152,12 +153,14 @@ def find_nesting(pieces: list[TriangleSurface]) -> Nesting | None:
     Inside: ``INSIDE_SHARE`` of its vertices, or ``CUP_INSIDE_SHARE`` when both are open and
     each rim of the inner piece has its centre within the span of a rim of the outer one.
     """
+    size = [float(np.linalg.norm(np.ptp(p.points, axis=0))) for p in pieces]
     for i, first in enumerate(pieces):
-        for second in pieces[i + 1:]:
-            for outer, inner in ((first, second), (second, first)):
-                share = _inside_share(inner, outer)
-                if share >= INSIDE_SHARE or share >= CUP_INSIDE_SHARE and _rims_pair(outer, inner):
-                    return Nesting(outer, inner, share, _rims_pair(outer, inner))
+        for j in range(i + 1, len(pieces)):
+            # a piece inside another has the smaller bounding box: test that way round only
+            outer, inner = (first, pieces[j]) if size[i] >= size[j] else (pieces[j], first)
+            share = _inside_share(inner, outer)
+            if share >= INSIDE_SHARE or share >= CUP_INSIDE_SHARE and _rims_pair(outer, inner):
+                return Nesting(outer, inner, share, _rims_pair(outer, inner))
     return None
 
 
