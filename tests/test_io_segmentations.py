@@ -141,6 +141,15 @@ def test_multilabel_nifti_names(files):
         io.read(files / "total_ml.nii.gz", label="liver")
 
 
+def test_a_binary_mask_is_named_by_its_file(files):
+    """TotalSegmentator's one-organ files hold 0 and 1: the class map (1 = spleen) does not apply."""
+    path = files / "case" / "segmentations" / "urinary_bladder.nii.gz"
+    surface = io.read(path, label="urinary_bladder")
+    assert np.allclose(centre_and_radius(surface)[0], BLADDER_CENTRE, atol=0.3)
+    with pytest.raises(InputError, match=r"label 'spleen' is not in this file; names present are urinary_bladder"):
+        io.read(path, label="spleen")
+
+
 def test_multilabel_nifti_label_table_wins(files, tmp_path):
     """TotalSegmentator's --ml files carry a CaretExtension label table: its names, not the class map."""
     volume = np.asarray(nib.load(files / "total_ml.nii.gz").dataobj)

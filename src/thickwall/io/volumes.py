@@ -337,20 +337,33 @@ def _list(values, limit: int = 10) -> str:
     return text + (f", ... ({len(values)} in all)" if len(values) > limit else "")
 
 
+def _stem(path) -> str:
+    """The file name without its volume extension (``urinary_bladder.nii.gz`` -> ``urinary_bladder``)."""
+    name = Path(path).name
+    for suffix in sorted(VOLUME_SUFFIXES, key=len, reverse=True):
+        if name.lower().endswith(suffix):
+            return name[:-len(suffix)]
+    return name
+
+
 def read_label_surface(path, label=None, largest: bool = True, iterations: int = 30,
                        scale=None) -> LabelSurface:
     """Read a label volume and return the surface of ``label`` (see :func:`label_surface`).
 
-    ``label`` may be a number or a name; a name is looked up in TotalSegmentator's class
-    map of its ``total`` task (:func:`thickwall.io.labels.totalsegmentator_classes`), as its
-    multilabel NIfTI files carry no names. ``scale`` (3,) multiplies the world coordinates.
+    ``label`` may be a number or a name. A name is looked up in the label table of a NIfTI
+    header (:func:`nifti_label_names`); in a binary mask (values 0 and 1), it is the file's
+    name (TotalSegmentator's ``urinary_bladder.nii.gz``); otherwise TotalSegmentator's class
+    map of its ``total`` task (:func:`thickwall.io.labels.totalsegmentator_classes`). ``scale`` (3,) multiplies the world coordinates.
     """
     volume, affine = read_volume(path)
     label = parse_label(label)
     names = None
     if isinstance(label, str):
         names = nifti_label_names(path) if Path(path).name.lower().endswith((".nii", ".nii.gz")) else {}
-        if not names:
+        if not names and volume.max() <= 1:
+            # one binary mask (as TotalSegmentator writes one per organ): its file names the organ
+            names = {1: _stem(path)}
+        elif not names:
             names = totalsegmentator_classes()
             log.info("%s: organ names from TotalSegmentator's class map (task 'total', v2)", path)
     return label_surface(volume, scale_affine(affine, scale), label=label, largest=largest, iterations=iterations,
