@@ -20,13 +20,14 @@ from .wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .mesh.cloud import graph_nodes, pieces
+from .mesh.nesting import cloud_nesting
 from .mesh.sampling import sample_surface
 from .wall.quality import wall_quality
-from .mesh.repair import fill_small_holes
+from .mesh.repair import fill_small_holes, repair_surface
 from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .wall.thickness import plan_thickness
 from .mesh.topology import boundary_components
-from .mesh.validate import check_surface, surface_defects
+from .mesh.validate import surface_defects
 
 log = logging.getLogger(__name__)
 
@@ -128,6 +129,16 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     big = np.flatnonzero(sizes >= 0.02 * len(points))
     if len(big) > 1:
         order = big[np.argsort(-sizes[big])]
+        nested = cloud_nesting(points, piece[owner], order)
+        if nested is not None:
+            outer, inner, share = nested
+            what = (f"the points hold an outer surface ({sizes[outer]} points) and an inner (lumen) surface "
+                    f"inside it ({sizes[inner]} points, {100 * share:.0f} % of them inside its hull): the two sides "
+                    "of one organ")
+            if not largest:
+                raise GeometryError(f"{what}; pass --largest to keep the outer one, or give one side only")
+            log.warning("%s; kept the outer one (--largest)", what)
+            return points[piece[owner] == outer]
         if not largest:
             listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[piece[owner] == k].mean(0))})"
                                 for k in order[:5])
@@ -159,9 +170,10 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     ------
     GeometryError
         For clouds and surfaces no organ can come from (:func:`check_points`), and for
-        triangle surfaces that are not a manifold or intersect themselves
-        (:func:`thickwall.mesh.validate.check_surface`; not for a :class:`LabelSurface`,
-        which thickwall made itself from a label volume).
+        triangle surfaces that are not a manifold, too tangled, or of several pieces
+        (:func:`thickwall.mesh.repair.repair_surface`, which also repairs a few crossings,
+        touching holes and small holes; not for a :class:`LabelSurface`, which thickwall
+        made itself from a label volume).
     """
     if isinstance(data, Cloud):
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
@@ -169,8 +181,7 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
     _check_size(np.asarray(data.points))
     if not isinstance(data, LabelSurface):
-        check_surface(data)
-        data = fill_small_holes(data)[0]
+        data = repair_surface(data, largest)
     loops = boundary_components(data.triangles, len(data.points))
     if topology is None:
         if len(loops) == 0:
