@@ -1,4 +1,4 @@
-"""Command line: ``thickwall fit | build | compare | demo | phantom``.
+"""Command line: ``thickwall fit | build | compare | demo | phantom | batch``.
 
 :func:`main` takes the argument list and returns the exit code: 0 on success, 2 on
 bad input (one line on stderr, nothing written), 3 when the wall is not valid (an
@@ -30,6 +30,7 @@ COMMANDS = {
     "compare": "run every offset method on one fit and tabulate them like the paper's Tables 1 and 2",
     "demo": "build the rectum phantom end to end: fit, offsets compared, wall, exports and report",
     "phantom": "write a phantom organ's point cloud (sphere, bladder, rectum, pinched_rectum, thin_ellipsoid)",
+    "batch": "build many cases (a manifest or a folder of inputs), locally or on a Dask cluster",
 }
 
 
