@@ -6,6 +6,9 @@ its enclosed volume and its smallest radius of curvature.
 :func:`sample_cloud` turns a phantom into a noisy point cloud with outliers,
 as a segmentation would give it.
 
+:mod:`.corpus` adds hard shapes (S-bent, tapered, winding, folded, collapsed tubes, a cup,
+and cut-open variants) swept the same way.
+
 All lengths are in millimetres.
 """
 
@@ -336,3 +339,6 @@ def sample_cloud(phantom: Phantom, n_points: int = 40_000, noise: float = 0.3,
     if not isinstance(surface, TriangleSurface):
         raise InputError("sample_cloud needs a Phantom or a TriangleSurface.")
     return Cloud(sample_surface(surface, n_points, noise, outliers, outlier_distance, seed))
+
+
+from . import corpus  # noqa: E402  (its shapes are Phantoms, so it comes after them)

@@ -43,11 +43,11 @@ def _tube_tangent(s):
     return np.stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)], axis=-1)
 
 
-def _centreline(s: np.ndarray) -> np.ndarray:
+def _centreline(s: np.ndarray, tangent=_tube_tangent) -> np.ndarray:
     """Centreline points (k, 3) at increasing arclengths ``s`` (k,), s[0] = 0 at the origin."""
     nodes, weights = np.polynomial.legendre.leggauss(8)
     mid, half = 0.5 * (s[1:] + s[:-1]), 0.5 * (s[1:] - s[:-1])
-    steps = np.einsum("ijk,j->ik", _tube_tangent(mid[:, None] + half[:, None] * nodes), weights)
+    steps = np.einsum("ijk,j->ik", tangent(mid[:, None] + half[:, None] * nodes), weights)
     return np.concatenate([np.zeros((1, 3)), np.cumsum(steps * half[:, None], axis=0)])
 
 
@@ -59,6 +59,9 @@ def _rotation_minimising_normals(points, tangents, normal0):
     for i in range(len(points) - 1):
         v1 = points[i + 1] - points[i]
         c1 = v1 @ v1
+        if c1 == 0.0:                 # an open end's ring at the tip itself
+            normals[i + 1] = r
+            continue
         r_l = r - (2.0 / c1) * (v1 @ r) * v1
         t_l = tangents[i] - (2.0 / c1) * (v1 @ tangents[i]) * v1
         v2 = tangents[i + 1] - t_l
@@ -68,27 +71,59 @@ def _rotation_minimising_normals(points, tangents, normal0):
     return normals
 
 
-def tube_mesh(semi_axes, ds=0.3, n_theta=256):
-    """Sweep the ellipse ``semi_axes(s) -> (a, b)`` (given on [R, L - R], round of radius R
-    at both ends) along the centreline, with hemispherical caps over the last R mm.
+def _latitudes(n_cap):
+    """Latitudes (n_cap - 1,) of a cap's rings, uniform, between the tip and the equator."""
+    return np.arange(1, n_cap) * (math.pi / 2.0 / n_cap)
+
+
+def tube_mesh(semi_axes, ds=0.3, n_theta=256, *, tangent=None, length=TUBE_LENGTH,
+              radii=(TUBE_RADIUS, TUBE_RADIUS), open_ends=(False, False)):
+    """Sweep the ellipse ``semi_axes(s) -> (a, b)`` along a centreline, with hemispherical caps.
 
     X(s, theta) = c(s) + a(s) cos(theta) N(s) + b(s) sin(theta) B(s), with (N, B) the
-    rotation-minimising frame; in the caps a = b = R sqrt(1 - x^2), sampled uniformly in
-    latitude; one vertex at each tip with a triangle fan.
+    rotation-minimising frame (N starts as the x axis made normal to the first tangent).
+    A capped end of radius R takes the last R mm of centreline: there a = b = R sqrt(1 - x^2),
+    sampled uniformly in latitude, with one vertex at the tip and a triangle fan; so
+    ``semi_axes`` must be round of radius R where a cap meets it. An open end stops at the
+    ring at s = 0 (or ``length``) and leaves a boundary loop there.
+
+    Parameters
+    ----------
+    semi_axes : callable
+        (k,) arclengths -> two (k,) arrays, on [R0, L - R1] (or up to an open end).
+    ds : float
+        Ring spacing along the body (mm); ``n_theta`` points per ring.
+    tangent : callable, optional
+        (...) arclengths -> (..., 3) unit tangents; the centreline starts at the origin.
+        Default: the rectum phantoms' planar J.
+    length : float
+        Centreline length, tip to tip (mm).
+    radii : (2,) floats
+        Cap radii at s = 0 and at s = ``length``.
+    open_ends : (2,) bools
+        Leave the start / the end open (no cap) instead.
+
+    Returns
+    -------
+    vertices (p, 3), triangles (m, 3) (outward for the J; orient with the volume's sign),
+    volume (float, the swept volume; NaN if an end is open), grid (rings, n_theta, 3),
+    line (rings + 2, 3: the centreline at the tips and at every ring)
     """
-    length, radius = TUBE_LENGTH, TUBE_RADIUS
-    n_body = math.ceil((length - 2.0 * radius) / ds)
-    s_body = np.linspace(radius, length - radius, n_body + 1)
-    n_cap = math.ceil(radius * math.pi / 2.0 / (s_body[1] - s_body[0]))
-    lat = np.arange(1, n_cap) * (math.pi / 2.0 / n_cap)
-    s_rings = np.concatenate([radius * (1.0 - np.sin(lat[::-1])), s_body,
-                              length - radius * (1.0 - np.sin(lat))])
-    a, b = (np.concatenate([radius * np.cos(lat[::-1]), x, radius * np.cos(lat)])
+    tangent = _tube_tangent if tangent is None else tangent
+    r0, r1 = (0.0 if o else float(r) for r, o in zip(radii, open_ends))
+    n_body = math.ceil((length - r0 - r1) / ds)
+    s_body = np.linspace(r0, length - r1, n_body + 1)
+    step = s_body[1] - s_body[0]
+    lat0, lat1 = (_latitudes(math.ceil(r * math.pi / 2.0 / step)) if r > 0 else np.zeros(0)
+                  for r in (r0, r1))
+    s_rings = np.concatenate([r0 * (1.0 - np.sin(lat0[::-1])), s_body,
+                              length - r1 * (1.0 - np.sin(lat1))])
+    a, b = (np.concatenate([r0 * np.cos(lat0[::-1]), x, r1 * np.cos(lat1)])
             for x in semi_axes(s_body))
 
     s_line = np.concatenate([[0.0], s_rings, [length]])
-    line = _centreline(s_line)
-    tangents = _tube_tangent(s_line)
+    line = _centreline(s_line, tangent)
+    tangents = tangent(s_line)
     normals = _rotation_minimising_normals(line, tangents, np.array([1.0, 0.0, 0.0]))
     binormals = np.cross(tangents, normals)
     theta = np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False)
@@ -99,23 +134,29 @@ def tube_mesh(semi_axes, ds=0.3, n_theta=256):
     n_rings = len(s_rings)
     idx = np.arange(n_rings * n_theta).reshape(n_rings, n_theta)
     nxt = np.roll(idx, -1, axis=1)
-    pole0, pole1 = n_rings * n_theta, n_rings * n_theta + 1
-    tris = np.concatenate([
-        np.stack([idx[:-1], idx[1:], nxt[1:]], -1).reshape(-1, 3),
-        np.stack([idx[:-1], nxt[1:], nxt[:-1]], -1).reshape(-1, 3),
-        np.stack([np.full(n_theta, pole0), idx[0], nxt[0]], -1),
-        np.stack([idx[-1], np.full(n_theta, pole1), nxt[-1]], -1)])
-    vertices = np.concatenate([grid.reshape(-1, 3), line[[0, -1]]])
+    pole0, pole1 = n_rings * n_theta, n_rings * n_theta + (not open_ends[0])
+    parts = [np.stack([idx[:-1], idx[1:], nxt[1:]], -1).reshape(-1, 3),
+             np.stack([idx[:-1], nxt[1:], nxt[:-1]], -1).reshape(-1, 3)]
+    tips = []
+    if not open_ends[0]:
+        parts.append(np.stack([np.full(n_theta, pole0), idx[0], nxt[0]], -1))
+        tips.append(0)
+    if not open_ends[1]:
+        parts.append(np.stack([idx[-1], np.full(n_theta, pole1), nxt[-1]], -1))
+        tips.append(-1)
+    vertices = np.concatenate([grid.reshape(-1, 3), line[tips]])
+    if any(open_ends):
+        return vertices, np.concatenate(parts), float("nan"), grid, line
 
     # Exact volume: sections are centrally symmetric, so V = integral of pi a b ds
     # (the frame's curvature term integrates to zero); the caps are hemispheres.
     nodes, weights = np.polynomial.legendre.leggauss(8)
-    edges = np.arange(radius, length - radius + 0.25, 0.5)
+    edges = np.arange(r0, length - r1 + 0.25, 0.5)
     mid, half = 0.5 * (edges[1:] + edges[:-1]), 0.5 * (edges[1:] - edges[:-1])
     qa, qb = semi_axes((mid[:, None] + half[:, None] * nodes).ravel())
     volume = (float(np.pi * ((qa * qb).reshape(-1, 8) @ weights) @ half)
-              + 4.0 / 3.0 * np.pi * radius**3)
-    return vertices, tris, volume, grid, line
+              + 2.0 / 3.0 * np.pi * (r0**3 + r1**3))
+    return vertices, np.concatenate(parts), volume, grid, line
 
 
 def rectum_axes(s):

@@ -1,0 +1,273 @@
+"""A corpus of hard organ shapes with a known truth, swept like the rectum phantoms.
+
+The project's own phantoms (a J-shaped rectum, a bladder, a sphere) are what the method
+was tuned on. These shapes are the ones real anatomy adds, each one hard in its own way:
+
+``s_rectum``
+    An S-bent rectum (two opposite 70 degree bends) flattened on its middle, with its long
+    axis across the bending plane: edges of curvature radius 8^2 / 15 ~ 4.3 mm, below a
+    5.5 mm wall.
+``tapered_tube``
+    A bent tube whose radius grows from 5 mm (anal canal) to 40 mm (ampulla).
+``winding_tube``
+    A colon-like tube of radius 12 mm, 362 mm long, winding as a helix through 427 degrees.
+``haustral_tube``
+    A tube of radius 18 mm with five ring folds (Gaussian grooves 4 mm deep, 1/e half-width
+    4 mm): fold curvature radius w^2 / (2 A) = 2 mm.
+``collapsed_rectum``
+    A tube whose section flattens to semi-axes 18 x 2 mm over 20 mm: the lumen is nearly closed.
+``cup``
+    A slightly flattened tube with one round end, open at the other (an atlas rectum cup).
+
+Every shape is a sweep of an ellipse along a centreline
+(:func:`thickwall.phantoms.tubes.tube_mesh`), so :func:`cut` opens any of them at one end
+or both (a TriangleSurface with one or two boundary loops, where the cap would begin).
+Closed shapes are :class:`~thickwall.phantoms.Phantom` (volume by quadrature of the
+sweep, smallest curvature radius by finite differences on its grid). Meshes are coarser
+than the project's phantoms (edges 0.3-1.0 mm, chord error below 0.01 mm) so that the
+factories take well under a second. All lengths are in millimetres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import TriangleSurface
+from . import Phantom, _grid_min_radius, _outward
+from .tubes import _window, _window_integral, tube_mesh
+
+__all__ = ["CORPUS", "OPEN_CORPUS", "Shape", "SHAPES", "s_rectum", "tapered_tube", "winding_tube",
+           "haustral_tube", "collapsed_rectum", "cup", "cut"]
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A swept tube: everything :func:`tube_mesh` needs, and what it is.
+
+    Attributes
+    ----------
+    name, description : str
+    length : float
+        Centreline length, tip to tip (mm).
+    radii : (2,) floats
+        Cap radii at the start and the end (the section is round there).
+    tangent : callable
+        Arclengths (...) -> unit tangents (..., 3).
+    semi_axes : callable
+        Arclengths (k,) -> (a, b), two (k,) arrays.
+    ds : float
+        Ring spacing (mm).
+    n_theta : int
+        Points per ring.
+    open_ends : (2,) bools
+        Ends that are open in the shape itself (the cup's rim).
+    """
+
+    name: str
+    description: str
+    length: float
+    radii: tuple
+    tangent: Callable
+    semi_axes: Callable
+    ds: float
+    n_theta: int
+    open_ends: tuple = (False, False)
+
+    def mesh(self, open_ends=None):
+        """:func:`tube_mesh` of the shape, with ``open_ends`` (default: the shape's own)."""
+        ends = self.open_ends if open_ends is None else tuple(bool(e) for e in open_ends)
+        return tube_mesh(self.semi_axes, self.ds, self.n_theta, tangent=self.tangent,
+                         length=self.length, radii=self.radii, open_ends=ends)
+
+
+# ----------------------------------------------------------------------------- centrelines
+
+def _bends(*bends):
+    """Tangent of a planar centreline (x-z plane, starting along +z) with smooth bends.
+
+    Each bend is ``(start, stop, ramp, degrees)``: curvature 0 before ``start``, a C2 ramp,
+    a plateau, 0 after ``stop``; it turns the tangent by ``degrees`` (sign = direction).
+    """
+    def tangent(s):
+        s = np.asarray(s, dtype=np.float64)
+        angle = sum(math.radians(turn) / (stop - start - ramp) * _window_integral(s, start, stop, ramp)
+                    for start, stop, ramp, turn in bends)
+        return np.stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)], axis=-1)
+    return tangent
+
+
+def _helix(start, stop, ramp, turns, pitch_angle):
+    """Tangent of a centreline that winds about the z axis ``turns`` times between
+    ``start`` and ``stop`` (C2 ramps of ``ramp``), straight before and after.
+
+    T = (-sin(beta) sin(phi), sin(beta) cos(phi), cos(beta)), with beta the pitch angle from
+    the z axis and phi(s) the window's integral: curvature sin(beta) phi'(s), so the tangent
+    turns through sin(beta) * 2 pi * turns in all.
+    """
+    beta = math.radians(pitch_angle)
+
+    def tangent(s):
+        s = np.asarray(s, dtype=np.float64)
+        phi = 2.0 * math.pi * turns / (stop - start - ramp) * _window_integral(s, start, stop, ramp)
+        return np.stack([-math.sin(beta) * np.sin(phi), math.sin(beta) * np.cos(phi),
+                         np.full_like(phi, math.cos(beta))], axis=-1)
+    return tangent
+
+
+def _round(radius):
+    def axes(s):
+        return np.full_like(s, radius), np.full_like(s, radius)
+    return axes
+
+
+# ----------------------------------------------------------------------------- sections
+
+def _s_rectum_axes(s):
+    flat = _window(s, 25.0, 115.0, 20.0)          # fully flat on 45..95
+    return 15.0 - 7.0 * flat, np.full_like(s, 15.0)   # a: in the bending plane, b: across
+
+
+def _tapered_axes(s):
+    ramp = np.clip((s - 5.0) / 115.0, 0.0, 1.0)
+    r = 5.0 + 35.0 * ramp**3 * (10.0 - 15.0 * ramp + 6.0 * ramp**2)
+    return r, r
+
+
+_FOLDS = np.arange(36.0, 115.0, 18.0)            # five folds, 18 mm apart
+_FOLD_DEPTH, _FOLD_WIDTH = 4.0, 4.0              # crease radius w^2 / (2 A) = 2 mm
+
+
+def _haustral_axes(s):
+    r = 18.0 - _FOLD_DEPTH * np.exp(-(((s[:, None] - _FOLDS) / _FOLD_WIDTH) ** 2)).sum(axis=1)
+    return r, r
+
+
+def _collapsed_axes(s):
+    flat = _window(s, 35.0, 105.0, 25.0)           # fully collapsed on 60..80
+    return 15.0 + 3.0 * flat, 15.0 - 13.0 * flat
+
+
+def _cup_axes(s):
+    flat = _window(s, 22.0, 200.0, 20.0)
+    return np.full_like(s, 22.0), 22.0 - 4.0 * flat
+
+
+SHAPES: dict[str, Shape] = {shape.name: shape for shape in (
+    Shape("s_rectum", "S-bent tube in the x-z plane, 140 mm tip to tip: bends of +70 degrees on "
+          "15..65 mm and -70 degrees on 75..125 mm (C2 ramps of 15 mm, plateau radius 28.6 mm); "
+          "round section of radius 15 mm, flattened on 45..95 mm (C2 ramps over 25..45 and "
+          "95..115 mm) to an ellipse of semi-axes 8 mm (in the bending plane) x 15 mm (across "
+          "it): edge curvature radius 8^2 / 15 ~ 4.3 mm; hemispherical caps",
+          140.0, (15.0, 15.0), _bends((15.0, 65.0, 15.0, 70.0), (75.0, 125.0, 15.0, -70.0)),
+          _s_rectum_axes, 0.4, 192),
+    Shape("tapered_tube", "Tube 160 mm tip to tip whose radius grows from 5 mm to 40 mm over "
+          "5..120 mm (C2 smoothstep), bent by 45 degrees on 10..60 mm (ramps of 15 mm); "
+          "hemispherical caps of radius 5 and 40 mm",
+          160.0, (5.0, 40.0), _bends((10.0, 60.0, 15.0, 45.0)), _tapered_axes, 0.5, 192),
+    Shape("winding_tube", "Round tube of radius 12 mm, 362 mm tip to tip, winding about the z axis "
+          "1.25 times between 12 and 350 mm (C2 ramps of 30 mm, pitch angle 71.8 degrees from "
+          "the axis, helix radius 37.3 mm): the tangent turns through 427 degrees; "
+          "hemispherical caps",
+          362.0, (12.0, 12.0), _helix(12.0, 350.0, 30.0, 1.25, 71.8), _round(12.0), 1.0, 96),
+    Shape("haustral_tube", "Tube of radius 18 mm, 150 mm tip to tip, bent by 40 degrees on "
+          "10..140 mm (ramps of 30 mm), with five ring folds at 36, 54, 72, 90 and 108 mm: "
+          "r = 18 - 4 sum exp(-((s - s_k) / 4)^2), fold curvature radius 2 mm; "
+          "hemispherical caps",
+          150.0, (18.0, 18.0), _bends((10.0, 140.0, 30.0, 40.0)), _haustral_axes, 0.4, 128),
+    Shape("collapsed_rectum", "Tube 140 mm tip to tip, bent by 60 degrees on 15..125 mm (ramps of "
+          "25 mm), round of radius 15 mm, collapsing on 35..105 mm (C2 ramps of 25 mm) to an "
+          "ellipse of semi-axes 18 mm (in the bending plane) x 2 mm (across) on 60..80 mm; hemispherical caps",
+          140.0, (15.0, 15.0), _bends((15.0, 125.0, 25.0, 60.0)), _collapsed_axes, 0.5, 256),
+    Shape("cup", "A cup: hemisphere of radius 22 mm and a tube 50 mm long, flattened to semi-axes 22 x 18 mm "
+          "beyond 42 mm, bent by 30 degrees on 25..70 mm, open (cut square) at 72 mm",
+          72.0, (22.0, 22.0), _bends((25.0, 70.0, 15.0, 30.0)), _cup_axes, 0.5, 160, (False, True)),
+)}
+
+
+# ----------------------------------------------------------------------------- factories
+
+def _phantom(name):
+    shape = SHAPES[name]
+    vertices, triangles, volume, grid, line = shape.mesh()
+    return Phantom(name, _outward(vertices, triangles), volume, shape.description + ".",
+                   _grid_min_radius(grid[3:-3]), line)
+
+
+def s_rectum():
+    """The S-bent, flattened rectum (closed; see :data:`SHAPES`)."""
+    return _phantom("s_rectum")
+
+
+def tapered_tube():
+    """The tube whose radius grows from 5 to 40 mm (closed)."""
+    return _phantom("tapered_tube")
+
+
+def winding_tube():
+    """The 362 mm tube winding through 427 degrees (closed)."""
+    return _phantom("winding_tube")
+
+
+def haustral_tube():
+    """The tube with five folds of curvature radius 2 mm (closed)."""
+    return _phantom("haustral_tube")
+
+
+def collapsed_rectum():
+    """The tube collapsing to an 18 x 2 mm section (closed)."""
+    return _phantom("collapsed_rectum")
+
+
+def cut(name: str, ends: int = 2) -> TriangleSurface:
+    """A corpus shape cut open where its cap(s) would begin.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SHAPES`.
+    ends : int
+        1: open at the far end (s = length) only; 2: at both ends.
+
+    Returns
+    -------
+    TriangleSurface
+        Outward (normals point away from the centreline), with ``ends`` boundary loops.
+    """
+    if name not in SHAPES:
+        raise InputError(f"no corpus shape {name!r}; choose one of {', '.join(SHAPES)}")
+    if ends not in (1, 2):
+        raise InputError(f"a cut shape is open at 1 or 2 ends, not {ends}")
+    vertices, triangles, _, grid, line = SHAPES[name].mesh((ends == 2, True))
+    return _outward_open(vertices, triangles, line)
+
+
+def cup() -> TriangleSurface:
+    """The cup: one round end, open at the other (one boundary loop)."""
+    vertices, triangles, _, grid, line = SHAPES["cup"].mesh()
+    return _outward_open(vertices, triangles, line)
+
+
+def _outward_open(vertices, triangles, line):
+    """Orient an open sweep outward: its mean normal points away from the centreline."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    centre = (a + b + c) / 3.0
+    nearest = line[np.argmin(((centre[::97, None, :] - line[None, ::5, :]) ** 2).sum(-1), axis=1) * 5]
+    outward = np.einsum("ij,ij->", normal[::97], centre[::97] - nearest)
+    return TriangleSurface(vertices, triangles if outward > 0 else triangles[:, [0, 2, 1]])
+
+
+#: closed shapes: name -> factory returning a Phantom
+CORPUS: dict[str, Callable] = {"s_rectum": s_rectum, "tapered_tube": tapered_tube,
+                               "winding_tube": winding_tube, "haustral_tube": haustral_tube,
+                               "collapsed_rectum": collapsed_rectum}
+#: open shapes: name -> factory returning a TriangleSurface with boundary loops
+OPEN_CORPUS: dict[str, Callable] = {
+    "cup": cup,
+    **{f"{name}_cut1": (lambda name=name: cut(name, 1)) for name in CORPUS},
+    **{f"{name}_cut2": (lambda name=name: cut(name, 2)) for name in CORPUS}}
