@@ -169,6 +169,8 @@ def test_report_keys(name):
         assert report[key]["rms"] <= report[key]["max"]
     n_u, n_v = report["control_net"]
     assert (n_u, n_v) == result.surface.control.shape[:2]
+    # Noise alone leaves no structure in the residuals: the phantoms keep their first net.
+    assert report["refinements"] == [] and report["patch_chi2"] < 1.5
     assert report["erroneous_points"] == int(np.sum(result.weights == 0))
     assert report["points"] == N_POINTS
     assert result.uv.shape == (N_POINTS, 2) and result.residuals.shape == (N_POINTS,)

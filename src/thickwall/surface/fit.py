@@ -14,7 +14,13 @@ alternate two exact steps, each of which lowers the energy:
    (nearest dense sample, then damped Gauss-Newton steps).
 
 The knot count follows from the data: about ``POINTS_PER_CONTROL`` points per
-control point, capped by the organ's size.
+control point, capped by the organ's size. Where that net is too coarse for the shape
+(ring folds of 2 mm curvature radius under 3.6 mm control spacing) the residuals are
+no longer noise: their mean over a knot-span patch stands far above the noise over the
+square root of the patch's point count (:func:`structured_residuals`). The net is then
+refined (control spacing / sqrt 2, at most ``REFINEMENTS`` times, while at least
+``MIN_POINTS_PER_CONTROL`` points stay per control point) and the fit rerun from the
+current foot points. The knots stay uniform (the power form of the patches needs it).
 
 Cost (a 40K-point organ in about 0.4 s): the normal equations are summed from
 per-patch moments of the points (:class:`NormalEquations`, no design matrix); from
@@ -42,7 +48,7 @@ from .project import dense_grid, project, project_jet
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FitResult", "fit_surface", "fit_parameters", "project", "dense_grid", "surface_volume", "distance_stats"]
+__all__ = ["FitResult", "fit_surface", "structured_residuals", "fit_parameters", "project", "dense_grid", "surface_volume", "distance_stats"]
 
 POINTS_PER_CONTROL = 30
 POLE_SMOOTHING = 10.0  # weight of the C2 pole condition, relative to the data term
@@ -53,6 +59,14 @@ FIRST_NOISE_SHARE = 0.05  # fairing share of the first solve, before the noise i
 TUKEY_FLOOR = 0.25  # times the control spacing
 MIN_POINTS = 500
 TWO_SIDED_GRID = 2  # surface samples per control spacing of the surface-to-data term
+#: Residuals whose patch means exceed the noise this much (mean chi^2 per patch; pure noise
+#: gives about 0.6-0.8 after the fit) are shape the net is too coarse for: refine it.
+STRUCTURED_RESIDUALS = 1.5
+REFINEMENTS = 2  # at most this many refinements, each with 1/sqrt(2) the control spacing
+MIN_POINTS_PER_CONTROL = 8  # no refinement below this many points per control point
+#: Least noise (times the control spacing) the structure test divides by: on noise-free
+#: data, micrometre model error is no reason to refine.
+STRUCTURE_FLOOR = 0.01
 
 
 @dataclass(frozen=True)
@@ -200,22 +214,34 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     t0 = time.perf_counter()
     param = parameterise(points, topology, rims)
     t_param = time.perf_counter() - t0
+    automatic = control_spacing is None
     n_u, n_v, spacing = _control_counts(param, len(points), control_spacing)
     # The alternation runs on the points in the order of their starting patches: neighbours
     # on the surface are neighbours in memory (kd-tree queries, gathers); the results are
     # put back in the caller's order.
     order = np.argsort(_patch_index(param.uv, n_u, n_v), kind="stable")
     sorted_points, uv = points[order], param.uv[order]
-    row_weights = _row_weights(param, n_u, n_v, spacing)
     tree = cKDTree(sorted_points)
-    args = (sorted_points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
-    fitted = _alternate(uv, *args)
-    inside_out, volume = _orientation(fitted.surface)
-    if inside_out:
-        log.info("parameterisation came out inside-out; mirroring u")
-        uv[:, 0] = np.mod(-uv[:, 0], 1.0)
+    refinements = []
+    while True:
+        row_weights = _row_weights(param, n_u, n_v, spacing)
+        args = (sorted_points, tree, n_u, n_v, spacing, row_weights, topology, iterations, fairing, two_sided, progress)
         fitted = _alternate(uv, *args)
-        volume = _orientation(fitted.surface)[1]
+        inside_out, volume = _orientation(fitted.surface)
+        if inside_out:
+            log.info("parameterisation came out inside-out; mirroring u")
+            uv[:, 0] = np.mod(-uv[:, 0], 1.0)
+            fitted = _alternate(uv, *args)
+            volume = _orientation(fitted.surface)[1]
+        chi = structured_residuals(fitted.uv, fitted.residuals, fitted.weights, n_u, n_v, STRUCTURE_FLOOR * spacing)
+        finer = _control_counts(param, len(points), spacing / np.sqrt(2))
+        if (not automatic or chi <= STRUCTURED_RESIDUALS or len(refinements) >= REFINEMENTS
+                or finer[0] * finer[1] * MIN_POINTS_PER_CONTROL > len(points)):
+            break
+        refinements.append({"control_net": [n_u, n_v], "control_spacing_mm": spacing, "chi2": chi})
+        log.info("residuals of the %dx%d net are structured (patch chi^2 %.2f): refining", n_u, n_v, chi)
+        n_u, n_v, spacing = finer
+        uv = fitted.uv.copy()
     surface, n_iter = fitted.surface, fitted.iterations
     inlier = fitted.weights > 0
     grid = dense_grid(surface, TWO_SIDED_GRID * n_u, TWO_SIDED_GRID * n_v)
@@ -229,6 +255,8 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
         "control_net": [n_u, n_v],
         "control_spacing_mm": spacing,
         "iterations": n_iter,
+        "patch_chi2": chi,
+        "refinements": refinements,
         "points": int(len(points)),
         "erroneous_points": int(np.sum(~inlier)),
         "distance": "foot-point (orthogonal) distance, data point -> fitted surface; "
@@ -244,6 +272,42 @@ def fit_surface(points: np.ndarray, topology: str = "sphere", rims=None, control
     log.info("fit %dx%d control net in %d iterations, rms %.3f mm (%.2f s)", n_u, n_v, n_iter,
              report["data_to_surface_inliers"]["rms"], report["seconds_total"])
     return FitResult(surface, uv, residuals, weights, report)
+
+
+def structured_residuals(uv: np.ndarray, residuals: np.ndarray, weights: np.ndarray, n_u: int, n_v: int,
+                         floor: float = 0.0, least: int = 8) -> float:
+    """How far residuals stand above noise, patch by patch: mean chi^2 of patch means.
+
+    For every knot-span patch holding at least ``least`` inliers, ``(sum r)^2 / (k sigma^2)``
+    with ``k`` its inliers and ``sigma`` the robust noise of all of them (1.4826 MAD, at
+    least ``floor`` mm). Pure
+    noise gives about 1 (less after a fit, which absorbs part of it); shape the net
+    cannot follow gives patch means of many ``sigma / sqrt(k)``.
+
+    Parameters
+    ----------
+    uv : (n, 2) float array
+    residuals, weights : (n,) float arrays
+        Signed residuals (mm) and robust weights (0 = erroneous point).
+    n_u, n_v : int
+        Size of the control net.
+
+    Returns
+    -------
+    float
+    """
+    inlier = weights > 0
+    res = residuals[inlier]
+    noise = max(1.4826 * np.median(np.abs(res)), floor)
+    if not noise > 0:
+        return 0.0
+    patch = _patch_index(uv[inlier], n_u, n_v)
+    n_patches = n_u * (n_v - 3)
+    sums, counts = np.bincount(patch, res, n_patches), np.bincount(patch, minlength=n_patches)
+    full = counts >= least
+    if not np.any(full):
+        return 0.0
+    return float(np.mean(sums[full] ** 2 / (counts[full] * noise**2)))
 
 
 def _patch_index(uv: np.ndarray, n_u: int, n_v: int) -> np.ndarray:
