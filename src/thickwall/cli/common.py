@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, io
-from ..errors import InputError, InvalidWallError
+from ..api import check_spacing, wall_problems
+from ..errors import InputError
 from ..export import FORMATS, write, write_surface_vtu
 from ..pipeline import FitStage, Wall, fit_stage, prepare
 
@@ -47,8 +48,12 @@ class Progress:
 
 
 def add_input(p) -> None:
-    p.add_argument("input", help="point cloud, surface mesh or label volume")
-    p.add_argument("--label", type=int, default=None, help="organ label in a label volume")
+    p.add_argument("input", help="point cloud, surface mesh, label volume or segmentation (.seg.nrrd, DICOM SEG .dcm, "
+                                 "or a TotalSegmentator folder of one mask per organ)")
+    p.add_argument("--label", default=None,
+                   help="organ in a segmentation: a label value or a name (urinary_bladder, colon, ...)")
+    p.add_argument("--scale", default=None, metavar="S|SX,SY,SZ",
+                   help="multiply the coordinates first (files in voxel units: 0.8,0.8,1; in metres: 1000)")
     p.add_argument("--largest", action="store_true", help="keep the largest of several pieces")
     p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
                    help="closed organ or segment cut at both ends (default: from the input's open "
@@ -88,7 +93,7 @@ def fit_from_args(args, log):
 
 def read_prepared(args, seed: int = 0):
     """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
-    data = io.read(Path(args.input), label=args.label, largest=args.largest)
+    data = io.read(Path(args.input), label=args.label, largest=args.largest, scale=getattr(args, "scale", None))
     return prepare(data, args.topology, seed, largest=args.largest)
 
 
@@ -106,11 +111,6 @@ def check_output(path, overwrite: bool) -> None:
             if not os.access(ancestor, os.W_OK | os.X_OK):
                 raise InputError(f"cannot write the output directory {path}: {ancestor} is not writable")
             break
-
-
-def check_spacing(spacing: float) -> None:
-    if not np.isfinite(spacing) or spacing <= 0:
-        raise InputError(f"--spacing must be a positive length in mm, got {spacing}")
 
 
 @contextmanager
@@ -169,14 +169,6 @@ def base_report(args, command: str) -> dict:
             "input": str(getattr(args, "input", "")), "units": "mm"}
 
 
-def wall_problems(report: dict) -> str | None:
-    """One sentence on what makes a wall invalid, or None."""
-    parts = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
-                                                        ("degenerate_cells", "degenerate"),
-                                                        ("overlapping_cells", "overlapping")) if report[key]]
-    return None if not parts else ", ".join(parts) + " cells"
-
-
 def write_fit_files(directory: Path, stage: FitStage) -> None:
     stage.surface.save(directory / "surface.json")
     write_surface_vtu(directory / "outer.vtu", stage.outer)
@@ -191,12 +183,3 @@ def write_wall_files(directory: Path, stage: FitStage, wall: Wall, exports: list
         write(directory / f"wall.{fmt}", wall.mesh)
         names.append(f"wall.{fmt}")
     return names
-
-
-def require_valid(wall: Wall, allow_invalid: bool, log) -> None:
-    problem = wall_problems(wall.report)
-    if problem is None:
-        return
-    if not allow_invalid:
-        raise InvalidWallError(f"{problem}; no wall written (rerun with --allow-invalid to write it anyway)")
-    log.warning("the wall has %s; written anyway because of --allow-invalid", problem)

@@ -24,7 +24,7 @@ from ..mesh import HexMesh, QuadSurface
 from . import atomic_path
 from .sets import layer_names, mesh_ends
 
-__all__ = ["write_vtu", "write_surface_vtu"]
+__all__ = ["write_vtu", "write_surface_vtu", "to_meshio"]
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,25 @@ def _vtk_array(values: np.ndarray) -> np.ndarray:
     if values.dtype.kind not in "iuf":
         raise InputError(f"cannot write an array of dtype {values.dtype} to VTK")
     return values
+
+
+def to_meshio(mesh: HexMesh):
+    """The wall as a :class:`meshio.Mesh`: hexahedra (20-node ones as ``hexahedron20``), cell data
+    ``layer`` and ``mesh.cell_data``, point data ``mesh.point_data``, ``surface`` (1 outer skin,
+    2 inner skin, 0 elsewhere) and ``end`` (cut-end rims)."""
+    import meshio
+
+    surface = np.zeros(len(mesh.points), dtype=np.int32)
+    surface[mesh.inner_nodes] = 2
+    surface[mesh.outer_nodes] = 1
+    cell_data = {"layer": [_vtk_array(mesh.layer)]}
+    for key, values in mesh.cell_data.items():
+        cell_data[key] = [_vtk_array(values)]
+    point_data = {key: _vtk_array(values) for key, values in mesh.point_data.items()}
+    point_data.update(surface=surface, end=_vtk_array(mesh_ends(mesh)))
+    kind = "hexahedron20" if mesh.order == 2 else "hexahedron"
+    return meshio.Mesh(np.asarray(mesh.points), [(kind, np.asarray(mesh.hexahedra))],
+                       point_data=point_data, cell_data=cell_data)
 
 
 def _add_field_data(path: Path, names: list[str]) -> None:
@@ -65,19 +84,8 @@ def write_vtu(path, mesh: HexMesh) -> Path:
     import meshio
 
     path = Path(path)
-    surface = np.zeros(len(mesh.points), dtype=np.int32)
-    surface[mesh.inner_nodes] = 2
-    surface[mesh.outer_nodes] = 1
-    cell_data = {"layer": [_vtk_array(mesh.layer)]}
-    for key, values in mesh.cell_data.items():
-        cell_data[key] = [_vtk_array(values)]
-    point_data = {key: _vtk_array(values) for key, values in mesh.point_data.items()}
-    point_data.update(surface=surface, end=_vtk_array(mesh_ends(mesh)))
-    kind = "hexahedron20" if mesh.order == 2 else "hexahedron"
-    out = meshio.Mesh(np.asarray(mesh.points), [(kind, np.asarray(mesh.hexahedra))],
-                      point_data=point_data, cell_data=cell_data)
     with atomic_path(path) as tmp:
-        meshio.write(tmp, out, file_format="vtu")
+        meshio.write(tmp, to_meshio(mesh), file_format="vtu")
         _add_field_data(tmp, layer_names(mesh))
     log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
     return path
