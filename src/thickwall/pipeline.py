@@ -16,7 +16,7 @@ import numpy as np
 from .surface.bspline import BSplineSurface
 from .errors import GeometryError, InputError
 from .surface.fit import MIN_POINTS, FitResult, fit_surface
-from .wall.hexmesh import MAX_LAYERS, build_hexmesh
+from .wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .mesh.cloud import graph_nodes, pieces
@@ -286,8 +286,7 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, thickness, stage.spacing, truth)
     t3 = time.perf_counter()
     cell_data["capped"] = np.tile(plan.capped[outer.quads].any(axis=1), layers).astype(np.uint8)
-    mesh = HexMesh(mesh.points, mesh.hexahedra, mesh.layer, mesh.outer_nodes, mesh.inner_nodes,
-                   mesh.surface_quads, cell_data)
+    mesh = mesh.replace(cell_data=cell_data, point_data={**mesh.point_data, "end": end_labels(mesh)})
     report["capped"] = plan.summary()
     relative = measured / node_thickness - 1
     report["thickness_vs_target"] = {"share_within_5pct": float(np.mean(np.abs(relative) <= 0.05)),

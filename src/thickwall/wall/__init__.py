@@ -6,10 +6,10 @@
 thickness tables).
 """
 
-from .hexmesh import MAX_LAYERS, build_hexmesh
+from .hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from .offset import METHODS, MSSOptions, MSSReport, offset_bspline, offset_mss, offset_normal
 from .quality import wall_quality
 from .thickness import ThicknessPlan, plan_thickness
 
 __all__ = ["plan_thickness", "ThicknessPlan", "offset_normal", "offset_bspline", "offset_mss", "MSSOptions",
-           "MSSReport", "METHODS", "build_hexmesh", "MAX_LAYERS", "wall_quality"]
+           "MSSReport", "METHODS", "build_hexmesh", "end_labels", "MAX_LAYERS", "wall_quality"]
