@@ -422,7 +422,6 @@ BROKEN = {
     "flipped.obj": "not a manifold: 3 edges between triangles of opposite orientation",
     "folded.obj": "the surface intersects itself",
     "overlap.stl": "the surface intersects itself",
-    "cup.stl": "the surface has 1 open boundary",
 }
 
 
@@ -435,6 +434,19 @@ def test_broken_surfaces_refused(name, command, broken_surfaces, tmp_path, capsy
     capsys.readouterr()
     error = _check_refused(capsys, run(argv), out, quiet=False)
     assert BROKEN[name] in error, error
+
+
+def test_a_cut_end_stays_open_by_default_and_the_bspline_path_refuses_it(broken_surfaces, tmp_path, capsys):
+    out = tmp_path / "cup"
+    capsys.readouterr()
+    error = _check_refused(capsys, run(["build", broken_surfaces / "cup.stl", "--path", "bspline", "-t", "3", "-o",
+                                        out, "--spacing", SPACING]), out, quiet=False)
+    assert "the surface has 1 open boundary" in error and "--path remesh" in error, error
+    assert run(["build", broken_surfaces / "cup.stl", "-t", "3", "-l", "2", "-o", out, "--spacing", SPACING,
+                "--no-report", "-q"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["wall"]["valid"] and report["fit"]["path"] == "remesh"
+    assert "surface.json" not in report["files"]
 
 
 def test_a_cut_end_is_capped_when_asked(broken_surfaces, tmp_path, capsys):

@@ -68,13 +68,19 @@ def test_a_closed_surface_is_left_alone():
     assert fill_small_holes(surface) == (surface, 0)
 
 
-def test_prepare_closes_small_holes_and_refuses_one_cut_end():
+def test_prepare_closes_small_holes_and_keeps_one_cut_end_open():
     v, f = _sphere()
     assert prepare(TriangleSurface(v, np.delete(f, [3], axis=0))).topology == "sphere"
+    # The B-spline path has no cup topology: refused there, with what to do instead.
     with pytest.raises(GeometryError, match=r"the surface has 1 open boundary \(\d+ vertices around \(-?0, -?0, 18\)\)"
-                                            r".*--topology sphere closes the cuts with caps"):
-        prepare(_cup())
-    assert prepare(_cup(), "sphere").topology == "sphere"
+                                            r".*--topology sphere closes the cuts with caps, --path remesh keeps them"):
+        prepare(_cup(), path="bspline")
+    cup = prepare(_cup())
+    assert (cup.topology, cup.path) == ("open", "remesh")
+    assert len(boundary_components(cup.surface.triangles, len(cup.surface.points))) == 1
+    capped = prepare(_cup(), "sphere")
+    assert capped.topology == "sphere"
+    assert not boundary_components(capped.surface.triangles, len(capped.surface.points))
 
 
 def test_real_colon_segment_has_one_cut_end():
@@ -88,4 +94,5 @@ def test_real_colon_segment_has_one_cut_end():
     assert holes == 1
     assert [len(b) for b in boundary_components(filled.triangles, len(filled.points))] == [298]
     with pytest.raises(GeometryError, match="1 open boundary"):
-        prepare(surface)
+        prepare(surface, path="bspline")
+    assert prepare(surface).topology == "open"

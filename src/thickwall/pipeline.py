@@ -3,6 +3,16 @@
 ``read -> prepare -> fit -> sample -> offset -> hexmesh -> quality``; writing files is
 the command line's business (:mod:`thickwall.cli`), so everything here can be run,
 inspected and tested in memory.
+
+Two paths lead to the outer surface (``PATHS``):
+
+* ``bspline`` (the paper's): a closed or cut tensor-product B-spline fitted to the
+  points, sampled into a structured quad grid. Point clouds take it: it smooths their
+  noise, fills their gaps and is exact on them (0.04 mm RMS on the phantoms).
+* ``remesh``: a triangle surface is already the organ; it is remeshed into unstructured
+  quads on it (:mod:`thickwall.surface.remesh`), with any number of cut ends left open.
+  Triangle surfaces take it by default: no single tensor grid follows cups, tubes whose
+  radius changes eightfold, or segments that wind more than a full turn.
 """
 
 from __future__ import annotations
@@ -15,15 +25,19 @@ import numpy as np
 
 from .surface.bspline import BSplineSurface
 from .errors import GeometryError, InputError
-from .surface.fit import MIN_POINTS, FitResult, fit_surface
+from .surface.fit import MIN_POINTS, FitResult, distance_stats, fit_surface
+from .mesh.geometry import closest_points
 from .wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
+from .wall.offset.rims import flatten_rims
 from .mesh.cloud import graph_nodes, pieces
 from .mesh.sampling import sample_surface
 from .wall.quality import wall_quality
 from .mesh.repair import fill_small_holes
-from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
+from .surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, sample_quads
+from .surface.project import project as project_on_spline
+from .surface.remesh import Remeshed, project_onto_quads, quad_samples, remesh_quads
 from .wall.thickness import plan_thickness
 from .mesh.topology import boundary_components
 from .mesh.validate import check_surface, surface_defects
@@ -31,7 +45,10 @@ from .mesh.validate import check_surface, surface_defects
 log = logging.getLogger(__name__)
 
 __all__ = ["Prepared", "FitStage", "Wall", "prepare", "fit_stage", "build_wall", "check_wall_options",
-           "reference_spacing", "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS", "REFERENCE_MIN_SPACING"]
+           "reference_spacing", "MIN_SURFACE_SAMPLES", "MAX_SIZE", "MAX_FLATNESS", "REFERENCE_MIN_SPACING", "PATHS"]
+
+#: Ways to the outer surface: chosen from the input (``auto``), or asked for.
+PATHS = ("auto", "bspline", "remesh")
 
 #: Triangle surfaces with fewer vertices than this are topped up with area-uniform samples.
 MIN_SURFACE_SAMPLES = 20_000
@@ -58,33 +75,96 @@ class Prepared:
     Attributes
     ----------
     points : (n, 3) float array
-    topology : {"sphere", "cylinder"}
+    topology : {"sphere", "cylinder", "open"}
+        ``open``: a surface cut at one end (a cup) or at more than two (remesh path only).
     rims : pair of (k, 3) float arrays or None
         The two cut rims of an open tube.
     source : str
         What the points came from (``"points"`` or ``"surface"``).
+    path : {"bspline", "remesh"}
+        How the outer surface is made (see the module's docstring).
+    surface : TriangleSurface or None
+        The cleaned input surface (small holes closed, cuts capped if asked) that the
+        remesh path remeshes.
     """
 
     points: np.ndarray
     topology: str
     rims: tuple | None = None
     source: str = "points"
+    path: str = "bspline"
+    surface: TriangleSurface | None = None
 
 
 @dataclass(frozen=True)
 class FitStage:
-    """The fitted B-spline and the outer quad surface sampled from it."""
+    """The outer quad surface, and what it came from: a fitted B-spline or a remeshed surface.
+
+    ``fit`` is None on the remesh path (``path == "remesh"``), which has no spline; use
+    :meth:`project` and :meth:`dense_samples`, which work on both paths.
+    """
 
     prepared: Prepared
-    fit: FitResult
+    fit: FitResult | None
     outer: QuadSurface
     spacing: float
     outer_reference: TriangleSurface
     seconds: dict = field(default_factory=dict)
+    path: str = "bspline"
+    report: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.report and self.fit is not None:
+            object.__setattr__(self, "report", self.fit.report)
 
     @property
     def surface(self) -> BSplineSurface:
+        """The fitted B-spline (GeometryError on the remesh path, which has none)."""
+        if self.fit is None:
+            raise GeometryError("this outer surface was remeshed from the input triangles, not fitted: it has no "
+                                "B-spline (use --path bspline for one)")
         return self.fit.surface
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest points of ``points`` (n, 3) on the outer surface, and its outward unit normals there.
+
+        On the B-spline path, foot points on the spline; on the remesh path, closest
+        points on the outer quads (split into triangles), normals interpolated from the
+        nodes'.
+
+        Returns
+        -------
+        points, normals : (n, 3) float arrays
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.fit is None:
+            return project_onto_quads(self.outer, self.outer_reference, points)
+        uv, closest = project_on_spline(self.surface, points)
+        return closest, self.surface.normals(uv[:, 0], uv[:, 1])
+
+    def dense_samples(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+        """Samples of the outer surface about ``spacing`` mm apart and their outward unit normals.
+
+        Returns
+        -------
+        points, normals : (r, 3) float arrays
+
+        Raises
+        ------
+        GeometryError
+            If there would be more than ``MAX_SAMPLES``.
+        """
+        if self.fit is None:
+            lengths = np.linalg.norm(self.outer.points[self.outer.quads]
+                                     - np.roll(self.outer.points[self.outer.quads], -1, axis=1), axis=2)
+            count = float(np.sum(np.ceil(lengths.max(axis=1) / spacing) ** 2))
+            if count > MAX_SAMPLES:
+                raise GeometryError(f"sampling the outer surface every {spacing:.2g} mm needs {count:.3g} samples "
+                                    f"(at most {MAX_SAMPLES}); choose a thicker wall")
+            return quad_samples(self.outer, spacing)
+        check_sample_count(self.surface, spacing, f"samples every {spacing:.2g} mm", "choose a thicker wall")
+        points, normals, _ = dense_samples(self.surface, spacing)
+        return points, normals
 
 
 @dataclass(frozen=True)
@@ -149,21 +229,30 @@ def _check_size(points: np.ndarray) -> float:
 
 
 def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0,
-            largest: bool = False) -> Prepared:
-    """Points and topology from what a reader returned.
+            largest: bool = False, path: str = "auto") -> Prepared:
+    """Points, topology and path from what a reader returned.
 
-    A closed surface or a cloud is an organ (sphere topology); a surface open along
-    two boundary loops is a gut segment cut at both ends (cylinder topology).
+    A cloud is a closed organ (sphere topology) and takes the B-spline path. A triangle
+    surface takes the remesh path unless ``path="bspline"``: closed, it is an organ;
+    open along two boundary loops, a segment cut at both ends (cylinder); open along one
+    (a cup) or more than two, ``"open"`` (remesh path only; the B-spline path refuses
+    it). ``topology="sphere"`` on a cut surface closes the cuts with caps.
 
     Raises
     ------
     GeometryError
-        For clouds and surfaces no organ can come from (:func:`check_points`), and for
+        For clouds and surfaces no organ can come from (:func:`check_points`), for
         triangle surfaces that are not a manifold or intersect themselves
         (:func:`thickwall.mesh.validate.check_surface`; not for a :class:`LabelSurface`,
-        which thickwall made itself from a label volume).
+        which thickwall made itself from a label volume), and for a path or topology the
+        input cannot take.
     """
+    if path not in PATHS:
+        raise GeometryError(f"unknown path {path!r}; choose one of {', '.join(PATHS)}")
     if isinstance(data, Cloud):
+        if path == "remesh":
+            raise GeometryError("the remesh path needs a triangle surface; a point cloud takes the B-spline path "
+                                "(--path bspline or auto)")
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
     if not isinstance(data, TriangleSurface):
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
@@ -171,18 +260,23 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if not isinstance(data, LabelSurface):
         check_surface(data)
         data = fill_small_holes(data)[0]
+    remesh = path == "remesh" or (path == "auto" and not isinstance(data, LabelSurface))
     loops = boundary_components(data.triangles, len(data.points))
+    where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
+                      for loop in loops[:5])
     if topology is None:
         if len(loops) == 0:
             topology = "sphere"
         elif len(loops) == 2:
             topology = "cylinder"
+        elif remesh:
+            topology = "open"
+            log.info("the surface has %d open boundar%s (%s): the wall is left open at each", len(loops),
+                     "y" if len(loops) == 1 else "ies", where)
         else:
-            where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in centre)})"
-                              for loop, centre in zip(loops[:3], (data.points[loop].mean(0) for loop in loops)))
             raise GeometryError(f"the surface has {len(loops)} open boundar{'y' if len(loops) == 1 else 'ies'} "
-                                f"({where}); expected a closed organ (none) or a segment cut at both ends (two); "
-                                "--topology sphere closes the cuts with caps")
+                                f"({where}); the B-spline path takes a closed organ (none) or a segment cut at both "
+                                "ends (two); --topology sphere closes the cuts with caps, --path remesh keeps them open")
     if topology == "sphere" and loops:
         # Asked for a closed organ: each cut end gets a cap (the wall then covers it too).
         data = fill_small_holes(data, max_edges=None, max_share=None)[0]
@@ -196,11 +290,14 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if len(points) < MIN_SURFACE_SAMPLES:
         extra = sample_surface(data, MIN_SURFACE_SAMPLES, seed=seed)
         points = np.concatenate([points, extra])
-    return Prepared(check_points(points), topology, rims, "surface")
+    return Prepared(check_points(points), topology, rims, "surface", "remesh" if remesh else "bspline",
+                    data if remesh else None)
 
 
 def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=None) -> FitStage:
-    """Fit the closed B-spline and sample the outer quad surface at ``spacing`` mm."""
+    """The outer quad surface at ``spacing`` mm: a fitted B-spline sampled, or the input remeshed."""
+    if prepared.path == "remesh":
+        return _remesh_stage(prepared, spacing)
     t0 = time.perf_counter()
     fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
     t1 = time.perf_counter()
@@ -219,6 +316,26 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     reference = TriangleSurface(fine.points, fine.triangles())
     t2 = time.perf_counter()
     return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
+
+
+def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
+    """The remesh path's stage, with the distances between the input and the outer quads."""
+    t0 = time.perf_counter()
+    remeshed: Remeshed = remesh_quads(prepared.surface, spacing)
+    t1 = time.perf_counter()
+    outer, source = remeshed.outer, remeshed.source
+    to_outer = closest_points(source.points, remeshed.reference.points, remeshed.reference.triangles)[0]
+    to_input = closest_points(outer.points, source.points, source.triangles)[0]
+    report = {"path": "remesh", "topology": prepared.topology,
+              "open_boundaries": len(boundary_components(source.triangles, len(source.points))),
+              "distance": "input vertex -> outer quads; and outer node -> input surface (exact closest points)",
+              "data_to_surface_inliers": {**distance_stats(to_outer), "p99": float(np.percentile(to_outer, 99))},
+              "surface_to_data": distance_stats(to_input), "seconds_total": t1 - t0}
+    log.info("remeshed the surface into %d quads: input -> outer rms %.3f mm, p99 %.3f mm, max %.3f mm",
+             len(outer.quads), report["data_to_surface_inliers"]["rms"], report["data_to_surface_inliers"]["p99"],
+             report["data_to_surface_inliers"]["max"])
+    return FitStage(prepared, None, outer, float(spacing), remeshed.reference,
+                    {"fit": t1 - t0, "sample": time.perf_counter() - t1}, "remesh", report)
 
 
 def check_wall_options(thickness: float, layers: int, method: str, spacing: float | None = None) -> None:
@@ -263,7 +380,10 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     """
     check_wall_options(thickness, layers, method, stage.spacing)
     dense = min(stage.spacing / 2, thickness / 5)
-    if method == "mss":
+    if method == "bspline" and stage.fit is None:
+        raise GeometryError("--method bspline offsets a B-spline, and this outer surface was remeshed from the input "
+                            "triangles (it has none); use --method mss or normal, or --path bspline")
+    if method == "mss" and stage.fit is not None:
         check_sample_count(stage.surface, dense, f"a wall of {thickness:g} mm (sampled every {dense:.2g} mm)",
                            "choose a thicker wall")
     t0 = time.perf_counter()
@@ -276,10 +396,11 @@ def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str =
     elif method == "bspline":
         inner, _ = offset_bspline(outer, node_thickness, stage.surface, layers)
     else:
-        samples, normals, _ = dense_samples(stage.surface, dense)
+        samples, normals = stage.dense_samples(dense)
         inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
         offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
         offset_report["options"] = mss.options
+    inner = flatten_rims(outer, inner)
     t1 = time.perf_counter()
     mesh = build_hexmesh(outer, inner, layers)
     t2 = time.perf_counter()

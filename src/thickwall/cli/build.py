@@ -30,7 +30,7 @@ def add_arguments(p) -> None:
 
 def outer_fit_error(stage) -> np.ndarray:
     """Signed distance of each outer node to its nearest data point, along the normal (mm)."""
-    points = stage.prepared.points[stage.fit.weights > 0]
+    points = stage.prepared.points if stage.fit is None else stage.prepared.points[stage.fit.weights > 0]
     _, near = cKDTree(points).query(stage.outer.points)
     return np.einsum("nk,nk->n", points[near] - stage.outer.points, stage.outer.normals)
 

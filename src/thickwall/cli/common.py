@@ -16,7 +16,7 @@ import numpy as np
 from .. import __version__, io
 from ..errors import InputError, InvalidWallError
 from ..export import FORMATS, write, write_surface_vtu
-from ..pipeline import FitStage, Wall, fit_stage, prepare
+from ..pipeline import PATHS, FitStage, Wall, fit_stage, prepare
 
 __all__ = ["Progress", "output_directory", "read_prepared", "write_json", "write_wall_files",
            "add_input", "add_output", "add_wall", "parse_exports", "wall_problems"]
@@ -53,6 +53,10 @@ def add_input(p) -> None:
     p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
                    help="closed organ or segment cut at both ends (default: from the input's open "
                         "boundaries); sphere on a cut surface caps the cuts")
+    p.add_argument("--path", choices=PATHS, default="auto",
+                   help="outer surface: bspline (fit, the paper's; point clouds and label volumes) or remesh "
+                        "(unstructured quads on a triangle surface, cut ends left open; surface files); "
+                        "default auto")
 
 
 def add_output(p, default: str | None = None) -> None:
@@ -89,7 +93,7 @@ def fit_from_args(args, log):
 def read_prepared(args, seed: int = 0):
     """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
     data = io.read(Path(args.input), label=args.label, largest=args.largest)
-    return prepare(data, args.topology, seed, largest=args.largest)
+    return prepare(data, args.topology, seed, largest=args.largest, path=getattr(args, "path", "auto"))
 
 
 def check_output(path, overwrite: bool) -> None:
@@ -177,16 +181,21 @@ def wall_problems(report: dict) -> str | None:
     return None if not parts else ", ".join(parts) + " cells"
 
 
-def write_fit_files(directory: Path, stage: FitStage) -> None:
-    stage.surface.save(directory / "surface.json")
+def write_fit_files(directory: Path, stage: FitStage) -> list[str]:
+    """The fitted spline (B-spline path only) and the outer quads; returns the file names."""
+    names = []
+    if stage.fit is not None:
+        stage.surface.save(directory / "surface.json")
+        names.append("surface.json")
     write_surface_vtu(directory / "outer.vtu", stage.outer)
+    return names + ["outer.vtu"]
 
 
 def write_wall_files(directory: Path, stage: FitStage, wall: Wall, exports: list[str]) -> list[str]:
     """outer/inner surfaces, the wall in every asked format; returns the file names."""
-    write_fit_files(directory, stage)
+    names = write_fit_files(directory, stage)
     write_surface_vtu(directory / "inner.vtu", wall.inner, {"target_thickness": wall.node_thickness})
-    names = ["surface.json", "outer.vtu", "inner.vtu"]
+    names.append("inner.vtu")
     for fmt in exports:
         write(directory / f"wall.{fmt}", wall.mesh)
         names.append(f"wall.{fmt}")

@@ -26,7 +26,9 @@ def add_arguments(p) -> None:
 
 
 def compare_walls(stage, thickness, layers, progress=None, truth=None) -> dict:
-    return {m: build_wall(stage, thickness, layers, m, truth=truth, progress=progress) for m in METHODS}
+    """Every method the stage allows (the remesh path has no spline, so no B-spline offset)."""
+    methods = [m for m in METHODS if stage.fit is not None or m != "bspline"]
+    return {m: build_wall(stage, thickness, layers, m, truth=truth, progress=progress) for m in methods}
 
 
 def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str:

@@ -19,7 +19,7 @@ def add_arguments(p) -> None:
 
 def fit_summary(stage) -> dict:
     angles = quad_angles(stage.outer.points, stage.outer.quads)
-    report = dict(stage.fit.report)
+    report = dict(stage.report)
     report["outer_surface"] = {"nodes": len(stage.outer.points), "quads": len(stage.outer.quads),
                                "spacing_mm": stage.spacing, "min_angle_deg": float(angles.min()),
                                "max_angle_deg": float(angles.max())}

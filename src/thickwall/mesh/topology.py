@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import connected_components as _components
 from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
-__all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components"]
+__all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -17,6 +17,16 @@ def boundary_edges(triangles) -> np.ndarray:
     t = _triangles(triangles)
     ids = _edge_ids(t) if len(t) else np.zeros(0, dtype=np.int64)
     return t[:, _LOCAL_EDGES].reshape(-1, 2)[np.bincount(ids)[ids] == 1]
+
+
+def quad_boundary_edges(quads) -> np.ndarray:
+    """The edges used by one quad only, (k, 2) int array, each as its quad runs it."""
+    q = np.asarray(quads, dtype=np.int64).reshape(-1, 4)
+    edges = np.concatenate([q[:, [0, 1]], q[:, [1, 2]], q[:, [2, 3]], q[:, [3, 0]]])
+    if len(edges) == 0:
+        return edges
+    _, ids, counts = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True, return_counts=True)
+    return edges[counts[ids.ravel()] == 1]
 
 
 def boundary_components(triangles, n_vertices, min_vertices: int = 3) -> list[np.ndarray]:

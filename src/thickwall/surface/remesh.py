@@ -1,0 +1,394 @@
+"""The remeshing path: an unstructured all-quad outer surface on a triangle-surface organ.
+
+One tensor-product B-spline cannot follow every real organ: cups (one cut end), tubes
+whose radius goes from 5 to 40 mm, segments that wind through more than a full turn,
+folds, collapsed sections. A triangle surface read from a file already *is* the organ,
+so on this path nothing is fitted; its triangles are remeshed into good quads instead:
+
+1. **isotropic remeshing** (Botsch and Kobbelt's split / collapse / flip / smooth
+   iterations, as pymeshlab's ``meshing_isotropic_explicit_remeshing`` runs them) to
+   triangles of an even edge ``h``; boundary edges are remeshed along the boundary, so
+   a cut end stays a cut end;
+2. **one split of each triangle into three quads** (vertex, edge midpoint, centroid,
+   edge midpoint): an all-quad mesh of the same topology, open where the input is open,
+   with quads of about ``0.38 h`` (a triangle's area over three, as squares);
+3. **tangential relaxation**: each node moves towards the mean of its edge neighbours
+   within its tangent plane, and is projected back onto the input surface (a rim node
+   along its rim, onto the input's boundary polyline), which evens out the kites the
+   split makes and removes valence-induced slivers;
+4. **outward orientation and normals**: the quads are turned so that their right-hand
+   normals point out of the volume the surface encloses once its cut ends are closed by
+   fans; node normals are the angle-weighted normals of the quads' triangles.
+
+The result keeps every node on the input surface (rim nodes on the input rims), so the
+outer wall is the organ, up to the chord error of quads of the asked spacing.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ..errors import GeometryError
+from ..mesh import QuadSurface, TriangleSurface
+from ..mesh.geometry import closest_points, vertex_normals
+from ..mesh.topology import boundary_edges, quad_boundary_edges
+from .quadsmooth import corner_sines, optimise_quads
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "split_into_quads", "relax", "quad_samples",
+           "project_onto_quads", "TRIANGLE_EDGE", "RELAX_ITERATIONS"]
+
+#: Edge of the remeshed triangles over the wanted quad spacing: splitting a triangle of
+#: edge h into three quads gives quads of area sqrt(3) h^2 / 12, squares of side 0.38 h.
+TRIANGLE_EDGE = 1 / np.sqrt(np.sqrt(3) / 12)
+#: Rounds of tangential relaxation after the split.
+RELAX_ITERATIONS = 6
+#: Rim quads with a corner whose sine is below this after smoothing are cut off (about 10 degrees) ...
+TRIM_SINE = 0.17
+#: ... in at most this many rounds.
+TRIM_ROUNDS = 3
+
+
+@dataclass(frozen=True)
+class Remeshed:
+    """An all-quad outer surface made from a triangle surface.
+
+    Attributes
+    ----------
+    outer : QuadSurface
+        All-quad, outward, ``uv`` None; open where the input is open.
+    reference : TriangleSurface
+        ``outer``'s quads split into triangles: the wall's outer skin, for thickness
+        measures and the capping plan.
+    source : TriangleSurface
+        The input surface the nodes were projected onto.
+    """
+
+    outer: QuadSurface
+    reference: TriangleSurface
+    source: TriangleSurface
+
+
+def isotropic_remesh(surface: TriangleSurface, edge: float, iterations: int = 8) -> TriangleSurface:
+    """Triangles of about ``edge`` mm on ``surface`` (pymeshlab's isotropic explicit remeshing).
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+    edge : float
+        Target edge length (mm).
+    iterations : int
+
+    Returns
+    -------
+    TriangleSurface
+    """
+    import pymeshlab
+
+    meshes = pymeshlab.MeshSet()
+    meshes.add_mesh(pymeshlab.Mesh(np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)))
+    value = getattr(pymeshlab, "PureValue", None) or pymeshlab.AbsoluteValue
+    meshes.meshing_isotropic_explicit_remeshing(iterations=iterations, targetlen=value(float(edge)),
+                                                maxsurfdist=value(0.25 * float(edge)), featuredeg=180.0)
+    meshes.meshing_remove_unreferenced_vertices()
+    mesh = meshes.current_mesh()
+    return TriangleSurface(mesh.vertex_matrix(), mesh.face_matrix())
+
+
+def split_into_quads(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split each triangle ``(a, b, c)`` into three quads around its centroid.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    triangles : (m, 3) int array
+
+    Returns
+    -------
+    points : (n + e + m, 3) float array
+        The vertices, then the ``e`` edge midpoints, then the ``m`` centroids.
+    quads : (3 m, 4) int array
+        ``(a, mid ab, centroid, mid ca)`` and its two rotations, with the triangles'
+        orientation.
+    """
+    points = np.asarray(points, np.float64)
+    t = np.asarray(triangles, np.int64)
+    n, m = len(points), len(t)
+    edges = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    unique, edge_id = np.unique(edges, axis=0, return_inverse=True)
+    mid = n + edge_id.reshape(m, 3)                 # mid[:, k]: edge (t[k], t[k+1])
+    centre = n + len(unique) + np.arange(m)
+    out = np.concatenate([points, points[unique].mean(axis=1), points[t].mean(axis=1)])
+    quads = np.concatenate([np.stack([t[:, k], mid[:, k], centre, mid[:, (k + 2) % 3]], axis=1) for k in range(3)])
+    return out, quads
+
+
+def _quad_edges(quads: np.ndarray) -> np.ndarray:
+    e = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
+    return e
+
+
+def _closest_on_segments(queries: np.ndarray, a: np.ndarray, b: np.ndarray, k: int = 8) -> np.ndarray:
+    """Closest points of ``queries`` (n, 3) on the segments ``a -> b`` (s, 3): (n, 3) float array."""
+    k = min(k, len(a))
+    _, near = cKDTree(0.5 * (a + b)).query(queries, k=k)
+    near = near.reshape(len(queries), k)
+    pa, pb = a[near], b[near]                                   # (n, k, 3)
+    d = pb - pa
+    s = np.clip(np.einsum("nkd,nkd->nk", queries[:, None] - pa, d) / np.maximum(np.einsum("nkd,nkd->nk", d, d),
+                                                                                 1e-300), 0.0, 1.0)
+    foot = pa + s[..., None] * d
+    best = np.argmin(np.sum((foot - queries[:, None]) ** 2, axis=2), axis=1)
+    return foot[np.arange(len(queries)), best]
+
+
+def _rim_structure(quads: np.ndarray, n: int):
+    """Boundary edges of the quads, and each node's role: 0 inside, 1 on a rim, 2 where rims touch."""
+    rim = quad_boundary_edges(quads)
+    degree = np.bincount(rim.ravel(), minlength=n)
+    role = np.where(degree == 0, 0, np.where(degree == 2, 1, 2))
+    return rim, role
+
+
+def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterations: int = RELAX_ITERATIONS,
+          step: float = 0.8) -> np.ndarray:
+    """Even out the quads: tangential Laplacian moves, each followed by a projection onto ``source``.
+
+    Inner nodes move ``step`` of the way to the mean of their edge neighbours, within
+    their tangent plane, then onto the nearest point of ``source``; rim nodes move to
+    the mean of their two rim neighbours, then onto the nearest point of ``source``'s
+    boundary polyline; nodes where two rims touch stay where they are.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    quads : (m, 4) int array
+    source : TriangleSurface
+    iterations : int
+    step : float
+
+    Returns
+    -------
+    (n, 3) float array
+    """
+    x = np.array(points, np.float64)
+    n = len(x)
+    edges = np.unique(np.sort(_quad_edges(quads), axis=1), axis=0)
+    adjacency = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
+                                                       np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
+    valence = np.asarray(adjacency.sum(axis=1)).ravel()
+    rim, role = _rim_structure(quads, n)
+    rim_adj = coo_matrix((np.ones(2 * len(rim)), (np.r_[rim[:, 0], rim[:, 1]], np.r_[rim[:, 1], rim[:, 0]])),
+                         shape=(n, n)).tocsr()
+    source_rim = boundary_edges(source.triangles)
+    on_rim = role == 1
+    inside = role == 0
+    if on_rim.any() and len(source_rim) == 0:
+        raise GeometryError("the remeshed surface is open but its source is closed")
+    sp, st = np.asarray(source.points), np.asarray(source.triangles)
+    for _ in range(iterations):
+        normals = vertex_normals(x, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+        mean = adjacency @ x / np.maximum(valence, 1)[:, None]
+        move = step * (mean - x)
+        move -= np.einsum("nk,nk->n", move, normals)[:, None] * normals
+        new = x.copy()
+        new[inside] = closest_points(x[inside] + move[inside], sp, st)[1]
+        if on_rim.any():
+            rim_mean = rim_adj[on_rim] @ x / 2.0
+            target = x[on_rim] + step * (rim_mean - x[on_rim])
+            new[on_rim] = _closest_on_segments(target, sp[source_rim[:, 0]], sp[source_rim[:, 1]])
+        x = new
+    return x
+
+
+def _signed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
+    p = points[triangles]
+    return float(np.einsum("mk,mk->m", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
+
+
+def _orient_outward(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """``quads`` reversed if their right-hand normals point into the enclosed volume.
+
+    The volume of an open surface is taken with each rim closed by a fan to its centroid
+    (the rims' own orientation closes them consistently).
+    """
+    triangles = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    rim, _ = _rim_structure(quads, len(points))
+    n = len(points)
+    # Each rim is closed by a fan to its own centroid (rims are the connected pieces of the
+    # boundary edges), which closes them all consistently with the quads' orientation.
+    label = connected_components(coo_matrix((np.ones(len(rim)), (rim[:, 0], rim[:, 1])), shape=(n, n)),
+                                 directed=False)[1]
+    pieces, piece = np.unique(label[rim[:, 0]], return_inverse=True)
+    centres = np.array([points[np.unique(rim[piece == k])].mean(axis=0) for k in range(len(pieces))]).reshape(-1, 3)
+    p = np.concatenate([points, centres])
+    fans = np.stack([rim[:, 1], rim[:, 0], n + piece.ravel()], axis=1)
+    volume = _signed_volume(p - p.mean(axis=0), np.concatenate([triangles, fans]))
+    return quads if volume >= 0 else quads[:, ::-1].copy()
+
+
+def quad_node_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """Angle-weighted unit normals of the nodes of an outward quad surface: (n, 3) float array."""
+    return vertex_normals(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+
+
+def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface) -> np.ndarray:
+    """:func:`thickwall.surface.quadsmooth.optimise_quads` on the source surface, rims along the rims."""
+    n = len(points)
+    rim, role = _rim_structure(quads, n)
+    tangent = np.zeros((n, 3))
+    step = points[rim[:, 1]] - points[rim[:, 0]]
+    np.add.at(tangent, rim[:, 0], step)
+    np.add.at(tangent, rim[:, 1], step)
+    length = np.linalg.norm(tangent, axis=1, keepdims=True)
+    tangent = np.where((role[:, None] == 1) & (length > 0), tangent / np.maximum(length, 1e-300), 0.0)
+    sp, st = np.asarray(source.points), np.asarray(source.triangles)
+    source_rim = boundary_edges(st)
+
+    def on_rim(p):
+        return _closest_on_segments(p, sp[source_rim[:, 0]], sp[source_rim[:, 1]])
+
+    return optimise_quads(points, quads, quad_node_normals(points, quads), lambda p: closest_points(p, sp, st)[1],
+                          role == 2, tangent, on_rim if len(source_rim) else None)
+
+
+def _rim_quads_to_keep(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """(m,) bool: False for the quads on a rim that fold over or have a corner below ``TRIM_SINE``.
+
+    A ragged cut end (flaps, spikes, a rim that doubles back) leaves quads there that no
+    smoothing can make good; they are cut off, and the rim moves in by one quad there.
+    """
+    n = len(points)
+    rim, role = _rim_structure(quads, n)
+    on_rim = (role[quads] > 0).any(axis=1)
+    normals = quad_node_normals(points, quads)
+    p = points[quads]
+    face = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-300)
+    agree = np.einsum("mcd,md->mc", normals[quads], face).min(axis=1)
+    sines = corner_sines(points, quads, normals).min(axis=1)
+    rim_keys = np.sort(rim, axis=1) @ np.array([n, 1])
+    rim_edges_per_quad = sum(np.isin(np.sort(quads[:, [k, (k + 1) % 4]], axis=1) @ np.array([n, 1]), rim_keys)
+                             for k in range(4))
+    bad = on_rim & ((sines < TRIM_SINE) | (agree < 0.5) | (rim_edges_per_quad >= 3))
+    return ~bad
+
+
+def _compact(points: np.ndarray, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop the points no quad uses; renumber the quads."""
+    used = np.unique(quads)
+    index = np.full(len(points), -1, np.int64)
+    index[used] = np.arange(len(used))
+    return points[used], index[quads]
+
+
+def remesh_quads(surface: TriangleSurface, spacing: float, iterations: int = RELAX_ITERATIONS) -> Remeshed:
+    """All-quad outer surface of about ``spacing`` mm on ``surface``, open where it is open.
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+        The organ's surface: a manifold, consistently oriented (either way round).
+    spacing : float
+        Wanted quad edge (mm).
+    iterations : int
+        Rounds of tangential relaxation.
+
+    Returns
+    -------
+    Remeshed
+
+    Raises
+    ------
+    GeometryError
+        If remeshing leaves a surface with a different number of open boundaries (the
+        spacing is too coarse for the organ's openings).
+    """
+    from ..mesh.topology import boundary_components
+
+    if not np.isfinite(spacing) or spacing <= 0:
+        raise GeometryError(f"the quad spacing must be a positive length, got {spacing}")
+    before = boundary_components(surface.triangles, len(surface.points))
+    triangles = isotropic_remesh(surface, TRIANGLE_EDGE * spacing)
+    after = boundary_components(triangles.triangles, len(triangles.points))
+    if len(after) != len(before):
+        raise GeometryError(f"remeshing at {spacing:g} mm turned {len(before)} open boundaries into {len(after)}; "
+                            "choose a finer --spacing")
+    points, quads = split_into_quads(triangles.points, triangles.triangles)
+    points = relax(points, quads, surface, iterations)
+    quads = _orient_outward(points, quads)
+    points = _optimise(points, quads, surface)
+    for _ in range(TRIM_ROUNDS):
+        kept = _rim_quads_to_keep(points, quads)
+        if kept.all():
+            break
+        log.info("trimmed %d quads off a ragged cut end", int(np.sum(~kept)))
+        points, quads = _compact(points, quads[kept])
+        points = _optimise(points, quads, surface)
+    normals = quad_node_normals(points, quads)
+    outer = QuadSurface(points, quads, normals)
+    reference = TriangleSurface(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+    log.info("remeshed %d triangles into %d quads of about %.2g mm", len(surface.triangles), len(quads), spacing)
+    return Remeshed(outer, reference, surface)
+
+
+def quad_samples(outer: QuadSurface, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of a quad surface about ``spacing`` apart: bilinear points and normals inside each quad.
+
+    Each quad gets ``k x k`` samples at the centres of a ``k x k`` split of its
+    parameter square, ``k`` from its longest edge; normals are the bilinear mean of the
+    corner normals, normalised.
+
+    Returns
+    -------
+    points, normals : (r, 3) float arrays
+    """
+    p = outer.points[outer.quads]                                   # (m, 4, 3)
+    nrm = outer.normals[outer.quads]
+    longest = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2).max(axis=1)
+    ks = np.maximum(1, np.ceil(longest / spacing)).astype(np.int64)
+    points, normals = [], []
+    for k in np.unique(ks):
+        rows = ks == k
+        s = (np.arange(k) + 0.5) / k
+        u, v = (a.ravel() for a in np.meshgrid(s, s, indexing="ij"))
+        w = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)   # (k^2, 4)
+        points.append(np.einsum("sc,mcd->msd", w, p[rows]).reshape(-1, 3))
+        normals.append(np.einsum("sc,mcd->msd", w, nrm[rows]).reshape(-1, 3))
+    points, normals = np.concatenate(points), np.concatenate(normals)
+    return points, normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
+
+def project_onto_quads(outer: QuadSurface, reference: TriangleSurface, points: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points on the outer surface, and the normals there (barycentric means of node normals).
+
+    Parameters
+    ----------
+    outer : QuadSurface
+    reference : TriangleSurface
+        ``outer`` split into triangles (same points).
+    points : (n, 3) float array
+
+    Returns
+    -------
+    closest, normals : (n, 3) float arrays
+    """
+    _, closest, tri = closest_points(points, reference.points, reference.triangles)
+    corners = reference.triangles[tri]
+    a, b, c = (reference.points[corners[:, k]] for k in range(3))
+    v0, v1, v2 = b - a, c - a, closest - a
+    d00, d01, d11 = (np.einsum("nk,nk->n", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("nk,nk->n", v2, v0), np.einsum("nk,nk->n", v2, v1)
+    den = np.maximum(d00 * d11 - d01 ** 2, 1e-300)
+    wb, wc = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+    w = np.stack([1 - wb - wc, wb, wc], axis=1)
+    normals = np.einsum("nc,ncd->nd", w, outer.normals[corners])
+    return closest, normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
