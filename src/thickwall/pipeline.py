@@ -324,7 +324,8 @@ def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
     remeshed: Remeshed = remesh_quads(prepared.surface, spacing)
     t1 = time.perf_counter()
     outer, source = remeshed.outer, remeshed.source
-    to_outer = closest_points(source.points, remeshed.reference.points, remeshed.reference.triangles)[0]
+    used = source.points[np.unique(source.triangles)]
+    to_outer = closest_points(used, remeshed.reference.points, remeshed.reference.triangles)[0]
     to_input = closest_points(outer.points, source.points, source.triangles)[0]
     report = {"path": "remesh", "topology": prepared.topology,
               "open_boundaries": len(boundary_components(source.triangles, len(source.points))),

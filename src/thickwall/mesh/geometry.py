@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
 
-__all__ = ["closest_points", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals"]
+__all__ = ["closest_points", "closest_point_finder", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
 #: Leaf size of the k-d trees of triangle centres: queries far from the surface (inner
@@ -170,7 +170,13 @@ def _exact(q, vt, t, rows, cand):
     return np.sqrt(_dot(x, x)), w
 
 
-def _closest(q, v, t):
+def _prepare_closest(v, t):
+    """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree."""
+    cent, rad = _spheres(v, t)
+    return cent, rad, triangle_normals(v, t), v.T, cKDTree(cent, leafsize=_LEAF)
+
+
+def _closest(q, v, t, prepared=None):
     """Distances (n,), closest points (n, 3), triangles (n,) and weights (n, 3).
 
     Round 1 tests the 8 nearest bounding-sphere centres; it certifies a query when its
@@ -181,8 +187,7 @@ def _closest(q, v, t):
     if len(t) == 0:
         raise GeometryError("the mesh has no triangles")
     n, m, k = len(q), len(t), min(8, len(t))
-    cent, rad = _spheres(v, t)
-    normals, vt, tree = triangle_normals(v, t), v.T, cKDTree(cent, leafsize=_LEAF)
+    cent, rad, normals, vt, tree = prepared if prepared is not None else _prepare_closest(v, t)
     dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
     pending = [np.zeros(0, dtype=np.int64)]
     for s in range(0, n, _BUDGET // k):
@@ -237,6 +242,25 @@ def closest_points(queries, vertices, triangles) -> tuple[np.ndarray, np.ndarray
     v, t = _mesh(vertices, triangles)
     d, x, tri, _ = _closest(_points(queries, "queries"), v, t)
     return d, x, tri
+
+
+def closest_point_finder(vertices, triangles):
+    """:func:`closest_points` on one mesh for many query sets: the mesh's search structure built once.
+
+    Returns
+    -------
+    callable((n, 3) float array) -> (distances, points, triangle)
+    """
+    v, t = _mesh(vertices, triangles)
+    if len(t) == 0:
+        raise GeometryError("the mesh has no triangles")
+    prepared = _prepare_closest(v, t)
+
+    def find(queries):
+        d, x, tri, _ = _closest(_points(queries, "queries"), v, t, prepared)
+        return d, x, tri
+
+    return find
 
 
 def signed_distances(queries, vertices, triangles) -> np.ndarray:

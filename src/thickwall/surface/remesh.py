@@ -9,9 +9,10 @@ so on this path nothing is fitted; its triangles are remeshed into good quads in
    iterations, as pymeshlab's ``meshing_isotropic_explicit_remeshing`` runs them) to
    triangles of an even edge ``h``; boundary edges are remeshed along the boundary, so
    a cut end stays a cut end;
-2. **one split of each triangle into three quads** (vertex, edge midpoint, centroid,
-   edge midpoint): an all-quad mesh of the same topology, open where the input is open,
-   with quads of about ``0.38 h`` (a triangle's area over three, as squares);
+2. **all quads** (:mod:`thickwall.surface.quadsplit`): triangles paired into good quads,
+   then every face split once (quads in four, triangles left unpaired in three): an
+   all-quad mesh of the same topology, open where the input is open, quads of about
+   ``h / 2``;
 3. **tangential relaxation**: each node moves towards the mean of its edge neighbours
    within its tangent plane, and is projected back onto the input surface (a rim node
    along its rim, onto the input's boundary polyline), which evens out the kites the
@@ -36,18 +37,19 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_points, vertex_normals
+from ..mesh.geometry import closest_point_finder, closest_points, vertex_normals
 from ..mesh.topology import boundary_edges, quad_boundary_edges
 from .quadsmooth import corner_sines, optimise_quads
+from .quadsplit import pair_triangles, split_faces
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "split_into_quads", "relax", "quad_samples",
+__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "relax", "quad_samples",
            "project_onto_quads", "TRIANGLE_EDGE", "RELAX_ITERATIONS"]
 
-#: Edge of the remeshed triangles over the wanted quad spacing: splitting a triangle of
-#: edge h into three quads gives quads of area sqrt(3) h^2 / 12, squares of side 0.38 h.
-TRIANGLE_EDGE = 1 / np.sqrt(np.sqrt(3) / 12)
+#: Edge of the remeshed triangles over the wanted quad spacing: two triangles of edge h
+#: paired into a quad and split in four give quads of side h / 2.
+TRIANGLE_EDGE = 2.0
 #: Rounds of tangential relaxation after the split.
 RELAX_ITERATIONS = 6
 #: Rim quads with a corner whose sine is below this after smoothing are cut off (about 10 degrees) ...
@@ -102,34 +104,6 @@ def isotropic_remesh(surface: TriangleSurface, edge: float, iterations: int = 8)
     return TriangleSurface(mesh.vertex_matrix(), mesh.face_matrix())
 
 
-def split_into_quads(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Split each triangle ``(a, b, c)`` into three quads around its centroid.
-
-    Parameters
-    ----------
-    points : (n, 3) float array
-    triangles : (m, 3) int array
-
-    Returns
-    -------
-    points : (n + e + m, 3) float array
-        The vertices, then the ``e`` edge midpoints, then the ``m`` centroids.
-    quads : (3 m, 4) int array
-        ``(a, mid ab, centroid, mid ca)`` and its two rotations, with the triangles'
-        orientation.
-    """
-    points = np.asarray(points, np.float64)
-    t = np.asarray(triangles, np.int64)
-    n, m = len(points), len(t)
-    edges = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-    unique, edge_id = np.unique(edges, axis=0, return_inverse=True)
-    mid = n + edge_id.reshape(m, 3)                 # mid[:, k]: edge (t[k], t[k+1])
-    centre = n + len(unique) + np.arange(m)
-    out = np.concatenate([points, points[unique].mean(axis=1), points[t].mean(axis=1)])
-    quads = np.concatenate([np.stack([t[:, k], mid[:, k], centre, mid[:, (k + 2) % 3]], axis=1) for k in range(3)])
-    return out, quads
-
-
 def _quad_edges(quads: np.ndarray) -> np.ndarray:
     e = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
     return e
@@ -158,7 +132,7 @@ def _rim_structure(quads: np.ndarray, n: int):
 
 
 def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterations: int = RELAX_ITERATIONS,
-          step: float = 0.8) -> np.ndarray:
+          step: float = 0.8, finder=None) -> np.ndarray:
     """Even out the quads: tangential Laplacian moves, each followed by a projection onto ``source``.
 
     Inner nodes move ``step`` of the way to the mean of their edge neighbours, within
@@ -173,11 +147,14 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     source : TriangleSurface
     iterations : int
     step : float
+    finder : callable, optional
+        :func:`thickwall.mesh.geometry.closest_point_finder` of ``source``.
 
     Returns
     -------
     (n, 3) float array
     """
+    finder = finder or closest_point_finder(source.points, source.triangles)
     x = np.array(points, np.float64)
     n = len(x)
     edges = np.unique(np.sort(_quad_edges(quads), axis=1), axis=0)
@@ -199,7 +176,7 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
         move = step * (mean - x)
         move -= np.einsum("nk,nk->n", move, normals)[:, None] * normals
         new = x.copy()
-        new[inside] = closest_points(x[inside] + move[inside], sp, st)[1]
+        new[inside] = finder(x[inside] + move[inside])[1]
         if on_rim.any():
             rim_mean = rim_adj[on_rim] @ x / 2.0
             target = x[on_rim] + step * (rim_mean - x[on_rim])
@@ -239,7 +216,7 @@ def quad_node_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
     return vertex_normals(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
 
 
-def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface) -> np.ndarray:
+def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, finder) -> np.ndarray:
     """:func:`thickwall.surface.quadsmooth.optimise_quads` on the source surface, rims along the rims."""
     n = len(points)
     rim, role = _rim_structure(quads, n)
@@ -255,7 +232,7 @@ def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface) ->
     def on_rim(p):
         return _closest_on_segments(p, sp[source_rim[:, 0]], sp[source_rim[:, 1]])
 
-    return optimise_quads(points, quads, quad_node_normals(points, quads), lambda p: closest_points(p, sp, st)[1],
+    return optimise_quads(points, quads, quad_node_normals(points, quads), lambda p: finder(p)[1],
                           role == 2, tangent, on_rim if len(source_rim) else None)
 
 
@@ -321,17 +298,19 @@ def remesh_quads(surface: TriangleSurface, spacing: float, iterations: int = REL
     if len(after) != len(before):
         raise GeometryError(f"remeshing at {spacing:g} mm turned {len(before)} open boundaries into {len(after)}; "
                             "choose a finer --spacing")
-    points, quads = split_into_quads(triangles.points, triangles.triangles)
-    points = relax(points, quads, surface, iterations)
+    paired, single = pair_triangles(triangles.points, triangles.triangles)
+    points, quads = split_faces(triangles.points, [single, paired])
+    finder = closest_point_finder(surface.points, surface.triangles)
+    points = relax(points, quads, surface, iterations, finder=finder)
     quads = _orient_outward(points, quads)
-    points = _optimise(points, quads, surface)
+    points = _optimise(points, quads, surface, finder)
     for _ in range(TRIM_ROUNDS):
         kept = _rim_quads_to_keep(points, quads)
         if kept.all():
             break
         log.info("trimmed %d quads off a ragged cut end", int(np.sum(~kept)))
         points, quads = _compact(points, quads[kept])
-        points = _optimise(points, quads, surface)
+        points = _optimise(points, quads, surface, finder)
     normals = quad_node_normals(points, quads)
     outer = QuadSurface(points, quads, normals)
     reference = TriangleSurface(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
