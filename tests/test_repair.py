@@ -79,7 +79,9 @@ def test_prepare_closes_small_holes_and_keeps_one_cut_end_open():
     assert (cup.topology, cup.path) == ("open", "remesh")
     assert len(boundary_components(cup.surface.triangles, len(cup.surface.points))) == 1
     capped = prepare(_cup(), "sphere")
-    assert capped.topology == "sphere"
+    assert (capped.topology, capped.path) == ("sphere", "bspline")
+    capped = prepare(_cup(), "sphere", path="remesh")
+    assert (capped.topology, capped.path) == ("sphere", "remesh")
     assert not boundary_components(capped.surface.triangles, len(capped.surface.points))
 
 

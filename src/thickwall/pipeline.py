@@ -233,7 +233,9 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     """Points, topology and path from what a reader returned.
 
     A cloud is a closed organ (sphere topology) and takes the B-spline path. A triangle
-    surface takes the remesh path unless ``path="bspline"``: closed, it is an organ;
+    surface from a file takes the remesh path unless ``path="bspline"`` (or
+    ``topology="sphere"`` caps its cuts; a label volume's surface keeps the B-spline
+    path too): closed, it is an organ;
     open along two boundary loops, a segment cut at both ends (cylinder); open along one
     (a cup) or more than two, ``"open"`` (remesh path only; the B-spline path refuses
     it). ``topology="sphere"`` on a cut surface closes the cuts with caps.
@@ -260,8 +262,12 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if not isinstance(data, LabelSurface):
         check_surface(data)
         data = fill_small_holes(data)[0]
-    remesh = path == "remesh" or (path == "auto" and not isinstance(data, LabelSurface))
     loops = boundary_components(data.triangles, len(data.points))
+    # Label volumes keep the B-spline path (on the bladder: min scaled Jacobian 0.61 against
+    # 0.45 remeshed, both within 10 % everywhere), and so do cut surfaces asked to be capped
+    # (the B-spline smooths the crease where the flat cap meets the organ).
+    remesh = path == "remesh" or (path == "auto" and not isinstance(data, LabelSurface)
+                                  and not (topology == "sphere" and loops))
     where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
                       for loop in loops[:5])
     if topology is None:
