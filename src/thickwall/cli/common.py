@@ -84,7 +84,10 @@ def fit_from_args(args, log):
     check_spacing(args.spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
-    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    if prepared.path == "remesh":
+        log.info("remeshing the surface (%s topology, %s)", prepared.topology, "remesh path")
+    else:
+        log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
     stage = fit_stage(prepared, args.spacing, progress)
     progress.done()
     return stage, progress

@@ -71,8 +71,9 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
         Outward (counter-clockwise seen along ``normals``).
     normals : (n, 3) float array
         Unit node normals (kept: the moves are small).
-    project : callable((k, 3) array) -> (k, 3) array
-        Closest points on the surface.
+    project : callable((k, 3) points, (k, 3) normals) -> (k, 3) array
+        Closest points on the surface; NaN where the closest point is not on the node's
+        side of the surface (the move is then refused).
     fixed : (n,) bool array
         Nodes that stay.
     rim_tangent : (n, 3) float array, optional
@@ -155,7 +156,7 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
         rim = on_rim[nodes]
         new = np.empty_like(target)
         if (~rim).any():
-            new[~rim] = project(target[~rim])
+            new[~rim] = project(target[~rim], normals[nodes[~rim]])
         if rim.any():
             new[rim] = project_rim(target[rim]) if project_rim is not None else target[rim]
         # Keep a projected move only if it still improves on where the node was.

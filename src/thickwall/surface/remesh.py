@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_point_finder, closest_points, vertex_normals
+from ..mesh.geometry import closest_point_finder, closest_points, triangle_normals, vertex_normals
 from ..mesh.topology import boundary_edges, quad_boundary_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
@@ -52,6 +52,8 @@ __all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "relax", "quad_sample
 TRIANGLE_EDGE = 2.0
 #: Rounds of tangential relaxation after the split.
 RELAX_ITERATIONS = 6
+#: A node moves onto the surface only where the surface faces its way (cosine above this).
+SAME_SIDE = 0.3
 #: Rim quads with a corner whose sine is below this after smoothing are cut off (about 10 degrees) ...
 TRIM_SINE = 0.17
 #: ... in at most this many rounds.
@@ -155,6 +157,7 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     (n, 3) float array
     """
     finder = finder or closest_point_finder(source.points, source.triangles)
+    same_side = _same_side(finder, source, 1.0)
     x = np.array(points, np.float64)
     n = len(x)
     edges = np.unique(np.sort(_quad_edges(quads), axis=1), axis=0)
@@ -176,7 +179,8 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
         move = step * (mean - x)
         move -= np.einsum("nk,nk->n", move, normals)[:, None] * normals
         new = x.copy()
-        new[inside] = finder(x[inside] + move[inside])[1]
+        foot = same_side(x[inside] + move[inside], normals[inside])
+        new[inside] = np.where(np.isnan(foot), x[inside], foot)
         if on_rim.any():
             rim_mean = rim_adj[on_rim] @ x / 2.0
             target = x[on_rim] + step * (rim_mean - x[on_rim])
@@ -232,8 +236,29 @@ def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, fi
     def on_rim(p):
         return _closest_on_segments(p, sp[source_rim[:, 0]], sp[source_rim[:, 1]])
 
-    return optimise_quads(points, quads, quad_node_normals(points, quads), lambda p: finder(p)[1],
-                          role == 2, tangent, on_rim if len(source_rim) else None)
+    normals = quad_node_normals(points, quads)
+    facing = triangle_normals(sp, st)[finder(points)[2]]
+    sign = 1.0 if np.einsum("nk,nk->", normals, facing) >= 0 else -1.0
+    return optimise_quads(points, quads, normals, _same_side(finder, source, sign), role == 2, tangent,
+                          on_rim if len(source_rim) else None)
+
+
+def _same_side(finder, source: TriangleSurface, sign: float):
+    """Closest points on ``source`` whose triangle faces the way of the node's normal, else NaN.
+
+    Where two walls of a collapsed organ lie closer than a quad, the closest point of a
+    moved node may be on the other wall; such a move would tear the quads across the
+    lumen, so it is refused (``sign``: -1 when the nodes' normals and the source's
+    triangles are oriented opposite ways).
+    """
+    facing = triangle_normals(source.points, source.triangles)
+
+    def project(points, normals):
+        _, foot, tri = finder(points)
+        ok = sign * np.einsum("nk,nk->n", facing[tri], normals) > SAME_SIDE
+        return np.where(ok[:, None], foot, np.nan)
+
+    return project
 
 
 def _rim_quads_to_keep(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
