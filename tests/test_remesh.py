@@ -6,7 +6,8 @@ pipeline (``prepare -> fit_stage -> build_wall``, default path: remesh):
 * a tube cut at both ends whose radius goes from 5 to 40 mm,
 * a helical tube 320 mm long that winds through two full turns, cut at both ends,
 * a cup (an ellipsoid cut at one end),
-* a coarse cup of about 500 vertices and 5 mm edges (a body atlas's resolution).
+* a coarse cup of about 500 vertices and 5 mm edges (a body atlas's resolution),
+* a tube cut at both ends with a wide hole in its side (three rims).
 
 The flared tube's input has 64 vertices round every ring (edges of 0.5 to 4 mm); with
 160 (0.2 mm edges along its narrow rim) the quads next to that rim get worse and the
@@ -186,3 +187,19 @@ def test_stage_projects_onto_the_outer_surface_on_both_paths():
         build_wall(stage, 3.0, 2, "bspline")
     with pytest.raises(GeometryError, match="remesh path needs a triangle surface"):
         prepare(Cloud(surface.points), path="remesh")
+
+
+def test_three_cut_ends_all_stay_open(caplog):
+    """A tube cut at both ends with a wide hole in its side: three rims, three ENDs."""
+    z = np.linspace(0.0, 60.0, 61)
+    tube = sweep(np.stack([np.zeros_like(z), np.zeros_like(z), z], 1), np.full(len(z), 10.0), 64)
+    centres = tube.points[tube.triangles].mean(axis=1)
+    side = np.linalg.norm(centres - [10.0, 0.0, 30.0], axis=1) < 5.0
+    used, triangles = np.unique(tube.triangles[~side], return_inverse=True)
+    surface = TriangleSurface(tube.points[used], triangles.reshape(-1, 3))
+    assert len(boundary_components(surface.triangles, len(surface.points))) == 3
+    with caplog.at_level("INFO", logger="thickwall.pipeline"):
+        stage, wall = build(surface, 2.0)
+    assert "3 open boundaries" in caplog.text
+    assert stage.prepared.topology == "open"
+    check(surface, stage, wall, ends=3)
