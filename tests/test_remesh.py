@@ -186,7 +186,7 @@ def test_stage_projects_onto_the_outer_surface_on_both_paths():
     with pytest.raises(GeometryError, match="no B-spline|has none"):
         build_wall(stage, 3.0, 2, "bspline")
     with pytest.raises(GeometryError, match="remesh path needs a triangle surface"):
-        prepare(Cloud(surface.points), path="remesh")
+        prepare(Cloud(surface.points), route="remesh")
 
 
 def test_three_cut_ends_all_stay_open(caplog):

@@ -32,15 +32,16 @@ from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .wall.offset.rims import flatten_rims
 from .mesh.cloud import graph_nodes, pieces
+from .mesh.nesting import cloud_nesting
 from .mesh.sampling import sample_surface
 from .wall.quality import wall_quality
-from .mesh.repair import fill_small_holes
+from .mesh.repair import fill_small_holes, repair_surface
 from .surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, sample_quads
 from .surface.project import project as project_on_spline
 from .surface.remesh import Remeshed, project_onto_quads, quad_samples, remesh_quads
 from .wall.thickness import plan_thickness
 from .mesh.topology import boundary_components
-from .mesh.validate import check_surface, surface_defects
+from .mesh.validate import surface_defects
 
 log = logging.getLogger(__name__)
 
@@ -208,6 +209,16 @@ def check_points(points: np.ndarray, largest: bool = False) -> np.ndarray:
     big = np.flatnonzero(sizes >= 0.02 * len(points))
     if len(big) > 1:
         order = big[np.argsort(-sizes[big])]
+        nested = cloud_nesting(points, piece[owner], order)
+        if nested is not None:
+            outer, inner, share = nested
+            what = (f"the points hold an outer surface ({sizes[outer]} points) and an inner (lumen) surface "
+                    f"inside it ({sizes[inner]} points, {100 * share:.0f} % of them inside its hull): the two sides "
+                    "of one organ")
+            if not largest:
+                raise GeometryError(f"{what}; pass --largest to keep the outer one, or give one side only")
+            log.warning("%s; kept the outer one (--largest)", what)
+            return points[piece[owner] == outer]
         if not largest:
             listing = ", ".join(f"{sizes[k]} points around ({', '.join(f'{c:.0f}' for c in points[piece[owner] == k].mean(0))})"
                                 for k in order[:5])
@@ -229,11 +240,11 @@ def _check_size(points: np.ndarray) -> float:
 
 
 def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: int = 0,
-            largest: bool = False, path: str = "auto") -> Prepared:
+            largest: bool = False, route: str = "auto") -> Prepared:
     """Points, topology and path from what a reader returned.
 
     A cloud is a closed organ (sphere topology) and takes the B-spline path. A triangle
-    surface from a file takes the remesh path unless ``path="bspline"`` (or
+    surface from a file takes the remesh path unless ``route="bspline"`` (or
     ``topology="sphere"`` caps its cuts; a label volume's surface keeps the B-spline
     path too): closed, it is an organ;
     open along two boundary loops, a segment cut at both ends (cylinder); open along one
@@ -244,15 +255,15 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     ------
     GeometryError
         For clouds and surfaces no organ can come from (:func:`check_points`), for
-        triangle surfaces that are not a manifold or intersect themselves
-        (:func:`thickwall.mesh.validate.check_surface`; not for a :class:`LabelSurface`,
-        which thickwall made itself from a label volume), and for a path or topology the
-        input cannot take.
+        triangle surfaces that are not a manifold, too tangled, or of several pieces
+        (:func:`thickwall.mesh.repair.repair_surface`, which also repairs a few crossings,
+        touching holes and small holes; not for a :class:`LabelSurface`, which thickwall
+        made itself from a label volume), and for a route or topology the input cannot take.
     """
-    if path not in PATHS:
-        raise GeometryError(f"unknown path {path!r}; choose one of {', '.join(PATHS)}")
+    if route not in PATHS:
+        raise GeometryError(f"unknown path {route!r}; choose one of {', '.join(PATHS)}")
     if isinstance(data, Cloud):
-        if path == "remesh":
+        if route == "remesh":
             raise GeometryError("the remesh path needs a triangle surface; a point cloud takes the B-spline path "
                                 "(--path bspline or auto)")
         return Prepared(check_points(np.asarray(data.points), largest), topology or "sphere", None, "points")
@@ -260,13 +271,12 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         raise InputError(f"expected a point cloud or a triangle surface, got {type(data).__name__}")
     _check_size(np.asarray(data.points))
     if not isinstance(data, LabelSurface):
-        check_surface(data)
-        data = fill_small_holes(data)[0]
+        data = repair_surface(data, largest)
     loops = boundary_components(data.triangles, len(data.points))
     # Label volumes keep the B-spline path (on the bladder: min scaled Jacobian 0.61 against
     # 0.45 remeshed, both within 10 % everywhere), and so do cut surfaces asked to be capped
     # (the B-spline smooths the crease where the flat cap meets the organ).
-    remesh = path == "remesh" or (path == "auto" and not isinstance(data, LabelSurface)
+    remesh = route == "remesh" or (route == "auto" and not isinstance(data, LabelSurface)
                                   and not (topology == "sphere" and loops))
     where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
                       for loop in loops[:5])

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, io
-from ..errors import InputError, InvalidWallError
+from ..api import check_spacing, wall_problems
+from ..errors import InputError
 from ..export import FORMATS, write, write_surface_vtu
 from ..pipeline import PATHS, FitStage, Wall, fit_stage, prepare
 
@@ -47,13 +48,17 @@ class Progress:
 
 
 def add_input(p) -> None:
-    p.add_argument("input", help="point cloud, surface mesh or label volume")
-    p.add_argument("--label", type=int, default=None, help="organ label in a label volume")
+    p.add_argument("input", help="point cloud, surface mesh, label volume or segmentation (.seg.nrrd, DICOM SEG .dcm, "
+                                 "or a TotalSegmentator folder of one mask per organ)")
+    p.add_argument("--label", default=None,
+                   help="organ in a segmentation: a label value or a name (urinary_bladder, colon, ...)")
+    p.add_argument("--scale", default=None, metavar="S|SX,SY,SZ",
+                   help="multiply the coordinates first (files in voxel units: 0.8,0.8,1; in metres: 1000)")
     p.add_argument("--largest", action="store_true", help="keep the largest of several pieces")
     p.add_argument("--topology", choices=("sphere", "cylinder"), default=None,
                    help="closed organ or segment cut at both ends (default: from the input's open "
                         "boundaries); sphere on a cut surface caps the cuts")
-    p.add_argument("--path", choices=PATHS, default="auto",
+    p.add_argument("--path", dest="route", choices=PATHS, default="auto",
                    help="outer surface: bspline (fit, the paper's; point clouds and label volumes) or remesh "
                         "(unstructured quads on a triangle surface, cut ends left open; surface files); "
                         "default auto")
@@ -84,10 +89,7 @@ def fit_from_args(args, log):
     check_spacing(args.spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
-    if prepared.path == "remesh":
-        log.info("remeshing the surface (%s topology, %s)", prepared.topology, "remesh path")
-    else:
-        log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
     stage = fit_stage(prepared, args.spacing, progress)
     progress.done()
     return stage, progress
@@ -95,8 +97,8 @@ def fit_from_args(args, log):
 
 def read_prepared(args, seed: int = 0):
     """Read the input and turn it into points to fit (raises InputError/GeometryError)."""
-    data = io.read(Path(args.input), label=args.label, largest=args.largest)
-    return prepare(data, args.topology, seed, largest=args.largest, path=getattr(args, "path", "auto"))
+    data = io.read(Path(args.input), label=args.label, largest=args.largest, scale=getattr(args, "scale", None))
+    return prepare(data, args.topology, seed, largest=args.largest)
 
 
 def check_output(path, overwrite: bool) -> None:
@@ -113,11 +115,6 @@ def check_output(path, overwrite: bool) -> None:
             if not os.access(ancestor, os.W_OK | os.X_OK):
                 raise InputError(f"cannot write the output directory {path}: {ancestor} is not writable")
             break
-
-
-def check_spacing(spacing: float) -> None:
-    if not np.isfinite(spacing) or spacing <= 0:
-        raise InputError(f"--spacing must be a positive length in mm, got {spacing}")
 
 
 @contextmanager
@@ -176,14 +173,6 @@ def base_report(args, command: str) -> dict:
             "input": str(getattr(args, "input", "")), "units": "mm"}
 
 
-def wall_problems(report: dict) -> str | None:
-    """One sentence on what makes a wall invalid, or None."""
-    parts = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
-                                                        ("degenerate_cells", "degenerate"),
-                                                        ("overlapping_cells", "overlapping")) if report[key]]
-    return None if not parts else ", ".join(parts) + " cells"
-
-
 def write_fit_files(directory: Path, stage: FitStage) -> list[str]:
     """The fitted spline (B-spline path only) and the outer quads; returns the file names."""
     names = []
@@ -203,12 +192,3 @@ def write_wall_files(directory: Path, stage: FitStage, wall: Wall, exports: list
         write(directory / f"wall.{fmt}", wall.mesh)
         names.append(f"wall.{fmt}")
     return names
-
-
-def require_valid(wall: Wall, allow_invalid: bool, log) -> None:
-    problem = wall_problems(wall.report)
-    if problem is None:
-        return
-    if not allow_invalid:
-        raise InvalidWallError(f"{problem}; no wall written (rerun with --allow-invalid to write it anyway)")
-    log.warning("the wall has %s; written anyway because of --allow-invalid", problem)
