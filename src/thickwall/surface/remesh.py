@@ -172,7 +172,7 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     inside = role == 0
     if on_rim.any() and len(source_rim) == 0:
         raise GeometryError("the remeshed surface is open but its source is closed")
-    sp, st = np.asarray(source.points), np.asarray(source.triangles)
+    sp = np.asarray(source.points)
     for _ in range(iterations):
         normals = vertex_normals(x, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
         mean = adjacency @ x / np.maximum(valence, 1)[:, None]
