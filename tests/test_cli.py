@@ -431,7 +431,6 @@ BROKEN = {
     "crumpled.obj": "the surface intersects itself too much to be one organ",
     "nested.stl": "the file holds an outer surface (642 vertices) and an inner (lumen) surface inside it",
     "cups.obj": "an inner (lumen) cup inside it (2225 vertices) whose rims pair up",
-    "cup.stl": "the surface has 1 open boundary",
 }
 
 
