@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 import pytest
@@ -36,7 +35,7 @@ def test_closed_outward_and_volume(name):
 
 
 @pytest.mark.parametrize("name, low, high", [
-    ("s_rectum", 3.5, 4.4),          # edges 8^2 / 15 = 4.27; 3.7 where the flattening starts
+    ("s_rectum", 1.9, 2.2),          # edges 8^2 / 15 = 4.27; 2.0 inside the bends where it flattens
     ("tapered_tube", 4.9, 5.1),      # the 5 mm cap
     ("winding_tube", 11.9, 12.1),    # the tube's own radius
     ("haustral_tube", 1.4, 2.1),     # folds w^2 / (2 A) = 2 mm, tighter inside the bend
@@ -59,12 +58,12 @@ def test_s_rectum_is_flat_in_the_bending_plane():
 
 
 def test_s_rectum_bends_both_ways():
-    """The tangent turns +70 then -70 degrees in the x-z plane (an S, back to +z)."""
+    """The tangent turns +90 then -90 degrees in the x-z plane (an S, back to +z)."""
     line = built("s_rectum").centreline
     t = np.diff(line, axis=0)
     angle = np.degrees(np.arctan2(t[:, 0], t[:, 2]))
     assert np.allclose(line[:, 1], 0.0)
-    assert 69.0 < angle.max() < 71.0 and abs(angle[-1]) < 1.0 and abs(angle[0]) < 1.0
+    assert 89.0 < angle.max() < 91.0 and abs(angle[-1]) < 1.0 and abs(angle[0]) < 1.0
 
 
 def test_tapered_tube_radius_grows_from_5_to_40():

@@ -4,9 +4,10 @@ The project's own phantoms (a J-shaped rectum, a bladder, a sphere) are what the
 was tuned on. These shapes are the ones real anatomy adds, each one hard in its own way:
 
 ``s_rectum``
-    An S-bent rectum (two opposite 70 degree bends) flattened on its middle, with its long
+    An S-bent rectum (two opposite 90 degree bends) flattened on its middle, with its long
     axis across the bending plane: edges of curvature radius 8^2 / 15 ~ 4.3 mm, below a
-    5.5 mm wall.
+    5.5 mm wall (the smallest radius, 2.0 mm, is inside the bends where the section
+    starts to flatten).
 ``tapered_tube``
     A bent tube whose radius grows from 5 mm (anal canal) to 40 mm (ampulla).
 ``winding_tube``
@@ -158,12 +159,12 @@ def _cup_axes(s):
 
 
 SHAPES: dict[str, Shape] = {shape.name: shape for shape in (
-    Shape("s_rectum", "S-bent tube in the x-z plane, 140 mm tip to tip: bends of +70 degrees on "
-          "15..65 mm and -70 degrees on 75..125 mm (C2 ramps of 15 mm, plateau radius 28.6 mm); "
+    Shape("s_rectum", "S-bent tube in the x-z plane, 140 mm tip to tip: bends of +90 degrees on "
+          "15..65 mm and -90 degrees on 75..125 mm (C2 ramps of 15 mm, plateau radius 22.3 mm); "
           "round section of radius 15 mm, flattened on 45..95 mm (C2 ramps over 25..45 and "
           "95..115 mm) to an ellipse of semi-axes 8 mm (in the bending plane) x 15 mm (across "
           "it): edge curvature radius 8^2 / 15 ~ 4.3 mm; hemispherical caps",
-          140.0, (15.0, 15.0), _bends((15.0, 65.0, 15.0, 70.0), (75.0, 125.0, 15.0, -70.0)),
+          140.0, (15.0, 15.0), _bends((15.0, 65.0, 15.0, 90.0), (75.0, 125.0, 15.0, -90.0)),
           _s_rectum_axes, 0.4, 192),
     Shape("tapered_tube", "Tube 160 mm tip to tip whose radius grows from 5 mm to 40 mm over "
           "5..120 mm (C2 smoothstep), bent by 45 degrees on 10..60 mm (ramps of 15 mm); "

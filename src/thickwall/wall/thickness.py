@@ -5,8 +5,23 @@ twice the wall (a pinched or collapsed lumen, or the thin edge of a flattened se
 the inner surfaces of opposite walls would cross. Before any offset we cast a ray from
 every outer node along its inward normal to the opposite side of the organ; the distance
 ``w`` is the local lumen width. The wall thickness there is capped at ``(w - gap) / 2``
-so that a gap of at least ``gap`` stays open, and the cap is spread smoothly over the
-surface so the inner surface has no step.
+so that a gap of at least ``gap`` stays open. Only the wall a ray leaves the organ
+through counts, so folds of the same wall that face each other across a crease outside
+the organ (where a ray starts over the crease and enters the organ first) are no lumen.
+
+A pinched section seen along its length (the thin edge of a flattened lumen) has a wide
+``w`` but no room for the wall: the deepest probe along the node's inward normal is
+short of ``THIN_SECTION`` walls, and it lies on the section's mid-surface, with the
+organ's surface about as near on both sides (:func:`thin_sections`). There the target is
+capped to that depth. A normal that only passes near the next fold also has shallow
+probes, but the surface near them is on one side (the fold): no cap there.
+
+The caps are spread by a gradient limit, not by averaging: a node's target may exceed a
+neighbour's by at most ``slope`` times their distance (a min-plus distance transform on
+the quad edges, Dijkstra from every node at once), so the inner surface has no step, leans
+by at most atan(slope) from the outer one, and a cap stays where the lumen is narrow
+instead of spreading ten rings. A node counts as capped when its target is more than
+``MATERIAL`` (5 %) below the wall, the share the report's thickness classes resolve.
 
 A wall at least as thick as the organ's largest inscribed sphere's radius leaves no lumen
 anywhere; :func:`inscribed_radius` estimates that radius and the plan refuses such a wall.
@@ -19,21 +34,30 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..mesh import intersect
+from ..mesh.geometry import closest_points
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ThicknessPlan", "lumen_width", "deepest_reach", "inscribed_radius", "plan_thickness",
-           "DEFAULT_GAP"]
+__all__ = ["ThicknessPlan", "lumen_width", "inward_widths", "deepest_reach", "thin_sections",
+           "inscribed_radius", "gradient_limited", "plan_thickness", "DEFAULT_GAP", "DEFAULT_SLOPE"]
 
 #: Default smallest lumen kept open, as a share of the wall thickness.
 DEFAULT_GAP = 0.2
 #: Sections whose deepest point is below this share of the wall are too thin for it.
 THIN_SECTION = 0.8
+#: The thin-section test looks for the organ's other side within this many depths of
+#: the deepest probe (a section whose faces are 35 degrees apart still has both sides).
+SIDES = 1.25
+#: Default gradient limit of the target thickness (mm per mm along the surface).
+DEFAULT_SLOPE = 0.5
+#: A node is capped when its target is below (1 - MATERIAL) walls.
+MATERIAL = 0.05
 #: Outer nodes whose full inward ray is cast for :func:`inscribed_radius`, at most.
 RADIUS_RAYS = 500
 
@@ -49,7 +73,7 @@ class ThicknessPlan:
     width : (n,) float array
         Lumen width along the inward normal (``inf`` where no opposite wall was found).
     capped : (n,) bool array
-        Nodes whose target is below the nominal thickness.
+        Nodes whose target is materially below the nominal thickness (by over ``MATERIAL``).
     nominal : float
     gap : float
     inscribed_radius : float
@@ -79,10 +103,13 @@ def lumen_width(outer: QuadSurface, reference: TriangleSurface, max_distance: fl
     -------
     (n,) float array, ``inf`` where nothing is hit within ``max_distance``.
     """
-    return _inward_hits(outer.points, outer.normals, reference, max_distance)
+    return inward_widths(outer.points, outer.normals, reference, max_distance)
 
 
-def _inward_hits(points, normals, reference, max_distance):
+def inward_widths(points: np.ndarray, normals: np.ndarray, reference: TriangleSurface,
+                  max_distance: float) -> np.ndarray:
+    """Distance from each point (n, 3), along minus its outward normal (n, 3), to the wall
+    where the ray leaves the closed ``reference`` (``inf`` if none within ``max_distance``)."""
     # No ray inside the organ is longer than its bounding box's diagonal: clip to it, so
     # that the start a little inside the surface stays little for a huge max_distance.
     max_distance = min(max_distance, float(np.linalg.norm(np.ptp(reference.points, axis=0))))
@@ -170,11 +197,68 @@ def inscribed_radius(outer: QuadSurface, reference: TriangleSurface, depth: np.n
     tree = tree or cKDTree(reference.points)
     nodes = np.unique(np.linspace(0, len(outer.points) - 1, min(rays, len(outer.points))).round().astype(int))
     across = float(np.linalg.norm(np.ptp(reference.points, axis=0)))
-    width = _inward_hits(outer.points[nodes], outer.normals[nodes], reference, across)
+    width = inward_widths(outer.points[nodes], outer.normals[nodes], reference, across)
     hit = np.isfinite(width)                 # a ray out through an open end has no midpoint inside
     middle = outer.points[nodes[hit]] - 0.5 * width[hit, None] * outer.normals[nodes[hit]]
     radius = tree.query(middle)[0].max() if hit.any() else 0.0
     return float(max(radius, np.max(depth) if depth is not None and len(depth) else 0.0))
+
+
+def thin_sections(points: np.ndarray, normals: np.ndarray, reference: TriangleSurface, length: np.ndarray,
+                  below: float = np.inf, samples: int = 12, sides: float = SIDES,
+                  tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Whether the deepest probe under each point lies between two sides of the organ.
+
+    The deepest of ``samples`` probes along the node's inward normal (up to ``length``) is
+    at depth ``r`` below the surface. In a section thinner than the wall, seen along its
+    length, it lies on the section's mid-surface: surface points at about ``r`` lie on
+    both sides of it. Where the normal only passes near another fold, they lie on one
+    side (that fold), and the lumen beyond it is wide: no thin section. The sides are
+    told apart by the directions from the probe to its closest point on the surface and
+    to the reference vertices within ``sides * r`` (plus a vertex spacing): one more than
+    120 degrees from the first is on the other side.
+
+    Parameters
+    ----------
+    points, normals : (k, 3) float arrays
+        Points on the surface and their outward unit normals.
+    reference : TriangleSurface
+        A fine closed triangulation of the surface.
+    length : (k,) float array
+        How far to probe along each inward normal (mm).
+    below : float
+        Only probes shallower than this are tested for sides (the others: False).
+    samples : int
+    sides : float
+        Radius, in deepest depths, in which the other side is looked for (> 1).
+    tree : cKDTree, optional
+        Of ``reference.points``.
+
+    Returns
+    -------
+    two_sided : (k,) bool array
+    depth : (k,) float array
+        The deepest probe's distance to the nearest reference vertex (mm).
+    """
+    tree = tree or cKDTree(reference.points)
+    fractions = (np.arange(samples) + 1) / samples
+    probes = points[:, None, :] - (length[:, None] * fractions)[:, :, None] * normals[:, None, :]
+    distance = tree.query(probes.reshape(-1, 3))[0]
+    pick = np.arange(len(points)) * samples + distance.reshape(len(points), samples).argmax(axis=1)
+    depth = distance[pick]
+    two_sided = np.zeros(len(points), bool)
+    test = np.flatnonzero(depth < below)
+    if len(test) == 0:
+        return two_sided, depth
+    point = probes.reshape(-1, 3)[pick[test]]
+    own = closest_points(point, reference.points, reference.triangles)[1] - point
+    own /= np.maximum(np.linalg.norm(own, axis=1, keepdims=True), 1e-12)
+    spacing = float(np.median(tree.query(reference.points[:: max(1, len(reference.points) // 2000)], k=2)[0][:, 1]))
+    for k, near in enumerate(tree.query_ball_point(point, sides * depth[test] + spacing)):
+        u = reference.points[near] - point[k]
+        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+        two_sided[test[k]] = bool(np.min(u @ own[k]) < -0.5)
+    return two_sided, depth
 
 
 def _is_closed(quads: np.ndarray) -> bool:
@@ -183,16 +267,48 @@ def _is_closed(quads: np.ndarray) -> bool:
     return bool(np.all(np.unique(e, axis=0, return_counts=True)[1] >= 2))
 
 
-def _neighbour_matrix(quads: np.ndarray, n: int) -> sp.csr_matrix:
+def _edge_graph(points: np.ndarray, quads: np.ndarray) -> sp.csr_matrix:
+    """Symmetric sparse graph of the quad edges, weighted by their lengths."""
     e = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
-    a = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    a = ((a + a.T) > 0).astype(float)
-    degree = np.asarray(a.sum(axis=1)).ravel()
-    return sp.diags(1.0 / np.maximum(degree, 1)) @ a
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    w = np.maximum(np.linalg.norm(points[e[:, 1]] - points[e[:, 0]], axis=1), 1e-12)
+    n = len(points)
+    return sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+
+
+def gradient_limited(target: np.ndarray, points: np.ndarray, quads: np.ndarray, slope: float) -> np.ndarray:
+    """The largest field below ``target`` whose rise along any quad edge is at most ``slope``
+    times its length: ``min_j (target_j + slope * d(i, j))``, ``d`` the shortest path on
+    the quad edges.
+
+    Computed as one Dijkstra run from a virtual source joined to every node ``j`` by an
+    edge of length ``target_j / slope`` (a min-plus distance transform); nodes already at
+    the largest target do not need the source.
+
+    Parameters
+    ----------
+    target : (n,) float array, > 0
+    points : (n, 3) float array
+    quads : (m, 4) int array
+    slope : float, > 0
+
+    Returns
+    -------
+    (n,) float array, <= target
+    """
+    n = len(target)
+    low = np.flatnonzero(target < target.max())
+    if len(low) == 0:
+        return target.copy()
+    graph = _edge_graph(points, quads)
+    source = sp.csr_matrix((target[low] / slope, (np.zeros(len(low), int), low)), shape=(1, n))
+    full = sp.bmat([[None, source], [source.T, graph]], format="csr")
+    reach = dijkstra(full, directed=False, indices=0)[1:]
+    return np.minimum(target, slope * reach)
 
 
 def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: float,
-                   gap: float | None = None, smoothing: int = 10) -> ThicknessPlan:
+                   gap: float | None = None, slope: float = DEFAULT_SLOPE) -> ThicknessPlan:
     """Capped target thickness for every outer node.
 
     Parameters
@@ -204,8 +320,8 @@ def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: floa
         The wall thickness asked for (mm).
     gap : float, optional
         Smallest lumen to keep open (mm); default ``DEFAULT_GAP * nominal``.
-    smoothing : int
-        Rounds of spreading the cap to the neighbours (each keeps the cap where it is lower).
+    slope : float
+        Gradient limit of the target along the surface (mm per mm), > 0.
 
     Returns
     -------
@@ -214,31 +330,33 @@ def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: floa
     gap = DEFAULT_GAP * nominal if gap is None else float(gap)
     if gap < 0:
         raise GeometryError("the lumen gap must not be negative")
+    if not slope > 0:
+        raise GeometryError("the thickness slope must be positive")
     width = lumen_width(outer, reference, 2 * nominal + gap)
     target = np.minimum(nominal, np.maximum(width - gap, 0.0) / 2)
     # Depths of a wall or more prove a lumen: the search may stop there.
-    depth = deepest_reach(outer, reference, np.minimum(width, 2 * nominal + gap), enough=nominal * (1 + 1e-6))
+    length = np.minimum(width, 2 * nominal + gap)
+    tree = cKDTree(reference.points)
+    depth = deepest_reach(outer, reference, length, enough=nominal * (1 + 1e-6))
     inside = np.isfinite(width) | _is_closed(outer.quads)      # short rays that hit nothing stay inside
-    radius = inscribed_radius(outer, reference, depth[inside])
+    radius = inscribed_radius(outer, reference, depth[inside], tree=tree)
     if nominal >= radius:
         raise GeometryError(f"a wall of {nominal:g} mm leaves no lumen anywhere: the largest sphere inside the "
                             f"organ has a radius of about {radius:.2f} mm; choose a thinner wall")
     # Where even the deepest point under a node is well short of the wall (a pinched
-    # section seen along its length), cap there too; a little short of the wall is what
-    # a sharp edge looks like, and the contact springs keep its two sides apart.
+    # section seen along its length), cap there too; but not where the normal only
+    # passes near the next fold (the lumen beyond is wide): the section must be two-sided.
     thin = depth < THIN_SECTION * nominal
+    if thin.any():
+        candidates = np.flatnonzero(thin)
+        thin[candidates] = thin_sections(outer.points[candidates], outer.normals[candidates], reference,
+                                         length[candidates], tree=tree)[0]
     target[thin] = np.minimum(target[thin], np.maximum(depth[thin] - gap / 2, 0.0))
     if np.all(target < 0.05 * nominal):
         raise GeometryError(f"a wall of {nominal:g} mm leaves no lumen anywhere: the organ is at most "
                             f"{np.nanmax(np.where(np.isfinite(width), width, np.nan)):.2f} mm across")
-    # Spread the cap smoothly: a node's target is at most the mean of its neighbours' plus
-    # what it had, so the inner surface has no step where the cap starts.
-    if np.any(target < nominal):
-        average = _neighbour_matrix(outer.quads, len(target))
-        for _ in range(smoothing):
-            target = np.minimum(target, 0.5 * (target + average @ target))
-    target = np.maximum(target, 0.05 * nominal)
-    capped = target < nominal * (1 - 1e-9)
+    target = gradient_limited(np.maximum(target, 0.05 * nominal), outer.points, outer.quads, slope)
+    capped = target < nominal * (1 - MATERIAL)
     if capped.any():
         log.info("lumen narrower than two walls at %d nodes (%.1f %%): thickness capped down to %.2f mm",
                  capped.sum(), 100 * capped.mean(), target.min())

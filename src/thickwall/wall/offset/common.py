@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inner_normals", "quad_normals", "inverted_quads", "quads_keep_orientation"]
+__all__ = ["inner_normals", "quad_normals", "inverted_quads", "quads_keep_orientation", "column_directions"]
 
 
 def quad_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -71,3 +71,63 @@ def inverted_quads(points: np.ndarray, quads: np.ndarray, reference_normals: np.
     prev = np.roll(p, 1, axis=1) - p
     turn = np.einsum("mck,mk->mc", np.cross(nxt, prev), reference_normals)
     return np.any(turn <= 0, axis=1)
+
+
+def column_directions(points: np.ndarray, normals: np.ndarray, springs: np.ndarray, thickness: np.ndarray,
+                      focus: float, rounds: int = 200) -> np.ndarray:
+    """Unit directions (n, 3) along which the particles are driven: the outer normals,
+    smoothed where they converge faster than to a focus at depth ``thickness / focus``.
+
+    Along the outer normals, columns over a convex edge of curvature radius ``r`` meet at
+    depth ``r``; where ``r`` is below the wall, a particle driven down its normal reaches
+    that focus first, its inner edges turn parallel to its column and the guard holds it
+    there, short of the wall (the inner level set at depth ``t`` exists, with a crease, but
+    is reached only by columns that lean towards it). The directions are the normals
+    averaged with their neighbours' (weighted by inverse distance), round after round,
+    at the nodes of springs whose normal field converges too fast
+    (``(m_j - m_i) . (x_j - x_i) / |x_j - x_i|^2 * t > focus``) and at their neighbours,
+    so the turn of the normal is spread over an arc of radius up to ``t / focus``: the
+    columns then converge to a crease below the wall, not at the edge's centre of
+    curvature, and the cells keep an inner face. Elsewhere they are the normals.
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float arrays
+        Outer nodes and their outward unit normals.
+    springs : (e, 2) int array
+        Neighbour pairs (any quad mesh: edges and diagonals of its quads).
+    thickness : (n,) float array
+    focus : float
+        Largest accepted ``depth x convergence``, in (0, 1).
+    rounds : int
+        Most smoothing rounds (each spreads the turn a ring or two further; on uneven
+        meshes the focus may not be reached within them, only approached).
+
+    Returns
+    -------
+    (n, 3) float array, inward-pointing when negated, unit length.
+    """
+    m = np.array(normals, dtype=float, copy=True)
+    i, j = springs[:, 0], springs[:, 1]
+    vec = points[j] - points[i]
+    length2 = np.einsum("ek,ek->e", vec, vec)
+    depth = 0.5 * (thickness[i] + thickness[j])
+    # Neighbours weigh by the inverse of their distance, so the turn of the directions is
+    # spread evenly per millimetre, not per node, on meshes of uneven spacing.
+    weight = 1.0 / np.sqrt(np.maximum(length2, 1e-24))
+    total_weight = np.maximum(np.bincount(springs.ravel(), np.r_[weight, weight], len(m)), 1e-300)
+    for _ in range(rounds):
+        converging = np.einsum("ek,ek->e", m[j] - m[i], vec) / length2 * depth > focus
+        if not converging.any():
+            break
+        # the nodes of those springs and their neighbours, so the turn spreads outwards
+        bad = np.zeros(len(m), bool)
+        bad[springs[converging]] = True
+        bad[springs[bad[i] | bad[j]]] = True
+        nodes = np.flatnonzero(bad)
+        total = np.zeros_like(m)
+        np.add.at(total, i, weight[:, None] * m[j])
+        np.add.at(total, j, weight[:, None] * m[i])
+        moved = total[nodes] / total_weight[nodes, None]
+        m[nodes] = moved / np.linalg.norm(moved, axis=1, keepdims=True)
+    return m

@@ -15,14 +15,25 @@ where the lattice is stiffened):
 * a spring of rest length ``t`` to its orthogonal projection on the outer
   surface (nearest dense sample, then its tangent plane), which is what makes the
   wall thickness right;
-* an external force along the outer normal, proportional to the depth still
-  missing (it vanishes at the target, so it biases nothing);
+* an external force along the particle's column direction, proportional to the depth
+  still missing (it vanishes at the target, so it biases nothing);
 * Kelvin-Voigt dampers on every spring, and a drag proportional to the mass;
-* a weak spring keeping each column (outer node -> particle) near the outer normal;
+* a weak spring keeping each column (outer node -> particle) near its direction;
 * contact springs between particles that come from distant parts of the outer
   surface (the two sides of a sharp edge, or of a narrow lumen) and come closer than
   ``contact`` times the quad size (or a fifth of the thickness if that is larger); they
   may not come closer than half that: the paper's open problem of global intersections.
+
+The column directions are the outer normals, except over convex edges sharper than the
+wall (curvature radius below ``t``): there the normals would meet at the edge's centre of
+curvature, above the wall, where the inner quads collapse and the guard holds the
+particles short of the wall (measured on the S-bent rectum: 6 % of the nodes 10-38 %
+thin, all on its 4.3 mm edges, each held by a cell at the guard's Jacobian). So the
+normal field is smoothed there until it converges no faster than to a focus at depth
+``t / focus`` (:func:`column_directions`; ``focus`` 0.5 keeps the inner quads at least
+half as wide as the outer ones): the columns lean towards the crease of the inner level
+set, which is at depth ``t``, and reach it with unfolded cells. The lattice's rest lengths
+follow the columns' convergence.
 
 Integration is symplectic Euler with a time step below the Gershgorin bound of the
 mass-scaled stiffness and damping matrices. Every step is guarded: a particle whose
@@ -61,11 +72,11 @@ from ...errors import GeometryError
 from ...mesh import QuadSurface
 from ..quality import scaled_jacobians
 from . import kernels
-from .common import inner_normals, quad_normals, quads_keep_orientation
+from .common import column_directions, inner_normals, quad_normals, quads_keep_orientation
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MSSOptions", "MSSReport", "offset_mss", "lattice_springs"]
+__all__ = ["MSSOptions", "MSSReport", "offset_mss", "lattice_springs", "column_directions"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,7 @@ class MSSOptions:
     drag: float = 0.3
     contact: float = 0.75
     start_depth: float = 0.02
+    focus: float = 0.5
 
     def __post_init__(self):
         for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance",
@@ -113,6 +125,8 @@ class MSSOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise GeometryError(f"MSS option {name} must be a whole number >= 1, got {value!r}")
+        if not (isinstance(self.focus, (int, float)) and 0 < self.focus < 1):
+            raise GeometryError(f"MSS option focus must be in (0, 1), got {self.focus!r}")
         if not 0 < self.min_ratio <= 1 or not 0 <= self.pretension < 0.5 or not 0 < self.spread < 1:
             raise GeometryError("MSS options min_ratio, pretension or spread out of range")
         if self.min_jacobian >= 1 or self.min_corner_angle >= 90:
@@ -227,7 +241,10 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     i, j = springs[:, 0], springs[:, 1]
     outer_vec = o[j] - o[i]
     outer_len = np.linalg.norm(outer_vec, axis=1)
-    curvature = np.einsum("ek,ek->e", n[j] - n[i], outer_vec) / outer_len**2
+    # The particles are driven along columns that converge no faster than to a focus
+    # below the wall; the lattice's rest lengths follow the columns' convergence.
+    columns = column_directions(o, n, springs, t, options.focus)
+    curvature = np.einsum("ek,ek->e", columns[j] - columns[i], outer_vec) / outer_len**2
     edge_curvature = 0.5 * (t[i] + t[j]) * curvature
     reference_quad_normals = quad_normals(o, quads)
     reference_points = np.ascontiguousarray(reference_points, dtype=float)
@@ -281,7 +298,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     k_e, c_e, mass, dt, rest = edge_parameters()
     min_sine = float(np.sin(np.radians(options.min_corner_angle)))
     held = np.zeros(n_nodes, bool)
-    x = o - options.start_depth * t[:, None] * n
+    x = o - options.start_depth * t[:, None] * columns
     x_checked = x.copy()
     v = np.zeros_like(x)
     cells = kernels.Cells(quads, reference_quad_normals,
@@ -312,7 +329,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         # Run to the next check or full nearest-sample search, whichever comes first.
         stop = min(options.max_steps, (steps // options.check_every + 1) * options.check_every,
                    (steps // options.projection_every + 1) * options.projection_every)
-        done, last_depth = kernels.mss_steps(stop - steps, x, v, o, n, reference_points, reference_normals,
+        done, last_depth = kernels.mss_steps(stop - steps, x, v, o, columns, reference_points, reference_normals,
                                              nearest, neighbours, t, mass, lattice, cells, pairs, constants,
                                              held, x_searched, contact_margin, walked_at, slack)
         if done:
