@@ -9,6 +9,13 @@ extension   for                                 module
 .feb        FEBio 4.0 XML                       :mod:`.febio`
 ==========  ==================================  ==========================
 
+Every writer writes what the :class:`~thickwall.mesh.HexMesh` carries, converting
+VTK's node order (the one order in memory) to its format's: 8- or 20-node cells,
+one set (part, physical group) per layer named from ``layer_names``, a placeholder
+material per layer (Abaqus, FEBio), the outer and lumen surfaces, one node set and
+rim-face surface per cut end (``END_1``, ``END_2`` ..; see :mod:`.sets` for the
+numbering), and the material axes of ``cell_data`` (``e1``, ``e2``, ``e3``, ``fibre``).
+
 Every writer writes a temporary file in the target directory and renames it
 over the target with :func:`os.replace`, so a reader never sees a half-written
 file, and returns the final path.
@@ -25,7 +32,7 @@ from ..errors import InputError
 from ..mesh import HexMesh
 
 __all__ = ["FORMATS", "write", "atomic_path", "write_vtu", "write_surface_vtu", "write_inp",
-           "write_msh", "write_feb"]
+           "write_msh", "write_feb", "to_meshio"]
 
 FORMATS = ("vtu", "inp", "msh", "feb")
 
@@ -63,7 +70,7 @@ def atomic_path(path):
 from .abaqus import write_inp  # noqa: E402  (the writers use atomic_path above)
 from .febio import write_feb  # noqa: E402
 from .gmsh import write_msh  # noqa: E402
-from .vtu import write_surface_vtu, write_vtu  # noqa: E402
+from .vtu import to_meshio, write_surface_vtu, write_vtu  # noqa: E402
 
 _WRITERS = {"vtu": write_vtu, "inp": write_inp, "msh": write_msh, "feb": write_feb}
 

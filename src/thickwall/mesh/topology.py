@@ -1,4 +1,4 @@
-"""Boundaries and connected components of triangle meshes."""
+"""Boundaries and connected components of triangle meshes; faces and edges of hexahedra."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from scipy.sparse.csgraph import connected_components as _components
 from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
-__all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components"]
+__all__ = ["boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold", "connected_components",
+           "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces", "row_ids"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -94,3 +95,69 @@ def connected_components(triangles, n_vertices) -> np.ndarray:
     e = _triangles(triangles, n)[:, _LOCAL_EDGES].reshape(-1, 2)
     graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     return _components(graph, directed=False)[1].astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- hexahedral walls
+
+#: Local (VTK) node indices of the six faces of a hexahedron, in Abaqus' face order S1..S6;
+#: each face's right-hand normal points into its cell.
+HEX_FACES = np.array([[0, 1, 2, 3], [4, 7, 6, 5], [0, 4, 5, 1], [1, 5, 6, 2], [2, 6, 7, 3], [3, 7, 4, 0]])
+
+#: Local corner pairs of the twelve edges, in VTK_QUADRATIC_HEXAHEDRON order: the mid-edge node
+#: of edge ``j`` is node ``8 + j`` of a 20-node cell.
+HEX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
+                      [0, 4], [1, 5], [2, 6], [3, 7]])
+
+
+#: Edge ids (rows of ``HEX_EDGES``) of the sides a-b, b-c, c-d, d-a of each face a-b-c-d of ``HEX_FACES``.
+HEX_FACE_EDGES = np.array([[0, 1, 2, 3], [7, 6, 5, 4], [8, 4, 9, 0], [9, 5, 10, 1], [10, 6, 11, 2], [11, 7, 8, 3]])
+
+
+def hex_face_nodes(hexahedra, cells, faces, outward: bool = True) -> np.ndarray:
+    """Node ids of faces of hexahedra: (f, 4) corners, or (f, 8) corners then mid-edge nodes for 20-node cells.
+
+    Parameters
+    ----------
+    hexahedra : (m, 8) or (m, 20) int array, VTK order
+    cells, faces : (f,) int arrays
+        Cell index and local face (0..5, rows of ``HEX_FACES``) of each face.
+    outward : bool
+        Order the corners so the right-hand normal points out of the cell (else into it). The
+        mid-edge nodes follow the corners: side 0-1, 1-2, 2-3, 3-0 (as quad8 elements expect).
+    """
+    h = np.asarray(hexahedra)
+    cells, faces = np.asarray(cells, dtype=np.int64), np.asarray(faces, dtype=np.int64)
+    local = HEX_FACES[faces]
+    if h.shape[1] == 20:
+        local = np.concatenate([local, 8 + HEX_FACE_EDGES[faces]], axis=1)
+    if outward:
+        local = local[:, [3, 2, 1, 0, 6, 5, 4, 7] if h.shape[1] == 20 else [3, 2, 1, 0]]
+    return h[cells[:, None], local]
+
+
+def row_ids(rows) -> np.ndarray:
+    """An id per row of an (r, k) int array, equal for equal rows: (r,) int, 0.. in sorted order.
+
+    ``np.unique(rows, axis=0, return_inverse=True)[1]``, by a lexicographic sort of the columns
+    (several times faster on the millions of face keys of a large wall).
+    """
+    rows = np.asarray(rows)
+    if len(rows) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.lexsort(rows.T[::-1])
+    ordered = rows[order]
+    new = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    ids = np.empty(len(rows), dtype=np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
+
+
+def hex_boundary_faces(hexahedra) -> tuple[np.ndarray, np.ndarray]:
+    """The hexahedron faces that no other cell shares: (cells (f,), local faces (f,) 0..5).
+
+    Faces are matched by their four corners (nodes 0-7), so 20-node cells work too.
+    """
+    corners = np.asarray(hexahedra)[:, :8]
+    ids = row_ids(np.sort(corners[:, HEX_FACES].reshape(-1, 4), axis=1))
+    once = np.flatnonzero(np.bincount(ids)[ids] == 1)
+    return once // 6, once % 6
