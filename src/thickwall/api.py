@@ -238,7 +238,10 @@ def _fit(source, spacing, progress, options: dict, later: tuple):
                         if k not in prepare_options and k not in fit_options and v is not None}
     data, described = _as_data(source, read_options)
     prepared = prepare(data, **prepare_options)
-    log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
+    if prepared.path == "remesh":
+        log.info("remeshing the surface (%s topology)", prepared.topology)
+    else:
+        log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
     stage = fit_stage(prepared, spacing, progress, **fit_options)
     done = getattr(progress, "done", None)
     if done:
@@ -253,7 +256,7 @@ def fit_summary(stage: FitStage) -> dict:
     """The ``fit`` part of report.json: the fit's own report, the fit error, the outer quads."""
     from .surface.sample import quad_angles
     angles = quad_angles(stage.outer.points, stage.outer.quads)
-    report = dict(stage.fit.report)
+    report = dict(stage.report)
     inliers = report["data_to_surface_inliers"]
     report["fit_error"] = {"definition": FIT_ERROR, "rms": inliers["rms"], "max": inliers["max"]}
     report["outer_surface"] = {"nodes": len(stage.outer.points), "quads": len(stage.outer.quads),
@@ -266,6 +269,11 @@ def fit_summary(stage: FitStage) -> dict:
 def fit_error_at_nodes(stage: FitStage) -> np.ndarray:
     """The fit error (:data:`FIT_ERROR`, signed) of the inlier data point nearest each outer node: (n_outer,)."""
     from scipy.spatial import cKDTree
+    if stage.fit is None:
+        # The remesh path: the input's vertices, along the outer normal (nodes lie on the input).
+        points = stage.prepared.points
+        _, near = cKDTree(points).query(stage.outer.points)
+        return np.einsum("nk,nk->n", points[near] - stage.outer.points, stage.outer.normals)
     inlier = stage.fit.weights > 0
     _, near = cKDTree(stage.prepared.points[inlier]).query(stage.outer.points)
     return np.asarray(stage.fit.residuals[inlier][near], dtype=float)
