@@ -25,6 +25,12 @@ from .wall.quality import wall_quality
 from .mesh.repair import fill_small_holes
 from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .wall.thickness import plan_thickness
+from .wall.fe import fe_fields
+from .wall.frames import harmonic_direction, spline_direction
+from .wall.layers import LayerSpec, layer_spec
+from .wall.quadratic import quadratic_jacobians, to_quadratic
+from .wall.thickness_map import map_thickness
+from .surface.project import project as project_on_spline
 from .mesh.topology import boundary_components
 from .mesh.validate import check_surface, surface_defects
 
@@ -239,62 +245,135 @@ def check_wall_options(thickness: float, layers: int, method: str, spacing: floa
                             "choose a thicker wall, fewer layers or a finer spacing")
 
 
-def build_wall(stage: FitStage, thickness: float, layers: int = 3, method: str = "mss",
+def direction_field(stage: FitStage) -> tuple[np.ndarray, np.ndarray]:
+    """The field along the organ at the outer nodes, and the poles where it turns around.
+
+    ``S_v`` of the spline where the outer nodes have parameters (poles at ``v = 0`` and
+    ``v = 1`` of a closed organ), else a harmonic field (:func:`~thickwall.wall.frames.harmonic_direction`).
+    """
+    outer = stage.outer
+    if outer.uv is not None and stage.fit is not None and getattr(stage.fit, "surface", None) is not None:
+        poles = np.zeros((0, 3))
+        if stage.surface.topology == "sphere":
+            poles = stage.surface.evaluate(np.zeros(2), np.array([0.0, 1.0]))
+        return spline_direction(stage.surface, outer.uv), poles
+    return harmonic_direction(outer)
+
+
+def surface_projection(stage: FitStage):
+    """``project(points) -> points`` onto the fitted outer surface (the stage's own, else the spline's)."""
+    own = getattr(stage, "project", None)
+    if callable(own):
+        return own
+    return lambda points: project_on_spline(stage.surface, points, iterations=10)[1]
+
+
+def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec = 3, method: str = "mss",
                options: MSSOptions | None = None, truth: TriangleSurface | None = None,
-               gap: float | None = None, progress=None) -> Wall:
+               gap: float | None = None, progress=None, *, thickness_map=None, fibre_angles=None,
+               order: int = 1) -> Wall:
     """Inner surface by ``method``, then ``layers`` layers of hexahedra and their quality.
 
     Parameters
     ----------
     stage : FitStage
-    thickness : float
-        Wall thickness ``d`` (mm).
-    layers : int
+    thickness : float or None
+        Wall thickness ``d`` (mm); None with a ``thickness_map``.
+    layers : int or LayerSpec
+        Equal layers, or their fractions and names (:func:`~thickwall.wall.layers.layer_spec`).
     method : {"mss", "bspline", "normal"}
     options : MSSOptions, optional
     truth : TriangleSurface, optional
         The true outer surface (phantoms), to measure the thickness against as well.
     gap : float, optional
         Smallest lumen kept open where the organ is narrower than two walls (mm).
+    thickness_map : ThicknessMap, optional
+        Points and their thickness (``.points``, ``.thickness``, ``.source``), carried
+        onto the outer nodes (:func:`~thickwall.wall.thickness_map.map_thickness`);
+        the thickness tables are then measured against each node's target.
+    fibre_angles : sequence of float, optional
+        One per layer (degrees from ``e1`` about ``e3``): cell data ``fibre``.
+    order : {1, 2}
+        8-node or 20-node hexahedra (:func:`~thickwall.wall.quadratic.to_quadratic`).
 
     Returns
     -------
     Wall
+        Its mesh carries the material axes ``e1``, ``e2``, ``e3`` per cell
+        (:mod:`thickwall.wall.frames`), ``target_thickness`` per cell and node, and the
+        layer names.
     """
-    check_wall_options(thickness, layers, method, stage.spacing)
-    dense = min(stage.spacing / 2, thickness / 5)
+    spec = layers if isinstance(layers, LayerSpec) else layer_spec(layers)
+    if order not in (1, 2):
+        raise InputError(f"order must be 1 (8-node) or 2 (20-node hexahedra), got {order!r}")
+    outer = stage.outer
+    mapped = None
+    if thickness_map is not None:
+        mapped = map_thickness(outer, thickness_map.points, thickness_map.thickness,
+                               source=getattr(thickness_map, "source", "") or "the thickness map")
+        thickness = float(mapped.target.max())
+    if thickness is None:
+        raise InputError("give a wall thickness or a thickness map")
+    check_wall_options(thickness, spec.count, method, stage.spacing)
+    thinnest = float(mapped.target.min()) if mapped is not None else thickness
+    dense = min(stage.spacing / 2, thinnest / 5)
     if method == "mss":
-        check_sample_count(stage.surface, dense, f"a wall of {thickness:g} mm (sampled every {dense:.2g} mm)",
+        check_sample_count(stage.surface, dense, f"a wall of {thinnest:g} mm (sampled every {dense:.2g} mm)",
                            "choose a thicker wall")
     t0 = time.perf_counter()
-    outer = stage.outer
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap)
     node_thickness = plan.target
+    capped = plan.capped
+    if mapped is not None:
+        # The plan caps against the map's thickest value; the map's own target is lower elsewhere.
+        node_thickness = np.minimum(plan.target, mapped.target)
+        capped = plan.target < mapped.target * (1 - 1e-9)
     offset_report = {}
     if method == "normal":
         inner = offset_normal(outer, node_thickness)
     elif method == "bspline":
-        inner, _ = offset_bspline(outer, node_thickness, stage.surface, layers)
+        inner, _ = offset_bspline(outer, node_thickness, stage.surface, spec.count)
     else:
         samples, normals, _ = dense_samples(stage.surface, dense)
         inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
         offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
         offset_report["options"] = mss.options
     t1 = time.perf_counter()
-    mesh = build_hexmesh(outer, inner, layers)
+    mesh = build_hexmesh(outer, inner, spec)
     t2 = time.perf_counter()
-    report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, thickness, stage.spacing, truth)
+    local = node_thickness if mapped is not None else thickness
+    report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, local, stage.spacing, truth)
     t3 = time.perf_counter()
-    cell_data["capped"] = np.tile(plan.capped[outer.quads].any(axis=1), layers).astype(np.uint8)
-    mesh = HexMesh(mesh.points, mesh.hexahedra, mesh.layer, mesh.outer_nodes, mesh.inner_nodes,
-                   mesh.surface_quads, cell_data)
+    cell_data["capped"] = np.tile(capped[outer.quads].any(axis=1), spec.count).astype(np.uint8)
+    direction, poles = direction_field(stage)
+    fe_cells, fe_points, fe_report = fe_fields(mesh, outer, spec, node_thickness, direction, poles, fibre_angles)
+    cell_data.update(fe_cells)
+    mesh = mesh.replace(cell_data=cell_data, point_data={**mesh.point_data, **fe_points})
     report["capped"] = plan.summary()
     relative = measured / node_thickness - 1
     report["thickness_vs_target"] = {"share_within_5pct": float(np.mean(np.abs(relative) <= 0.05)),
-                                     "share_within_10pct": float(np.mean(np.abs(relative) <= 0.10))}
+                                     "share_within_10pct": float(np.mean(np.abs(relative) <= 0.10)),
+                                     "target_mm": _summary(node_thickness), "achieved_mm": _summary(measured)}
+    if mapped is not None:
+        report["thickness_map"] = mapped.summary()
+    report.update(fe_report)
+    if order == 2:
+        mesh = to_quadratic(mesh, spec.levels, surface_projection(stage))
+        det = quadratic_jacobians(mesh.points, mesh.hexahedra)
+        ratio = det.min(axis=1) / np.maximum(np.abs(det).max(axis=1), 1e-300)
+        report["quadratic"] = {"nodes": int(len(mesh.points)), "min_jacobian_ratio": float(ratio.min()),
+                               "inverted_cells": int(np.sum(ratio <= 0))}
+        report["inverted_cells"] += report["quadratic"]["inverted_cells"]
+        report["valid"] = report["valid"] and report["quadratic"]["inverted_cells"] == 0
+    t4 = time.perf_counter()
+    report["order"] = order
     report["method"] = method
     report["offset"] = offset_report
-    report["seconds"] = {"offset": t1 - t0, "hexmesh": t2 - t1, "quality": t3 - t2}
+    report["seconds"] = {"offset": t1 - t0, "hexmesh": t2 - t1, "quality": t3 - t2, "fe": t4 - t3}
     log.info("%s wall: %d cells, %d inverted, min scaled Jacobian %.3f", method, report["cells"],
              report["inverted_cells"], report["scaled_jacobian"]["min"])
     return Wall(method, float(thickness), inner, mesh, report, node_thickness, measured)
+
+
+def _summary(values: np.ndarray) -> dict:
+    return {"min": float(values.min()), "max": float(values.max()), "mean": float(values.mean())}

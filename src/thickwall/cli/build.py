@@ -10,8 +10,8 @@ from scipy.spatial import cKDTree
 from ..wall.offset import METHODS
 from ..pipeline import build_wall, check_wall_options
 from ..report.html import write_report
-from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, \
-    parse_exports, require_valid, write_json, write_wall_files
+from .common import add_input, add_output, add_wall, base_report, fe_wall_arguments, fit_from_args, \
+    output_directory, parse_exports, require_valid, write_json, write_wall_files
 from .fit import fit_summary
 
 HELP = "build the thick-walled hexahedral mesh of an organ"
@@ -20,7 +20,7 @@ log = logging.getLogger("thickwall")
 
 def add_arguments(p) -> None:
     add_input(p)
-    add_wall(p)
+    add_wall(p, fe=True)
     add_output(p)
     p.add_argument("--method", choices=METHODS, default="mss", help="offset method (default mss)")
     p.add_argument("--export", default="vtu", help="comma-separated formats: vtu,inp,msh,feb (default vtu)")
@@ -45,11 +45,15 @@ def write_html(directory, stage, walls: dict, chosen, tables: dict) -> None:
 
 
 def run(args) -> int:
-    check_wall_options(args.thickness, args.layers, args.method, args.spacing)
+    fe = fe_wall_arguments(args)
+    thickness = args.thickness if fe["thickness_map"] is None else float(fe["thickness_map"].thickness.max())
+    check_wall_options(thickness, args.layers, args.method, args.spacing)
     exports = parse_exports(args.export)
     stage, progress = fit_from_args(args, log)
-    log.info("offsetting by %s: d = %g mm, %d layers", args.method, args.thickness, args.layers)
-    wall = build_wall(stage, args.thickness, args.layers, args.method, progress=progress)
+    log.info("offsetting by %s: d = %s mm, %d layers", args.method,
+             f"{args.thickness:g}" if fe["thickness_map"] is None else "mapped", args.layers)
+    layers = fe.pop("layers")
+    wall = build_wall(stage, args.thickness, layers, args.method, progress=progress, **fe)
     progress.done()
     require_valid(wall, args.allow_invalid, log)
     report = base_report(args, "build")

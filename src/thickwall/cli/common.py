@@ -17,9 +17,10 @@ from .. import __version__, io
 from ..errors import InputError, InvalidWallError
 from ..export import FORMATS, write, write_surface_vtu
 from ..pipeline import FitStage, Wall, fit_stage, prepare
+from ..wall.layers import layer_spec, parse_list
 
 __all__ = ["Progress", "output_directory", "read_prepared", "write_json", "write_wall_files",
-           "add_input", "add_output", "add_wall", "parse_exports", "wall_problems"]
+           "add_input", "add_output", "add_wall", "fe_wall_arguments", "parse_exports", "wall_problems"]
 
 
 class Progress:
@@ -60,10 +61,43 @@ def add_output(p, default: str | None = None) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
 
 
-def add_wall(p) -> None:
-    p.add_argument("-t", "--thickness", type=float, required=True, help="wall thickness d (mm)")
+def add_wall(p, fe: bool = False) -> None:
+    """Wall options; with ``fe``, also the thickness map, named layers, fibres and element order."""
+    if fe:
+        thickness = p.add_mutually_exclusive_group(required=True)
+        thickness.add_argument("-t", "--thickness", type=float, help="wall thickness d (mm)")
+        thickness.add_argument("--thickness-map", metavar="FILE",
+                               help="thickness per point instead of -t: x y z t rows (.csv/.xyz/.txt) or a surface "
+                                    "with point data 'thickness' (.ply/.vtu/.vtk)")
+    else:
+        p.add_argument("-t", "--thickness", type=float, required=True, help="wall thickness d (mm)")
     p.add_argument("-l", "--layers", type=int, default=3, help="layers of hexahedra (1-64, default 3)")
     p.add_argument("--spacing", type=float, default=2.0, help="edge length of the outer quads (mm, default 2)")
+    if fe:
+        p.add_argument("--layer-fractions", metavar="F,F,...",
+                       help="share of the local thickness per layer, outermost first, summing to 1 (default equal)")
+        p.add_argument("--layer-names", metavar="NAME,...",
+                       help="one name per layer, outermost first (letters, digits, underscores): element sets")
+        p.add_argument("--fibre-angles", metavar="DEG,...",
+                       help="one fibre angle per layer, degrees from e1 (circumferential) towards e2 (longitudinal) "
+                            "about e3 (radial): cell data 'fibre'")
+        p.add_argument("--order", type=int, choices=(1, 2), default=1,
+                       help="1: 8-node hexahedra (default); 2: 20-node, mid-edge nodes on the fitted surface")
+
+
+def fe_wall_arguments(args) -> dict:
+    """Keyword arguments of :func:`thickwall.pipeline.build_wall` from the ``add_wall(p, fe=True)`` options.
+
+    Reads the thickness map, so a bad one is refused (InputError) before the fit.
+    """
+    fractions = parse_list(args.layer_fractions, "--layer-fractions")
+    names = parse_list(args.layer_names, "--layer-names", str)
+    angles = parse_list(args.fibre_angles, "--fibre-angles")
+    spec = layer_spec(args.layers, fractions or None, names)
+    if angles and len(angles) != spec.count:
+        raise InputError(f"--fibre-angles: {len(angles)} angles given for {spec.count} layers (one per layer)")
+    thickness_map = io.read_thickness_map(args.thickness_map) if args.thickness_map else None
+    return {"layers": spec, "thickness_map": thickness_map, "fibre_angles": angles or None, "order": args.order}
 
 
 def parse_exports(text: str) -> list[str]:

@@ -8,6 +8,9 @@
 * ``.nii .nii.gz .nrrd .nhdr .mha .mhd`` label volumes: the organ's closed,
   smoothed :class:`~thickwall.mesh.TriangleSurface` (:mod:`.volumes`).
 
+Thickness maps (``--thickness-map``) are read by :func:`read_thickness_map`
+(:mod:`.thickness_map`).
+
 Every failure (missing, empty, truncated or malformed file, unknown extension,
 bad label) raises :class:`thickwall.errors.InputError` with one sentence that
 names the file.
@@ -21,10 +24,11 @@ from ..errors import InputError
 from ..mesh import Cloud, TriangleSurface
 from .points import POINT_SUFFIXES, ply_has_faces, read_ply_points, read_points
 from .surfaces import SURFACE_SUFFIXES, read_ply_surface, read_surface
+from .thickness_map import MAP_SUFFIXES, ThicknessMap, read_thickness_map
 from .volumes import VOLUME_SUFFIXES, label_surface, read_label_surface, read_volume
 
 __all__ = ["read", "SUPPORTED_SUFFIXES", "read_points", "read_surface", "read_volume",
-           "label_surface", "read_label_surface"]
+           "label_surface", "read_label_surface", "read_thickness_map", "ThicknessMap", "MAP_SUFFIXES"]
 
 SUPPORTED_SUFFIXES = tuple(dict.fromkeys(POINT_SUFFIXES + SURFACE_SUFFIXES + VOLUME_SUFFIXES))
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import InputError
 from ..mesh import Cloud
 
-__all__ = ["POINT_SUFFIXES", "read_points", "read_text_points", "read_npy_points",
+__all__ = ["POINT_SUFFIXES", "read_points", "read_text_points", "read_text_rows", "read_npy_points",
            "read_ply_points", "read_ply", "ply_has_faces", "check_file"]
 
 log = logging.getLogger(__name__)
@@ -72,6 +72,56 @@ def _cloud(path: Path, data: np.ndarray) -> Cloud:
     return Cloud(data[:, :3], normals)
 
 
+def read_text_rows(path, widths: tuple, columns: str, expected: str) -> np.ndarray:
+    """Rows of numbers from a whitespace-, comma- or semicolon-separated text file.
+
+    Blank lines and lines starting with ``#`` are ignored; the first remaining line may
+    be a header (skipped when it is not numeric). Every row must have the same number
+    of values, one of ``widths``.
+
+    Parameters
+    ----------
+    path : str or Path
+    widths : tuple of int
+        Allowed numbers of columns.
+    columns : str
+        What the columns are, for messages (``"x y z t"``).
+    expected : str
+        The allowed widths in words, for messages (``"4 (x y z t)"``).
+
+    Returns
+    -------
+    (n, w) float array
+    """
+    path = check_file(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: expected a text file of {columns} columns, found binary data") from err
+    rows, width = [], None
+    for number, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f for f in _SPLIT.split(line) if f]
+        try:
+            values = [float(f) for f in fields]
+        except ValueError as err:
+            if not rows and width is None:  # a header line
+                width = -1
+                continue
+            raise InputError(f"{path}: line {number} is not a row of numbers: {line[:60]!r}") from err
+        if len(values) not in widths:
+            raise InputError(f"{path}: line {number} has {len(values)} columns, expected {expected}")
+        if rows and len(values) != len(rows[0]):
+            raise InputError(f"{path}: line {number} has {len(values)} columns "
+                             f"but earlier lines have {len(rows[0])}")
+        rows.append(values)
+    if not rows:
+        raise InputError(f"{path}: expected rows of {columns} numbers, found none")
+    return np.asarray(rows, dtype=np.float64)
+
+
 def read_text_points(path) -> Cloud:
     """Read a whitespace-, comma- or semicolon-separated point file.
 
@@ -87,35 +137,8 @@ def read_text_points(path) -> Cloud:
     Cloud
         ``points`` (n, 3); ``normals`` (n, 3), normalised, if the file has 6 columns.
     """
-    path = check_file(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise InputError(f"{path}: expected a text file of x y z [nx ny nz] columns, "
-                         "found binary data") from err
-    rows, width = [], None
-    for number, line in enumerate(text.splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f for f in _SPLIT.split(line) if f]
-        try:
-            values = [float(f) for f in fields]
-        except ValueError as err:
-            if not rows and width is None:  # a header line
-                width = -1
-                continue
-            raise InputError(f"{path}: line {number} is not a row of numbers: {line[:60]!r}") from err
-        if len(values) not in (3, 6):
-            raise InputError(f"{path}: line {number} has {len(values)} columns, "
-                             "expected 3 (x y z) or 6 (x y z nx ny nz)")
-        if rows and len(values) != len(rows[0]):
-            raise InputError(f"{path}: line {number} has {len(values)} columns "
-                             f"but earlier lines have {len(rows[0])}")
-        rows.append(values)
-    if not rows:
-        raise InputError(f"{path}: expected rows of x y z [nx ny nz] numbers, found none")
-    return _cloud(path, np.asarray(rows, dtype=np.float64))
+    data = read_text_rows(path, (3, 6), "x y z [nx ny nz]", "3 (x y z) or 6 (x y z nx ny nz)")
+    return _cloud(Path(path), data)
 
 
 def read_npy_points(path) -> Cloud:

@@ -77,12 +77,17 @@ def hex_volumes(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     return np.einsum("mtk,mtk->m", b - a, np.cross(c - a, d - a)) / 6.0
 
 
-def thickness_table(distances: np.ndarray, nominal: float) -> dict:
-    """The paper's Tables 1 and 2 for one set of inner-node distances (mm)."""
+def thickness_table(distances: np.ndarray, nominal) -> dict:
+    """The paper's Tables 1 and 2 for one set of inner-node distances (mm).
+
+    ``nominal`` is the wall thickness asked for: one number, or one per node (a
+    thickness map), each distance then measured against its own (``nominal_mm`` is
+    their mean).
+    """
     d = np.asarray(distances, dtype=float)
     rel = d / nominal
     return {
-        "nominal_mm": float(nominal),
+        "nominal_mm": float(np.mean(nominal)),
         "min": float(d.min()), "max": float(d.max()), "mean": float(d.mean()), "std": float(d.std()),
         "share_ge_d": float(np.mean(rel >= 1.0)),
         "share_ge_0.9d": float(np.mean(rel >= 0.9)),
@@ -134,8 +139,8 @@ def wall_quality(mesh: HexMesh, outer: QuadSurface, inner: QuadSurface, outer_re
     outer, inner : QuadSurface
     outer_reference : TriangleSurface
         A fine triangulation of the outer surface the thickness is measured to.
-    nominal : float
-        The wall thickness ``d`` asked for (mm).
+    nominal : float or (k,) float array
+        The wall thickness ``d`` asked for (mm), or the target per outer node.
     spacing : float
         Quad size (mm), to tell local from global intersections.
     truth : TriangleSurface, optional
