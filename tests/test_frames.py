@@ -38,9 +38,12 @@ def test_tube_frames_are_orthonormal_and_follow_the_tube(tube_wall):
     radial = centre * [1, 1, 0]
     around = np.cross([0.0, 0.0, 1.0], radial)
     assert _angle(e3, radial).max() < 10.0                     # outward through the wall
-    assert np.minimum(_angle(e1, around), _angle(e1, -around)).max() < 10.0
-    assert np.minimum(_angle(e2, np.tile([0, 0, 1.0], (len(e2), 1))),
-                      _angle(e2, np.tile([0, 0, -1.0], (len(e2), 1)))).max() < 10.0
+    axis = np.tile([0, 0, 1.0], (len(e2), 1))
+    off_axis = np.minimum(_angle(e2, axis), _angle(e2, -axis))
+    assert np.minimum(_angle(e1, around), _angle(e1, -around)).max() < 5.0
+    assert off_axis.max() < 5.0                                 # the cut rims of the fit are a little wavy
+    middle = np.abs(centre[:, 2] - 30.0) < 15.0
+    assert off_axis[middle].max() < 1.0
     frames = tube_wall.report["frames"]
     assert frames["e3_to_normal_deg"]["max"] < 10.0
     assert frames["over_limit"] == {"at_poles": 0, "elsewhere": 0}

@@ -71,7 +71,7 @@ def test_named_layers_take_their_fraction_of_the_local_thickness():
     spec = layer_spec(3, [0.2, 0.3, 0.5], NAMES)
     wall = build_wall(tube_stage(), 3.0, spec, "mss")
     assert wall.report["valid"] and wall.mesh.layer_names == NAMES
-    rows = wall.report["layers"]
+    rows = wall.report["layer_thickness"]
     assert [r["name"] for r in rows] == list(NAMES)
     for row, fraction in zip(rows, spec.fractions):
         assert row["fraction"] == pytest.approx(fraction)

@@ -26,7 +26,7 @@ from .mesh.repair import fill_small_holes
 from .surface.sample import DEFAULT_SPACING, check_sample_count, dense_samples, sample_quads
 from .wall.thickness import plan_thickness
 from .wall.fe import fe_fields
-from .wall.frames import harmonic_direction, spline_direction
+from .wall.frames import harmonic_direction
 from .wall.layers import LayerSpec, layer_spec
 from .wall.quadratic import quadratic_jacobians, to_quadratic
 from .wall.thickness_map import map_thickness
@@ -248,16 +248,19 @@ def check_wall_options(thickness: float, layers: int, method: str, spacing: floa
 def direction_field(stage: FitStage) -> tuple[np.ndarray, np.ndarray]:
     """The field along the organ at the outer nodes, and the poles where it turns around.
 
-    ``S_v`` of the spline where the outer nodes have parameters (poles at ``v = 0`` and
-    ``v = 1`` of a closed organ), else a harmonic field (:func:`~thickwall.wall.frames.harmonic_direction`).
+    A harmonic field (:func:`~thickwall.wall.frames.harmonic_direction`) between the cut
+    ends, or, on a closed organ whose outer nodes have spline parameters, between the
+    nodes nearest the spline's poles (``v = 0`` and ``v = 1``).
     """
     outer = stage.outer
-    if outer.uv is not None and stage.fit is not None and getattr(stage.fit, "surface", None) is not None:
-        poles = np.zeros((0, 3))
-        if stage.surface.topology == "sphere":
-            poles = stage.surface.evaluate(np.zeros(2), np.array([0.0, 1.0]))
-        return spline_direction(stage.surface, outer.uv), poles
-    return harmonic_direction(outer)
+    ends = None
+    surface = getattr(stage.fit, "surface", None) if stage.fit is not None else None
+    if outer.uv is not None and surface is not None and surface.topology == "sphere":
+        poles = surface.evaluate(np.zeros(2), np.array([0.0, 1.0]))
+        nearest = np.argmin(np.linalg.norm(outer.points[None] - poles[:, None], axis=2), axis=1)
+        if nearest[0] != nearest[1]:
+            ends = [nearest[:1], nearest[1:]]
+    return harmonic_direction(outer, ends)
 
 
 def surface_projection(stage: FitStage):

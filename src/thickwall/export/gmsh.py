@@ -15,7 +15,8 @@ Layout (L layers, E cut ends):
   6-7, 7-4, 0-4, 1-5, 2-6, 3-7: converted here); then the boundary faces, type 3 (quad4) or 16
   (quad8), facing out of the wall: outer, inner (into the lumen), each cut end;
 * with material axes in ``cell_data``: one ``$ElementData`` view per axis (``e1``, ``e2``,
-  ``e3``, and ``fibre`` if present), 3 components per hexahedron.
+  ``e3``, and ``fibre`` if present), 3 components per hexahedron, and each boundary face
+  its cell's (meshio reads a view only if every element has a value).
 """
 
 from __future__ import annotations
@@ -124,7 +125,11 @@ def write_msh(path, mesh: HexMesh) -> Path:
                 np.savetxt(f, np.column_stack([np.arange(tag, tag + len(faces.cells)), faces.nodes + 1]), fmt="%d")
             tag += len(faces.cells)
         f.write("$EndElements\n")
+        # The faces carry their cell's axes too: readers such as meshio want a value for
+        # every element of a view.
+        face_cells = np.concatenate([faces.cells for faces in surfaces] + [np.zeros(0, np.int64)]).astype(np.int64)
+        view_tags = np.concatenate([hex_tags, n_hex + 1 + np.arange(n_faces)])
         for name, values in material_axes(mesh).items():
-            _element_data(f, name, hex_tags, values)
+            _element_data(f, name, view_tags, np.concatenate([values, values[face_cells]]))
     log.info("wrote %d nodes, %d hexahedra, %d boundary faces to %s", n_points, n_hex, n_faces, path)
     return path

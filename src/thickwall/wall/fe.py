@@ -15,7 +15,10 @@ from ..mesh import HexMesh, QuadSurface, geometry
 from .frames import cell_frames, fibre_directions, frame_smoothness
 from .layers import LayerSpec
 
-__all__ = ["fe_fields", "layer_thickness"]
+__all__ = ["fe_fields", "layer_thickness", "LAYER_SAMPLES"]
+
+#: Columns at which each layer's thickness is measured, at most.
+LAYER_SAMPLES = 500
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -27,7 +30,8 @@ def layer_thickness(mesh: HexMesh, spec: LayerSpec, target: np.ndarray) -> list[
     """Measured thickness of each layer against its share of the local target.
 
     A layer's thickness at a column is the distance from its inner level's node to the
-    triangulated surface of its outer level.
+    triangulated surface of its outer level, measured at up to ``LAYER_SAMPLES`` columns
+    spread over the wall (means need no more, and each costs a closest-point query).
 
     Parameters
     ----------
@@ -45,10 +49,11 @@ def layer_thickness(mesh: HexMesh, spec: LayerSpec, target: np.ndarray) -> list[
     n = len(mesh.outer_nodes)
     levels = mesh.points[: n * (spec.count + 1)].reshape(spec.count + 1, n, 3)
     triangles = np.concatenate([mesh.surface_quads[:, [0, 1, 2]], mesh.surface_quads[:, [0, 2, 3]]])
+    columns = np.unique(np.linspace(0, n - 1, min(n, LAYER_SAMPLES)).round().astype(np.int64))
     rows = []
     for l in range(spec.count):
-        measured = geometry.closest_points(levels[l + 1], levels[l], triangles)[0]
-        wanted = spec.fractions[l] * target
+        measured = geometry.closest_points(levels[l + 1, columns], levels[l], triangles)[0]
+        wanted = spec.fractions[l] * target[columns]
         rows.append({"name": spec.names[l] if spec.names else f"LAYER{l + 1}", "fraction": float(spec.fractions[l]),
                      "mean_mm": float(measured.mean()), "wanted_mean_mm": float(wanted.mean()),
                      "ratio": float(measured.mean() / wanted.mean())})
@@ -68,8 +73,7 @@ def fe_fields(mesh: HexMesh, outer: QuadSurface, spec: LayerSpec, target: np.nda
     target : (n,) float array
         Target thickness per outer node (mm).
     direction : (n, 3) float array
-        Field along the organ at the outer nodes (:func:`~.frames.spline_direction`,
-        :func:`~.frames.harmonic_direction`).
+        Field along the organ at the outer nodes (:func:`~.frames.harmonic_direction`).
     poles : (p, 3) float array
     fibre_angles : sequence of float, optional
         Degrees from ``e1`` about ``e3``, one per layer.
@@ -81,7 +85,7 @@ def fe_fields(mesh: HexMesh, outer: QuadSurface, spec: LayerSpec, target: np.nda
     point_data : dict
         ``target_thickness`` (N,): the column's target at every node.
     report : dict
-        ``frames`` (smoothness, ``e3`` against the normal) and ``layers`` (per-layer thickness).
+        ``frames`` (smoothness, ``e3`` against the normal) and ``layer_thickness`` (per layer).
     """
     frames = cell_frames(mesh, outer, direction, poles)
     cell_data = frames.cell_data()
@@ -98,4 +102,4 @@ def fe_fields(mesh: HexMesh, outer: QuadSurface, spec: LayerSpec, target: np.nda
                                   "cells_over_10": int(np.sum(tilt > 10.0))}
     if fibre_angles is not None and len(fibre_angles):
         report["fibre_angles_deg"] = [float(a) for a in fibre_angles]
-    return cell_data, point_data, {"frames": report, "layers": layer_thickness(mesh, spec, target)}
+    return cell_data, point_data, {"frames": report, "layer_thickness": layer_thickness(mesh, spec, target)}

@@ -7,12 +7,16 @@ element. Each hexahedron gets an orthonormal, right-handed frame:
   face (corners 0-3) to the centre of its outer face (corners 4-7), i.e. up its column
   and out of the organ.
 * ``e2``, longitudinal: a smooth field of directions along the organ, averaged over the
-  cell's outer quad and projected onto the plane normal to ``e3``. On the B-spline path
-  the field is ``S_v`` at each node's parameters (:func:`spline_direction`; ``v`` runs
-  along the organ); on outer meshes without parameters it is the gradient of a harmonic
-  function (:func:`harmonic_direction`: cotangent Laplacian on the quads' triangles,
-  0 on one cut end and 1 on the other, or from pole to pole on a closed organ, or from
-  the rim to the farthest point on a cup).
+  cell's outer quad and projected onto the plane normal to ``e3``: the gradient of a
+  harmonic function (:func:`harmonic_direction`: cotangent Laplacian on the quads'
+  triangles), 0 on one cut end and 1 on the other, or from pole to pole on a closed
+  organ (the spline's poles ``v = 0`` and ``v = 1`` where the outer nodes have
+  parameters), or from the rim to the farthest point on a cup. The spline's own ``S_v``
+  is the obvious alternative but follows the fit's parameter lines, which wander: on a
+  fitted straight tube (r = 20 mm, 100 mm, 3 mm quads) the cells' ``S_v`` were up to 6.3
+  degrees (mean 1.2) off the axis, the harmonic field 3.2 at most, at the wavy cut
+  rims, and 0.1 in the middle half. That matters: with E1 = 10 E2 and a soft
+  in-plane shear modulus, a 6 degree tilt softens the hoop direction by about 20 %.
 * ``e1 = e2 x e3``, circumferential, so that ``e1 x e2 = e3``.
 
 At a pole every field along the organ turns once around the pole (no smooth tangent
@@ -42,7 +46,7 @@ from ..mesh import HexMesh, QuadSurface
 from ..mesh.geometry import triangle_areas
 from ..mesh.topology import boundary_components
 
-__all__ = ["Frames", "cell_frames", "spline_direction", "harmonic_direction", "fibre_directions",
+__all__ = ["Frames", "cell_frames", "harmonic_direction", "fibre_directions",
            "frame_smoothness", "POLE_EDGES", "SMOOTH_DEGREES"]
 
 #: Radius of the polar caps with a fixed reference direction, in quad edges.
@@ -77,14 +81,13 @@ class Frames:
         return {"e1": self.e1, "e2": self.e2, "e3": self.e3}
 
 
-def spline_direction(surface, uv: np.ndarray) -> np.ndarray:
-    """Unit ``S_v`` (along the organ) at parameters ``uv`` (n, 2): (n, 3) float array."""
-    jet = surface.derivative_array(uv[:, 0], uv[:, 1], order=1)
-    return _unit(jet[:, 1])
-
-
 def _cotangent_laplacian(points: np.ndarray, triangles: np.ndarray) -> sp.csr_matrix:
-    """Stiffness matrix of linear elements (cotangent weights, negative ones clipped to 0)."""
+    """Stiffness matrix of linear elements (cotangent weights).
+
+    Negative weights (obtuse triangles, as the diagonals of sheared quads make) are kept:
+    clipping them makes the operator inconsistent, and on a fitted straight tube turned
+    the field by up to 5.7 degrees off the axis in its middle half (0.1 kept).
+    """
     p = points[triangles]
     rows, cols, weights = [], [], []
     for k in range(3):
@@ -96,7 +99,6 @@ def _cotangent_laplacian(points: np.ndarray, triangles: np.ndarray) -> sp.csr_ma
         weights += [0.5 * cot, 0.5 * cot]
     n = len(points)
     w = sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    w.data = np.maximum(w.data, 0.0)          # an M-matrix: no spurious extrema
     return (sp.diags(np.asarray(w.sum(axis=1)).ravel()) - w).tocsr()
 
 
@@ -128,7 +130,7 @@ def harmonic_direction(outer: QuadSurface, ends: list | None = None) -> tuple[np
     ----------
     outer : QuadSurface
     ends : list of two int arrays, optional
-        Node indices where ``f = 0`` and ``f = 1``.
+        Node indices where ``f = 0`` and ``f = 1`` (a single node is a pole).
 
     Returns
     -------
@@ -139,20 +141,18 @@ def harmonic_direction(outer: QuadSurface, ends: list | None = None) -> tuple[np
     """
     points, triangles = outer.points, outer.triangles()
     n = len(points)
-    poles = []
     if ends is None:
         loops = sorted(boundary_components(triangles, n), key=len, reverse=True)
         graph = _edge_graph(points, triangles)
         if len(loops) >= 2:
             ends = [loops[0], loops[1]]
         elif len(loops) == 1:
-            far = _farthest(graph, loops[0])
-            ends, poles = [loops[0], np.array([far])], [far]
+            ends = [loops[0], np.array([_farthest(graph, loops[0])])]
         else:
             a = _farthest(graph, 0)
-            b = _farthest(graph, a)
-            ends, poles = [np.array([a]), np.array([b])], [a, b]
+            ends = [np.array([a]), np.array([_farthest(graph, a)])]
     low, high = (np.unique(np.asarray(e, dtype=np.int64)) for e in ends)
+    poles = [e[0] for e in (low, high) if len(e) == 1]
     if not len(low) or not len(high) or np.intersect1d(low, high).size:
         raise GeometryError("the two ends of the direction field must be distinct, non-empty node sets")
     value = np.full(n, np.nan)

@@ -8,11 +8,15 @@ corners and adds one node per edge, shared by every cell around the edge:
 * an edge up a column (VTK edges 0-4, 1-5, 2-6, 3-7): the midpoint of the column
   segment, so the column stays straight;
 * an edge along a level between columns ``a`` and ``b``: on the outer surface (level 0)
-  the foot on the *fitted* surface of the chord's midpoint (``project``), so the outer
-  skin of the quadratic mesh lies on the fit, not on its chords; at level ``l``,
-  ``(1 - c_l) M_0 + c_l M_L`` on the straight segment from that outer foot ``M_0`` to
-  the inner chord's midpoint ``M_L`` -- the mid-edge "column" between the two corner
-  columns.
+  the foot ``M_0`` on the *fitted* surface of the chord's midpoint ``m_0`` (``project``),
+  so the outer skin of the quadratic mesh lies on the fit, not on its chords; on the
+  inner surface ``M_L = m_L + s (M_0 - m_0)``, the inner chord's midpoint moved by the
+  outer sag scaled by ``s = |inner chord| / |outer chord|`` (the inner surface has no
+  fitted form to project on; the scaling is exact for concentric circles, where the sag
+  ``chord^2 / 8R`` shrinks with the radius); at level ``l``, ``(1 - c_l) M_0 + c_l M_L``
+  on the straight mid-edge "column" between the two. Without the inner correction a
+  C3D20 tube (r = 20 mm, d = 3 mm, 3 mm quads) was 1.2 % too stiff under pressure: its
+  faceted lumen made the wall thicker by two thirds of the chords' sag.
 
 Node order: VTK_QUADRATIC_HEXAHEDRON (the 8 corners, then edges 0-1, 1-2, 2-3, 3-0,
 4-5, 5-6, 6-7, 7-4, 0-4, 1-5, 2-6, 3-7), as :class:`~thickwall.mesh.HexMesh` documents.
@@ -75,11 +79,17 @@ def to_quadratic(mesh: HexMesh, levels: np.ndarray, project=None) -> HexMesh:
     along = level[:, 0] == level[:, 1]
     if along.any():
         a, b, l = column[along, 0], column[along, 1], level[along, 0]
-        outer_mid = 0.5 * (points[a] + points[b])
-        if project is not None:
-            outer_mid = np.asarray(project(outer_mid), dtype=float).reshape(-1, 3)
         inner = mesh.inner_nodes
+        outer_mid = 0.5 * (points[a] + points[b])
         inner_mid = 0.5 * (points[inner[a]] + points[inner[b]])
+        if project is not None:
+            foot = np.asarray(project(outer_mid), dtype=float).reshape(-1, 3)
+            # The inner chord sags like the outer one, scaled by its length: exact for
+            # concentric circles (sag = chord^2 / 8R, chord proportional to R).
+            scale = np.linalg.norm(points[inner[a]] - points[inner[b]], axis=1) \
+                / np.maximum(np.linalg.norm(points[a] - points[b], axis=1), 1e-300)
+            inner_mid = inner_mid + scale[:, None] * (foot - outer_mid)
+            outer_mid = foot
         c = levels[l][:, None]
         middle[along] = (1 - c) * outer_mid + c * inner_mid
     point_data = {}
@@ -135,5 +145,5 @@ def quadratic_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray
     gauss = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     where = np.concatenate([HEX20_REFERENCE, gauss])
     dn = _shape_gradients(where)                                     # (q, 20, 3)
-    jac = np.einsum("mak,qaj->mqkj", points[hexahedra], dn)          # (m, q, 3, 3)
-    return np.linalg.det(jac)
+    jac = np.tensordot(points[hexahedra], dn, axes=([1], [1]))       # (m, 3, q, 3): dx_k / dxi_j
+    return np.linalg.det(jac.transpose(0, 2, 1, 3))
