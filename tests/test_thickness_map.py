@@ -39,6 +39,54 @@ def test_surface_maps_are_read_from_point_data(tmp_path, suffix):
     assert np.allclose(tmap.points, points) and np.allclose(tmap.thickness, np.arange(1.0, 7.0))
 
 
+LEGACY = """# vtk DataFile Version 3.0
+map
+ASCII
+DATASET POLYDATA
+POINTS 3 float
+0 0 0 1 0 0 0 1 0
+POLYGONS 1 4
+3 0 1 2
+POINT_DATA 3
+VECTORS normals float
+0 0 1 0 0 1 0 0 1
+{array}
+"""
+
+
+@pytest.mark.parametrize("array", ["SCALARS thickness double 1\nLOOKUP_TABLE default\n2 3 4",
+                                   "FIELD FieldData 2\nother 1 3 float\n9 9 9\nthickness 1 3 double\n2 3 4"])
+def test_legacy_polydata_maps_are_read(tmp_path, array):
+    path = tmp_path / "map.vtk"
+    path.write_text(LEGACY.format(array=array))
+    tmap = read_thickness_map(path)
+    assert np.allclose(tmap.points, [[0, 0, 0], [1, 0, 0], [0, 1, 0]]) and np.allclose(tmap.thickness, [2, 3, 4])
+    path.write_text(LEGACY.format(array="SCALARS depth float 1\nLOOKUP_TABLE default\n2 3 4"))
+    with pytest.raises(InputError, match="no point data array 'thickness'"):
+        read_thickness_map(path)
+
+
+VTP = """<?xml version="1.0"?>
+<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">
+<PolyData><Piece NumberOfPoints="3" NumberOfPolys="1">
+<Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">0 0 0 1 0 0 0 1 0</DataArray></Points>
+<PointData><DataArray type="Float64" Name="{name}" format="ascii">2 3 4</DataArray></PointData>
+<Polys><DataArray type="Int64" Name="connectivity" format="ascii">0 1 2</DataArray>
+<DataArray type="Int64" Name="offsets" format="ascii">3</DataArray></Polys>
+</Piece></PolyData></VTKFile>
+"""
+
+
+def test_vtp_maps_are_read(tmp_path):
+    path = tmp_path / "map.vtp"
+    path.write_text(VTP.format(name="thickness"))
+    tmap = read_thickness_map(path)
+    assert np.allclose(tmap.points[1], [1, 0, 0]) and np.allclose(tmap.thickness, [2, 3, 4])
+    path.write_text(VTP.format(name="depth"))
+    with pytest.raises(InputError, match=r"no point data array 'thickness' \(found: depth\)"):
+        read_thickness_map(path)
+
+
 @pytest.mark.parametrize("text, message", [
     ("0 0 0\n1 1 1\n", "expected 4"),
     ("0 0 0 2\n1 1 1 -1\n", "must be positive"),

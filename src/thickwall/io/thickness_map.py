@@ -3,8 +3,8 @@
 * ``.csv .xyz .txt``: rows of ``x y z t`` (whitespace, comma or semicolon separated;
   blank lines and ``#`` comments skipped; a non-numeric first line is a header);
 * ``.ply``: vertices with a ``thickness`` property (faces, if any, are ignored);
-* ``.vtu`` and legacy ``.vtk`` unstructured grids (read with meshio): the points and
-  their point data array ``thickness``.
+* ``.vtp`` (VTK XML PolyData), ``.vtu`` and legacy ``.vtk`` (POLYDATA or unstructured
+  grid): the points and their point data array ``thickness``.
 
 Coordinates are in the organ's frame and units (mm), thickness in mm. Every failure
 raises :class:`~thickwall.errors.InputError` with one sentence naming the file.
@@ -20,12 +20,13 @@ import numpy as np
 
 from ..errors import InputError
 from .points import check_file, read_ply, read_text_rows
+from .surfaces import legacy_vtk_cursor, read_vtk_point_array, read_vtp_point_array
 
 __all__ = ["ThicknessMap", "read_thickness_map", "MAP_SUFFIXES", "FIELD"]
 
 log = logging.getLogger(__name__)
 
-MAP_SUFFIXES = (".csv", ".xyz", ".txt", ".ply", ".vtu", ".vtk")
+MAP_SUFFIXES = (".csv", ".xyz", ".txt", ".ply", ".vtp", ".vtu", ".vtk")
 #: Name of the point-data array holding the thickness in surface files.
 FIELD = "thickness"
 
@@ -74,16 +75,18 @@ def _read_meshio(path: Path) -> np.ndarray:
     try:
         mesh = meshio.read(path)
     except Exception as err:  # meshio raises ReadError, ValueError, KeyError...
-        hint = " (legacy VTK POLYDATA is not read: save the map as .vtu or .ply)" \
-            if path.suffix.lower() == ".vtk" else ""
-        raise InputError(f"{path}: could not be read as a thickness map{hint} ({err})") from err
+        raise InputError(f"{path}: could not be read as a thickness map ({err})") from err
     if FIELD not in mesh.point_data:
         found = ", ".join(mesh.point_data) or "none"
         raise InputError(f"{path}: no point data array {FIELD!r} (found: {found})")
-    values = np.asarray(mesh.point_data[FIELD], dtype=np.float64)
+    return _columns(path, mesh.points[:, :3], mesh.point_data[FIELD])
+
+
+def _columns(path: Path, points, values) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
     if values.ndim != 1 and not (values.ndim == 2 and values.shape[1] == 1):
         raise InputError(f"{path}: point data {FIELD!r} must be one number per point, got shape {values.shape}")
-    return np.column_stack([mesh.points[:, :3], values.ravel()])
+    return np.column_stack([np.asarray(points, dtype=np.float64), values.ravel()])
 
 
 def _read_ply(path: Path) -> np.ndarray:
@@ -117,6 +120,10 @@ def read_thickness_map(path) -> ThicknessMap:
         data = read_text_rows(path, (4,), "x y z thickness", "4 (x y z thickness)")
     elif suffix == ".ply":
         data = _read_ply(path)
+    elif suffix == ".vtp":
+        data = _columns(path, *read_vtp_point_array(path, FIELD))
+    elif suffix == ".vtk" and legacy_vtk_cursor(path)[1] == "POLYDATA":
+        data = _columns(path, *read_vtk_point_array(path, FIELD))
     else:
         data = _read_meshio(path)
     result = ThicknessMap(data[:, :3], data[:, 3], str(path))
