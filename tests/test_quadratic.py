@@ -11,7 +11,7 @@ from thickwall.pipeline import build_wall
 from thickwall.surface.project import project
 from thickwall.wall.layers import layer_spec
 from thickwall.wall.quadratic import HEX20_EDGES, HEX20_REFERENCE, _shape_functions, quadratic_jacobians, \
-    to_quadratic
+    straighten, to_quadratic
 
 FRACTIONS = (0.2, 0.3, 0.5)
 
@@ -94,3 +94,28 @@ def test_point_data_is_carried_to_mid_nodes(walls):
     assert on_rim.sum() == (layers + 1) * len(rim) + layers * len(rim)
     with pytest.raises(GeometryError, match="already has 20-node cells"):
         to_quadratic(mesh, layer_spec(3, FRACTIONS).levels)
+
+
+def test_feet_far_from_the_chord_are_not_used(walls):
+    """A projection that lands elsewhere on the surface (as near a pole) leaves the chord's middle."""
+    linear, _ = walls
+    levels = layer_spec(3, FRACTIONS).levels
+    astray = to_quadratic(linear.mesh, levels, lambda p: p + [0.0, 0.0, 5.0])
+    plain = to_quadratic(linear.mesh, levels)
+    assert np.allclose(astray.points, plain.points)
+
+
+def test_inverted_20_node_cells_get_straight_edges(walls):
+    _, quadratic = walls
+    mesh = quadratic.mesh
+    points = np.array(mesh.points)
+    cell = 7
+    mid = mesh.hexahedra[cell, 16]                       # the middle of column edge 0-4
+    points[mid] += 3.0 * (points[mesh.hexahedra[cell, 2]] - points[mesh.hexahedra[cell, 0]])
+    bent = mesh.replace(points=points)
+    assert quadratic_jacobians(bent.points, bent.hexahedra).min(axis=1)[cell] <= 0
+    fixed, count = straighten(bent)
+    assert count >= 1 and quadratic_jacobians(fixed.points, fixed.hexahedra).min() > 0
+    ends = mesh.hexahedra[cell, HEX20_EDGES[8]]
+    assert np.allclose(fixed.points[mid], mesh.points[ends].mean(axis=0))
+    assert straighten(mesh)[1] == 0 and np.array_equal(straighten(mesh)[0].points, mesh.points)

@@ -145,6 +145,7 @@ def test_linear_map_along_a_tube_is_reached_and_the_wall_is_valid():
     wall = build_wall(tube_stage(), None, 3, "mss", thickness_map=ThicknessMap(points, values, "tube map"))
     report = wall.report
     assert report["valid"]
+    assert report["frames"]["e3_to_normal_deg"]["max"] < 10.0      # columns of a varying mss wall
     outer = tube_stage().outer
     wanted = 2.0 + 3.0 * outer.points[:, 2] / LENGTH
     assert np.mean(np.abs(wall.measured_thickness / wanted - 1) <= 0.10) >= 0.95

@@ -28,7 +28,7 @@ from .wall.thickness import plan_thickness
 from .wall.fe import fe_fields
 from .wall.frames import harmonic_direction
 from .wall.layers import LayerSpec, layer_spec
-from .wall.quadratic import quadratic_jacobians, to_quadratic
+from .wall.quadratic import quadratic_jacobians, straighten, to_quadratic
 from .wall.thickness_map import map_thickness
 from .surface.project import project as project_on_spline
 from .mesh.topology import boundary_components
@@ -361,11 +361,11 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
         report["thickness_map"] = mapped.summary()
     report.update(fe_report)
     if order == 2:
-        mesh = to_quadratic(mesh, spec.levels, surface_projection(stage))
+        mesh, straightened = straighten(to_quadratic(mesh, spec.levels, surface_projection(stage)))
         det = quadratic_jacobians(mesh.points, mesh.hexahedra)
         ratio = det.min(axis=1) / np.maximum(np.abs(det).max(axis=1), 1e-300)
         report["quadratic"] = {"nodes": int(len(mesh.points)), "min_jacobian_ratio": float(ratio.min()),
-                               "inverted_cells": int(np.sum(ratio <= 0))}
+                               "inverted_cells": int(np.sum(ratio <= 0)), "straightened_cells": straightened}
         report["inverted_cells"] += report["quadratic"]["inverted_cells"]
         report["valid"] = report["valid"] and report["quadratic"]["inverted_cells"] == 0
     t4 = time.perf_counter()

@@ -29,7 +29,10 @@ import numpy as np
 from ..errors import GeometryError
 from ..mesh import HexMesh
 
-__all__ = ["to_quadratic", "quadratic_jacobians", "HEX20_EDGES", "HEX20_REFERENCE"]
+__all__ = ["to_quadratic", "straighten", "quadratic_jacobians", "HEX20_EDGES", "HEX20_REFERENCE", "MAX_SHIFT"]
+
+#: Feet on the fitted surface farther than this many chord lengths from the chord's middle are not used.
+MAX_SHIFT = 0.25
 
 #: Corner pairs of the 12 mid-edge nodes, in VTK_QUADRATIC_HEXAHEDRON order.
 HEX20_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
@@ -84,6 +87,11 @@ def to_quadratic(mesh: HexMesh, levels: np.ndarray, project=None) -> HexMesh:
         inner_mid = 0.5 * (points[inner[a]] + points[inner[b]])
         if project is not None:
             foot = np.asarray(project(outer_mid), dtype=float).reshape(-1, 3)
+            # A chord sags by about chord^2 / 8R: a foot farther than MAX_SHIFT chords away is
+            # another part of the surface (near a pole the foot can slide onto the pole).
+            chord = np.linalg.norm(points[a] - points[b], axis=1)
+            astray = np.linalg.norm(foot - outer_mid, axis=1) > MAX_SHIFT * chord
+            foot[astray] = outer_mid[astray]
             # The inner chord sags like the outer one, scaled by its length: exact for
             # concentric circles (sag = chord^2 / 8R, chord proportional to R).
             scale = np.linalg.norm(points[inner[a]] - points[inner[b]], axis=1) \
@@ -103,6 +111,34 @@ def to_quadratic(mesh: HexMesh, levels: np.ndarray, project=None) -> HexMesh:
         point_data[key] = np.concatenate([values, extra])
     hexahedra = np.concatenate([corners, len(points) + inverse], axis=1)
     return mesh.replace(points=np.concatenate([points, middle]), hexahedra=hexahedra, point_data=point_data)
+
+
+def straighten(mesh: HexMesh, rounds: int = 5) -> tuple[HexMesh, int]:
+    """Put the mid-edge nodes of 20-node cells with a non-positive Jacobian back on their chords.
+
+    A 20-node cell whose mid-edge nodes sit at the middle of its edges is its 8-node cell
+    exactly (the serendipity space holds the trilinear map), so a valid 8-node wall gives
+    a valid 20-node one. Moving a shared node straightens the neighbours' edge too, so the
+    check is repeated (``rounds`` times at most).
+
+    Returns
+    -------
+    mesh : HexMesh
+    cells : int
+        How many cells had an edge straightened.
+    """
+    points = np.array(mesh.points)
+    hexahedra = mesh.hexahedra
+    done = np.zeros(len(hexahedra), bool)
+    for _ in range(rounds):
+        bad = quadratic_jacobians(points, hexahedra).min(axis=1) <= 0
+        if not bad.any():
+            break
+        done |= bad
+        mids = hexahedra[bad][:, 8:].ravel()
+        ends = hexahedra[bad][:, HEX20_EDGES].reshape(-1, 2, 1)
+        points[mids] = points[ends[:, :, 0]].mean(axis=1)
+    return mesh.replace(points=points), int(done.sum())
 
 
 def _shape_functions(xi: np.ndarray) -> np.ndarray:
@@ -146,4 +182,5 @@ def quadratic_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray
     where = np.concatenate([HEX20_REFERENCE, gauss])
     dn = _shape_gradients(where)                                     # (q, 20, 3)
     jac = np.tensordot(points[hexahedra], dn, axes=([1], [1]))       # (m, 3, q, 3): dx_k / dxi_j
-    return np.linalg.det(jac.transpose(0, 2, 1, 3))
+    a, b, c = jac[..., 0], jac[..., 1], jac[..., 2]                  # (m, 3, q): the columns
+    return np.einsum("mkq,mkq->mq", a, np.cross(b, c, axis=1))
