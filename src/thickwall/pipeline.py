@@ -16,7 +16,7 @@ import numpy as np
 from .surface.bspline import BSplineSurface
 from .errors import GeometryError, InputError
 from .surface.fit import MIN_POINTS, FitResult, fit_surface
-from .wall.hexmesh import MAX_LAYERS, build_hexmesh
+from .wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from .mesh import Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface
 from .wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
 from .mesh.cloud import graph_nodes, pieces
@@ -368,6 +368,7 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
                                "inverted_cells": int(np.sum(ratio <= 0)), "straightened_cells": straightened}
         report["inverted_cells"] += report["quadratic"]["inverted_cells"]
         report["valid"] = report["valid"] and report["quadratic"]["inverted_cells"] == 0
+    mesh = mesh.replace(point_data={**mesh.point_data, "end": end_labels(mesh)})
     t4 = time.perf_counter()
     report["order"] = order
     report["method"] = method
