@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fe_tubes import tube_stage
-from thickwall.errors import InputError
+from thickwall.errors import GeometryError, InputError
 from thickwall.mesh import QuadSurface
 from thickwall.pipeline import build_wall
 from thickwall.wall.hexmesh import build_hexmesh
@@ -29,11 +29,18 @@ def test_default_split_is_equal():
     (2, [0.5, 0.5], ("mucosa", "sub mucosa"), "not allowed"),
     (2, [0.5, 0.5], ("mucosa", "1st"), "not allowed"),
     (2, [0.5, 0.5], ("mucosa", "é"), "not allowed"),
-    (0, None, (), "from 1 to 64"),
 ])
 def test_bad_layer_specs_are_refused(layers, fractions, names, message):
     with pytest.raises(InputError, match=message):
         layer_spec(layers, fractions, names)
+
+
+@pytest.mark.parametrize("layers", [0, 65, 2.5, True])
+def test_bad_layer_counts_are_geometry_errors_as_before(layers):
+    with pytest.raises(GeometryError, match="from 1 to 64"):
+        layer_spec(layers)
+    with pytest.raises(GeometryError, match="from 1 to 64"):
+        layer_spec(layers, [0.5, 0.5])
 
 
 def test_fractions_within_the_tolerance_are_normalised():

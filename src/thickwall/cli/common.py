@@ -68,7 +68,7 @@ def add_wall(p, fe: bool = False) -> None:
         thickness.add_argument("-t", "--thickness", type=float, help="wall thickness d (mm)")
         thickness.add_argument("--thickness-map", metavar="FILE",
                                help="thickness per point instead of -t: x y z t rows (.csv/.xyz/.txt) or a surface "
-                                    "with point data 'thickness' (.ply/.vtu/.vtk)")
+                                    "with point data 'thickness' (.ply/.vtp/.vtu/.vtk)")
     else:
         p.add_argument("-t", "--thickness", type=float, required=True, help="wall thickness d (mm)")
     p.add_argument("-l", "--layers", type=int, default=3, help="layers of hexahedra (1-64, default 3)")

@@ -44,9 +44,7 @@ def build_hexmesh(outer: QuadSurface, inner: QuadSurface, layers: int | LayerSpe
         With ``layer_names`` from the spec.
     """
     if not isinstance(layers, LayerSpec):
-        if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
-            raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers!r}")
-        layers = LayerSpec.uniform(int(layers))
+        layers = LayerSpec.uniform(layers)          # GeometryError unless 1 to MAX_LAYERS
     if outer.points.shape != inner.points.shape or not np.array_equal(outer.quads, inner.quads):
         raise GeometryError("outer and inner surfaces must share their grid")
     n = len(outer.points)

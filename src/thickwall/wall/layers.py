@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import GeometryError, InputError
 
 __all__ = ["LayerSpec", "layer_spec", "parse_list", "FRACTION_TOLERANCE", "MAX_LAYERS"]
 
@@ -30,6 +30,13 @@ FRACTION_TOLERANCE = 1e-6
 #: Most layers a wall may have.
 MAX_LAYERS = 64
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}\Z")
+
+
+def _check_count(count) -> int:
+    """``count`` as an int; GeometryError unless an integer from 1 to ``MAX_LAYERS``."""
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_LAYERS:
+        raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {count!r}")
+    return int(count)
 
 
 @dataclass(frozen=True)
@@ -52,10 +59,8 @@ class LayerSpec:
     names: tuple = ()
 
     def __post_init__(self):
-        count = self.count
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_LAYERS:
-            raise InputError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {count!r}")
-        object.__setattr__(self, "count", int(count))
+        count = _check_count(self.count)
+        object.__setattr__(self, "count", count)
         fractions = np.array(self.fractions, dtype=float).ravel()
         if len(fractions) != count:
             raise InputError(f"{len(fractions)} layer fractions given for {count} layers")
@@ -84,9 +89,8 @@ class LayerSpec:
     @classmethod
     def uniform(cls, count: int, names=()) -> "LayerSpec":
         """``count`` layers of equal share."""
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_LAYERS:
-            raise InputError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {count!r}")
-        return cls(int(count), np.full(int(count), 1.0 / int(count)), tuple(names))
+        count = _check_count(count)
+        return cls(count, np.full(count, 1.0 / count), tuple(names))
 
     @property
     def levels(self) -> np.ndarray:
@@ -114,9 +118,11 @@ def layer_spec(layers: int, fractions=None, names=()) -> LayerSpec:
 
     Raises
     ------
+    GeometryError
+        A layer count that is not an integer from 1 to ``MAX_LAYERS``.
     InputError
-        Wrong counts, fractions not positive or not summing to 1, names not unique or
-        not safe for every export format.
+        Fractions or names not one per layer, fractions not positive or not summing to 1,
+        names not unique or not safe for every export format.
     """
     if fractions is None or len(fractions) == 0:
         return LayerSpec.uniform(layers, names)
