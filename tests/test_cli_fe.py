@@ -82,3 +82,16 @@ def test_a_map_that_does_not_cover_the_organ_exits_2(tube_files, capsys):
                 "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and "does not cover the organ" in err[-1] and not out.exists()
+
+
+def test_the_python_api_takes_a_map_path_and_a_layer_spec(tube_files):
+    import thickwall
+    from thickwall.wall.layers import layer_spec
+
+    _, surface, thickness = tube_files
+    built = thickwall.build(surface, None, layer_spec(2, [0.4, 0.6], ("outer_wall", "inner_wall")), method="normal",
+                            spacing=3.0, thickness_map=thickness, fibre_angles=[30.0, -30.0])
+    assert built.mesh.layer_names == ("outer_wall", "inner_wall") and "fibre" in built.mesh.cell_data
+    assert built.report["wall"]["thickness_map"]["max_mm"] > 4.7
+    with pytest.raises(thickwall.errors.InputError, match="not both"):
+        thickwall.build(surface, 3.0, 2, method="normal", spacing=3.0, thickness_map=thickness)

@@ -311,6 +311,8 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
         raise InputError(f"order must be 1 (8-node) or 2 (20-node hexahedra), got {order!r}")
     outer = stage.outer
     mapped = None
+    if thickness_map is not None and thickness is not None:
+        raise InputError("give a wall thickness or a thickness map, not both")
     if thickness_map is not None:
         mapped = map_thickness(outer, thickness_map.points, thickness_map.thickness,
                                source=getattr(thickness_map, "source", "") or "the thickness map")
