@@ -281,17 +281,18 @@ def fit_error_at_nodes(stage: FitStage) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- build
 
-def build(source, thickness: float, layers: int = 3, *, method: str = "mss", spacing: float = 2.0,
+def build(source, thickness: float | None, layers=3, *, method: str = "mss", spacing: float = 2.0,
           allow_invalid: bool = False, progress=None, **options) -> Build:
     """Build the thick-walled hexahedral mesh of an organ, as ``thickwall build`` does.
 
     Parameters
     ----------
     source : str, Path, (n, 3) float array, meshio.Mesh, Cloud or TriangleSurface
-    thickness : float
-        Wall thickness ``d`` (mm).
-    layers : int
-        Layers of hexahedra across the wall.
+    thickness : float or None
+        Wall thickness ``d`` (mm); None with ``thickness_map=``.
+    layers : int or LayerSpec
+        Layers of hexahedra across the wall, or their fractions and names
+        (:func:`thickwall.wall.layers.layer_spec`).
     method : {"mss", "bspline", "normal"}
         Offset method.
     spacing : float
@@ -301,7 +302,9 @@ def build(source, thickness: float, layers: int = 3, *, method: str = "mss", spa
         instead of raising (its ``report["problems"]`` says what is wrong).
     progress : callable(step, total, message), optional
     **options
-        ``label``, ``largest``, ``topology``, ``gap``, ``options`` (MSSOptions), or any
+        ``label``, ``largest``, ``topology``, ``gap``, ``options`` (MSSOptions),
+        ``thickness_map`` (a path or a :class:`~thickwall.io.ThicknessMap`), ``fibre_angles``,
+        ``order``, or any
         parameter of :func:`thickwall.io.read`, :func:`~thickwall.pipeline.prepare`,
         :func:`~thickwall.pipeline.fit_stage`, :func:`~thickwall.pipeline.build_wall`.
 
@@ -316,9 +319,17 @@ def build(source, thickness: float, layers: int = 3, *, method: str = "mss", spa
     InvalidWallError
         The wall is not valid or too thin, and ``allow_invalid`` is false (exit code 3).
     """
-    check_wall_options(thickness, layers, method, spacing)
+    thickness_map = options.get("thickness_map")
+    if isinstance(thickness_map, (str, os.PathLike)):
+        options["thickness_map"] = thickness_map = io.read_thickness_map(thickness_map)
+    nominal = thickness if thickness_map is None or thickness is not None else float(thickness_map.thickness.max())
+    if nominal is None:
+        raise InputError("give a wall thickness or a thickness map")
+    count = getattr(layers, "count", layers)
+    check_wall_options(nominal, count, method, spacing)
     fitted, described, (wall_options,) = _fit(source, spacing, progress, options, (build_wall,))
-    log.info("offsetting by %s: d = %g mm, %d layers", method, thickness, layers)
+    log.info("offsetting by %s: d = %s mm, %d layers", method,
+             "mapped" if thickness is None else f"{thickness:g}", count)
     if method == "mss":
         _compile_notice()
     wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)

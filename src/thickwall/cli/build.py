@@ -14,8 +14,8 @@ from .. import api
 from ..api import write_html
 from ..wall.offset import METHODS
 from . import final_names
-from .common import Progress, add_input, add_output, add_wall, check_output, output_directory, parse_exports, \
-    write_json, write_wall_files
+from .common import Progress, add_input, add_output, add_wall, check_output, fe_wall_arguments, output_directory, \
+    parse_exports, write_json, write_wall_files
 
 __all__ = ["add_arguments", "run", "write_html", "api_options", "HELP"]
 
@@ -24,12 +24,12 @@ log = logging.getLogger("thickwall")
 
 #: Arguments of the command line itself, not of the wall.
 CLI_ONLY = {"command", "input", "thickness", "layers", "output", "overwrite", "export", "no_report", "quiet",
-            "verbose"}
+            "verbose", "thickness_map", "layer_fractions", "layer_names", "fibre_angles", "order"}
 
 
 def add_arguments(p) -> None:
     add_input(p)
-    add_wall(p)
+    add_wall(p, fe=True)
     add_output(p)
     p.add_argument("--method", choices=METHODS, default="mss", help="offset method (default mss)")
     p.add_argument("--export", default="vtu", help="comma-separated formats: vtu,inp,msh,feb (default vtu)")
@@ -46,8 +46,9 @@ def api_options(args, exclude=CLI_ONLY) -> dict:
 def run(args) -> int:
     exports = parse_exports(args.export)
     check_output(args.output, args.overwrite)
+    fe = fe_wall_arguments(args)       # the FE options parsed (and the thickness map read) before the fit
     progress = Progress(not args.quiet)
-    built = api.build(args.input, args.thickness, args.layers, progress=progress, **api_options(args))
+    built = api.build(args.input, args.thickness, fe.pop("layers"), progress=progress, **fe, **api_options(args))
     report = dict(built.report)
     with output_directory(args.output, args.overwrite) as tmp, final_names(tmp, args.output):
         report["files"] = write_wall_files(tmp, built.fit.stage, built.wall, exports)

@@ -14,6 +14,9 @@
 coordinates first (:mod:`.scale`). A PLY whose faces all have fewer than three vertices
 (as meshio writes point clouds) is a point cloud.
 
+Thickness maps (``--thickness-map``) are read by :func:`read_thickness_map`
+(:mod:`.thickness_map`).
+
 Every failure (missing, empty, truncated or malformed file, unknown extension,
 bad label) raises :class:`thickwall.errors.InputError` with one sentence that
 names the file.
@@ -30,10 +33,12 @@ from .points import POINT_SUFFIXES, read_points
 from .scale import parse_scale, scale_affine, scale_data
 from .segmentations import is_seg_nrrd, read_dicom_seg, read_seg_nrrd, read_totalsegmentator_folder
 from .surfaces import SURFACE_SUFFIXES, read_ply_any, read_surface
+from .thickness_map import MAP_SUFFIXES, ThicknessMap, read_thickness_map
 from .volumes import VOLUME_SUFFIXES, label_surface, read_label_surface, read_volume
 
 __all__ = ["read", "SUPPORTED_SUFFIXES", "read_points", "read_surface", "read_volume",
-           "label_surface", "read_label_surface", "parse_label", "parse_scale", "totalsegmentator_classes"]
+           "label_surface", "read_label_surface", "parse_label", "parse_scale", "totalsegmentator_classes",
+           "read_thickness_map", "ThicknessMap", "MAP_SUFFIXES"]
 
 DICOM_SUFFIXES = (".dcm",)
 SUPPORTED_SUFFIXES = tuple(dict.fromkeys(POINT_SUFFIXES + SURFACE_SUFFIXES + VOLUME_SUFFIXES + DICOM_SUFFIXES))

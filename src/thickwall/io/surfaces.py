@@ -26,7 +26,8 @@ from ..mesh import Cloud, TriangleSurface
 from .points import check_file, ply_cloud, read_ply
 
 __all__ = ["SURFACE_SUFFIXES", "read_surface", "read_vtk_polydata", "read_obj", "read_off",
-           "read_meshio_surface", "read_vtp", "read_ply_surface", "read_ply_any", "triangulate", "clean_surface"]
+           "read_meshio_surface", "read_vtp", "read_ply_surface", "read_ply_any", "triangulate", "clean_surface",
+           "legacy_vtk_cursor"]
 
 log = logging.getLogger(__name__)
 
@@ -138,26 +139,32 @@ def read_meshio_surface(path) -> TriangleSurface:
     return clean_surface(path, mesh.points, triangles, merge=path.suffix.lower() == ".stl")
 
 
-def read_vtp(path) -> TriangleSurface:
-    """Read the Points, Polys and Strips of every Piece of a VTK XML PolyData (``.vtp``) file."""
+def _vtp_document(path: Path):
+    """The root element of a ``.vtp`` file and a meshio decoder for its DataArrays."""
     from xml.etree import ElementTree as ET
 
     from meshio.vtu._vtu import VtuReader, _parse_raw_binary
 
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        root = _parse_raw_binary(str(path))  # appended raw binary: re-encoded as base64
+    if root.tag != "VTKFile" or root.get("type") != "PolyData":
+        raise InputError(f"{path}: expected a VTKFile of type PolyData, got {root.tag} {root.get('type')}")
+    decoder = object.__new__(VtuReader)
+    decoder.compression, decoder.byte_order = root.get("compressor"), root.get("byte_order")
+    decoder.header_type = root.get("header_type", "UInt32")
+    appended = root.find("AppendedData")
+    decoder.appended_data = None if appended is None else appended.text.strip()[1:]
+    return root, decoder
+
+
+def read_vtp(path) -> TriangleSurface:
+    """Read the Points, Polys and Strips of every Piece of a VTK XML PolyData (``.vtp``) file."""
     path = check_file(path)
     points, triangles = [], []
     try:
-        try:
-            root = ET.parse(path).getroot()
-        except ET.ParseError:
-            root = _parse_raw_binary(str(path))  # appended raw binary: re-encoded as base64
-        if root.tag != "VTKFile" or root.get("type") != "PolyData":
-            raise InputError(f"{path}: expected a VTKFile of type PolyData, got {root.tag} {root.get('type')}")
-        decoder = object.__new__(VtuReader)
-        decoder.compression, decoder.byte_order = root.get("compressor"), root.get("byte_order")
-        decoder.header_type = root.get("header_type", "UInt32")
-        appended = root.find("AppendedData")
-        decoder.appended_data = None if appended is None else appended.text.strip()[1:]
+        root, decoder = _vtp_document(path)
         for piece in root.iter("Piece"):
             base = sum(len(p) for p in points)
             points.append(decoder.read_data(piece.find("Points/DataArray")).reshape(-1, 3))
@@ -330,14 +337,8 @@ def _vtk_cells(cur: _Cursor, words: list[bytes]):
     return cells
 
 
-def read_vtk_polydata(path) -> TriangleSurface:
-    """Read a legacy VTK POLYDATA file (ASCII or BINARY) as triangles.
-
-    POINTS plus POLYGONS (fan-triangulated) and TRIANGLE_STRIPS are read,
-    VERTICES and LINES skipped, and reading stops at POINT_DATA/CELL_DATA.
-    A legacy ``DATASET UNSTRUCTURED_GRID`` is handed to meshio.
-    """
-    path = check_file(path)
+def legacy_vtk_cursor(path: Path) -> tuple[_Cursor, str]:
+    """A cursor after the header of a legacy VTK file, and its DATASET type (upper case)."""
     raw = path.read_bytes()
     if not raw.startswith(b"# vtk DataFile"):
         raise InputError(f"{path}: not a legacy VTK file (it does not start with '# vtk DataFile')")
@@ -350,12 +351,24 @@ def read_vtk_polydata(path) -> TriangleSurface:
     dataset = lines[3].split()
     if len(dataset) != 2 or dataset[0].upper() != b"DATASET":
         raise InputError(f"{path}: fourth line must be 'DATASET <type>', got {lines[3][:40]!r}")
-    if dataset[1].upper() == b"UNSTRUCTURED_GRID":
-        return read_meshio_surface(path)
-    if dataset[1].upper() != b"POLYDATA":
-        raise InputError(f"{path}: expected DATASET POLYDATA, got {dataset[1].decode(errors='replace')}")
     cur = _Cursor(path, raw, mode == b"BINARY")
     cur.pos = len(raw) - len(lines[4])
+    return cur, dataset[1].upper().decode(errors="replace")
+
+
+def read_vtk_polydata(path) -> TriangleSurface:
+    """Read a legacy VTK POLYDATA file (ASCII or BINARY) as triangles.
+
+    POINTS plus POLYGONS (fan-triangulated) and TRIANGLE_STRIPS are read,
+    VERTICES and LINES skipped, and reading stops at POINT_DATA/CELL_DATA.
+    A legacy ``DATASET UNSTRUCTURED_GRID`` is handed to meshio.
+    """
+    path = check_file(path)
+    cur, dataset = legacy_vtk_cursor(path)
+    if dataset == "UNSTRUCTURED_GRID":
+        return read_meshio_surface(path)
+    if dataset != "POLYDATA":
+        raise InputError(f"{path}: expected DATASET POLYDATA, got {dataset}")
     points, polys, strips = None, [], []
     try:
         while (words := cur.line()) is not None:
