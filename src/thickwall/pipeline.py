@@ -45,7 +45,6 @@ from .wall.frames import harmonic_direction
 from .wall.layers import LayerSpec, layer_spec
 from .wall.quadratic import quadratic_jacobians, straighten, to_quadratic
 from .wall.thickness_map import map_thickness
-from .surface.project import project as project_on_spline
 from .mesh.topology import boundary_components
 from .mesh.validate import surface_defects
 

@@ -28,7 +28,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
-from ..mesh.cloud import GRAPH_NODES, graph_nodes, principal_axes
+from ..mesh.cloud import graph_nodes, principal_axes
 
 log = logging.getLogger(__name__)
 
