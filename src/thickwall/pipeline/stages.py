@@ -1,0 +1,153 @@
+"""The outer surface: the B-spline fitted and sampled, or the input surface remeshed into quads."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..surface.bspline import BSplineSurface
+from ..errors import GeometryError
+from ..surface.fit import FitResult, distance_stats, fit_surface
+from ..mesh.geometry import closest_points
+from ..mesh import QuadSurface, TriangleSurface
+from ..surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, sample_quads
+from ..surface.project import project as project_on_spline
+from ..surface.remesh import Remeshed, project_onto_quads, quad_samples, remesh_quads
+from ..mesh.topology import boundary_components
+from ..mesh.validate import surface_defects
+
+from .prepare import Prepared
+
+log = logging.getLogger(__name__)
+
+__all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage"]
+
+#: The reference triangulation (thickness measures, lumen casts) is 4 times finer than the
+#: quads, but no finer than this (mm): its chord error, h^2 / (8 R), is then below 3 um
+#: wherever the radius of curvature R exceeds 2.5 mm, and finer only costs time (a
+#: query's candidate triangles grow as 1 / h).
+REFERENCE_MIN_SPACING = 0.25
+
+
+def reference_spacing(spacing: float) -> float:
+    """Edge of the reference triangulation under quads of ``spacing`` mm."""
+    return max(spacing / 4, min(spacing, REFERENCE_MIN_SPACING))
+
+
+@dataclass(frozen=True)
+class FitStage:
+    """The outer quad surface, and what it came from: a fitted B-spline or a remeshed surface.
+
+    ``fit`` is None on the remesh path (``path == "remesh"``), which has no spline; use
+    :meth:`project` and :meth:`dense_samples`, which work on both paths.
+    """
+
+    prepared: Prepared
+    fit: FitResult | None
+    outer: QuadSurface
+    spacing: float
+    outer_reference: TriangleSurface
+    seconds: dict = field(default_factory=dict)
+    path: str = "bspline"
+    report: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.report and self.fit is not None:
+            object.__setattr__(self, "report", self.fit.report)
+
+    @property
+    def surface(self) -> BSplineSurface:
+        """The fitted B-spline (GeometryError on the remesh path, which has none)."""
+        if self.fit is None:
+            raise GeometryError("this outer surface was remeshed from the input triangles, not fitted: it has no "
+                                "B-spline (use --path bspline for one)")
+        return self.fit.surface
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest points of ``points`` (n, 3) on the outer surface, and its outward unit normals there.
+
+        On the B-spline path, foot points on the spline; on the remesh path, closest
+        points on the outer quads (split into triangles), normals interpolated from the
+        nodes'.
+
+        Returns
+        -------
+        points, normals : (n, 3) float arrays
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.fit is None:
+            return project_onto_quads(self.outer, self.outer_reference, points)
+        uv, closest = project_on_spline(self.surface, points)
+        return closest, self.surface.normals(uv[:, 0], uv[:, 1])
+
+    def dense_samples(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+        """Samples of the outer surface about ``spacing`` mm apart and their outward unit normals.
+
+        Returns
+        -------
+        points, normals : (r, 3) float arrays
+
+        Raises
+        ------
+        GeometryError
+            If there would be more than ``MAX_SAMPLES``.
+        """
+        if self.fit is None:
+            lengths = np.linalg.norm(self.outer.points[self.outer.quads]
+                                     - np.roll(self.outer.points[self.outer.quads], -1, axis=1), axis=2)
+            count = float(np.sum(np.ceil(lengths.max(axis=1) / spacing) ** 2))
+            if count > MAX_SAMPLES:
+                raise GeometryError(f"sampling the outer surface every {spacing:.2g} mm needs {count:.3g} samples "
+                                    f"(at most {MAX_SAMPLES}); choose a thicker wall")
+            return quad_samples(self.outer, spacing)
+        check_sample_count(self.surface, spacing, f"samples every {spacing:.2g} mm", "choose a thicker wall")
+        points, normals, _ = dense_samples(self.surface, spacing)
+        return points, normals
+
+
+def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=None) -> FitStage:
+    """The outer quad surface at ``spacing`` mm: a fitted B-spline sampled, or the input remeshed."""
+    if prepared.path == "remesh":
+        return _remesh_stage(prepared, spacing)
+    t0 = time.perf_counter()
+    fitted = fit_surface(prepared.points, prepared.topology, prepared.rims, progress=progress)
+    t1 = time.perf_counter()
+    fine_spacing = reference_spacing(spacing)
+    check_sample_count(fitted.surface, fine_spacing,
+                       f"quads of {spacing:g} mm (on a reference of {fine_spacing:.2g} mm)")
+    outer = sample_quads(fitted.surface, spacing)
+    folds = surface_defects(outer.triangles(), len(outer.points)).misoriented_edges
+    if len(folds):
+        # Neighbouring quads facing opposite ways: the spline folds over (its normal turns
+        # round), and no wall under it can be valid.
+        where = outer.points[folds[:, 0]].mean(axis=0)
+        log.warning("the fitted surface folds over at %d quad edges, around (%s) mm; a wall built on it will "
+                    "have inverted cells there", len(folds), ", ".join(f"{c:.1f}" for c in where))
+    fine = sample_quads(fitted.surface, fine_spacing)
+    reference = TriangleSurface(fine.points, fine.triangles())
+    t2 = time.perf_counter()
+    return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
+
+
+def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
+    """The remesh path's stage, with the distances between the input and the outer quads."""
+    t0 = time.perf_counter()
+    remeshed: Remeshed = remesh_quads(prepared.surface, spacing)
+    t1 = time.perf_counter()
+    outer, source = remeshed.outer, remeshed.source
+    used = source.points[np.unique(source.triangles)]
+    to_outer = closest_points(used, remeshed.reference.points, remeshed.reference.triangles)[0]
+    to_input = closest_points(outer.points, source.points, source.triangles)[0]
+    report = {"path": "remesh", "topology": prepared.topology,
+              "open_boundaries": len(boundary_components(source.triangles, len(source.points))),
+              "distance": "input vertex -> outer quads; and outer node -> input surface (exact closest points)",
+              "data_to_surface_inliers": {**distance_stats(to_outer), "p99": float(np.percentile(to_outer, 99))},
+              "surface_to_data": distance_stats(to_input), "seconds_total": t1 - t0}
+    log.info("remeshed the surface into %d quads: input -> outer rms %.3f mm, p99 %.3f mm, max %.3f mm",
+             len(outer.quads), report["data_to_surface_inliers"]["rms"], report["data_to_surface_inliers"]["p99"],
+             report["data_to_surface_inliers"]["max"])
+    return FitStage(prepared, None, outer, float(spacing), remeshed.reference,
+                    {"fit": t1 - t0, "sample": time.perf_counter() - t1}, "remesh", report)

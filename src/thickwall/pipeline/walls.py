@@ -1,0 +1,212 @@
+"""The wall on an outer surface: thickness plan, inner surface, hexahedra, FE fields and quality."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import GeometryError, InputError
+from ..wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
+from ..mesh import HexMesh, QuadSurface, TriangleSurface
+from ..wall.offset import METHODS, MSSOptions, offset_bspline, offset_mss, offset_normal
+from ..wall.offset.rims import flatten_rims
+from ..wall.quality import wall_quality
+from ..surface.sample import check_sample_count
+from ..surface.project import project as project_on_spline
+from ..wall.thickness import plan_thickness
+from ..wall.fe import fe_fields
+from ..wall.frames import harmonic_direction
+from ..wall.layers import LayerSpec, layer_spec
+from ..wall.quadratic import quadratic_jacobians, straighten, to_quadratic
+from ..wall.thickness_map import map_thickness
+
+from .stages import FitStage
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MAX_FLATNESS", "Wall", "check_wall_options", "direction_field", "surface_projection", "build_wall"]
+
+#: Hexahedra wider than thick by more than this are refused (no use, and numerically void).
+MAX_FLATNESS = 1000
+
+
+@dataclass(frozen=True)
+class Wall:
+    """One wall: its inner surface, hexahedra and quality report.
+
+    ``node_thickness`` is the thickness asked for at each outer node, ``measured_thickness``
+    the distance of each inner node to the outer surface.
+    """
+
+    method: str
+    thickness: float
+    inner: QuadSurface
+    mesh: HexMesh
+    report: dict
+    node_thickness: np.ndarray
+    measured_thickness: np.ndarray
+
+
+def check_wall_options(thickness: float, layers: int, method: str, spacing: float | None = None) -> None:
+    """Raise GeometryError for a thickness, layer count or method no wall can have.
+
+    With ``spacing`` (the outer quads' edge, mm), also for cells more than
+    ``MAX_FLATNESS`` times wider than thick.
+    """
+    if not np.isfinite(thickness) or thickness <= 0:
+        raise GeometryError(f"the wall thickness must be a positive length in mm, got {thickness}")
+    if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
+        raise GeometryError(f"layers must be an integer from 1 to {MAX_LAYERS}, got {layers}")
+    if method not in METHODS:
+        raise GeometryError(f"unknown offset method {method!r}; choose one of {', '.join(METHODS)}")
+    if spacing is not None and 0 < spacing < np.inf and spacing * layers > MAX_FLATNESS * thickness:
+        raise GeometryError(f"a wall of {thickness:g} mm in {layers} layers under quads of {spacing:g} mm makes cells "
+                            f"{spacing * layers / thickness:.3g} times wider than thick (at most {MAX_FLATNESS}); "
+                            "choose a thicker wall, fewer layers or a finer spacing")
+
+
+def direction_field(stage: FitStage) -> tuple[np.ndarray, np.ndarray]:
+    """The field along the organ at the outer nodes, and the poles where it turns around.
+
+    A harmonic field (:func:`~thickwall.wall.frames.harmonic_direction`) between the cut
+    ends, or, on a closed organ whose outer nodes have spline parameters, between the
+    nodes nearest the spline's poles (``v = 0`` and ``v = 1``).
+    """
+    outer = stage.outer
+    ends = None
+    surface = getattr(stage.fit, "surface", None) if stage.fit is not None else None
+    if outer.uv is not None and surface is not None and surface.topology == "sphere":
+        poles = surface.evaluate(np.zeros(2), np.array([0.0, 1.0]))
+        nearest = np.argmin(np.linalg.norm(outer.points[None] - poles[:, None], axis=2), axis=1)
+        if nearest[0] != nearest[1]:
+            ends = [nearest[:1], nearest[1:]]
+    return harmonic_direction(outer, ends)
+
+
+def surface_projection(stage: FitStage):
+    """``project(points) -> points`` onto the fitted outer surface (the stage's own, else the spline's)."""
+    own = getattr(stage, "project", None)
+    if callable(own):
+        return own
+    return lambda points: project_on_spline(stage.surface, points, iterations=10)[1]
+
+
+def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec = 3, method: str = "mss",
+               options: MSSOptions | None = None, truth: TriangleSurface | None = None,
+               gap: float | None = None, progress=None, *, thickness_map=None, fibre_angles=None,
+               order: int = 1) -> Wall:
+    """Inner surface by ``method``, then ``layers`` layers of hexahedra and their quality.
+
+    Parameters
+    ----------
+    stage : FitStage
+    thickness : float or None
+        Wall thickness ``d`` (mm); None with a ``thickness_map``.
+    layers : int or LayerSpec
+        Equal layers, or their fractions and names (:func:`~thickwall.wall.layers.layer_spec`).
+    method : {"mss", "bspline", "normal"}
+    options : MSSOptions, optional
+    truth : TriangleSurface, optional
+        The true outer surface (phantoms), to measure the thickness against as well.
+    gap : float, optional
+        Smallest lumen kept open where the organ is narrower than two walls (mm).
+    thickness_map : ThicknessMap, optional
+        Points and their thickness (``.points``, ``.thickness``, ``.source``), carried
+        onto the outer nodes (:func:`~thickwall.wall.thickness_map.map_thickness`);
+        the thickness tables are then measured against each node's target.
+    fibre_angles : sequence of float, optional
+        One per layer (degrees from ``e1`` about ``e3``): cell data ``fibre``.
+    order : {1, 2}
+        8-node or 20-node hexahedra (:func:`~thickwall.wall.quadratic.to_quadratic`).
+
+    Returns
+    -------
+    Wall
+        Its mesh carries the material axes ``e1``, ``e2``, ``e3`` per cell
+        (:mod:`thickwall.wall.frames`), ``target_thickness`` per cell and node, and the
+        layer names.
+    """
+    spec = layers if isinstance(layers, LayerSpec) else layer_spec(layers)
+    if order not in (1, 2):
+        raise InputError(f"order must be 1 (8-node) or 2 (20-node hexahedra), got {order!r}")
+    outer = stage.outer
+    mapped = None
+    if thickness_map is not None and thickness is not None:
+        raise InputError("give a wall thickness or a thickness map, not both")
+    if thickness_map is not None:
+        mapped = map_thickness(outer, thickness_map.points, thickness_map.thickness,
+                               source=getattr(thickness_map, "source", "") or "the thickness map")
+        thickness = float(mapped.target.max())
+    if thickness is None:
+        raise InputError("give a wall thickness or a thickness map")
+    check_wall_options(thickness, spec.count, method, stage.spacing)
+    thinnest = float(mapped.target.min()) if mapped is not None else thickness
+    dense = min(stage.spacing / 2, thinnest / 5)
+    if method == "bspline" and stage.fit is None:
+        raise GeometryError("--method bspline offsets a B-spline, and this outer surface was remeshed from the input "
+                            "triangles (it has none); use --method mss or normal, or --path bspline")
+    if method == "mss" and stage.fit is not None:
+        check_sample_count(stage.surface, dense, f"a wall of {thinnest:g} mm (sampled every {dense:.2g} mm)",
+                           "choose a thicker wall")
+    t0 = time.perf_counter()
+    plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap)
+    node_thickness = plan.target
+    capped = plan.capped
+    if mapped is not None:
+        # The plan caps against the map's thickest value; the map's own target is lower elsewhere.
+        node_thickness = np.minimum(plan.target, mapped.target)
+        capped = plan.target < mapped.target * (1 - 1e-9)
+    offset_report = {}
+    if method == "normal":
+        inner = offset_normal(outer, node_thickness)
+    elif method == "bspline":
+        inner, _ = offset_bspline(outer, node_thickness, stage.surface, spec.count)
+    else:
+        samples, normals = stage.dense_samples(dense)
+        inner, mss = offset_mss(outer, node_thickness, samples, normals, options or MSSOptions(), progress)
+        offset_report = {k: v for k, v in mss.__dict__.items() if k != "options"}
+        offset_report["options"] = mss.options
+    inner = flatten_rims(outer, inner)
+    t1 = time.perf_counter()
+    mesh = build_hexmesh(outer, inner, spec)
+    t2 = time.perf_counter()
+    local = node_thickness if mapped is not None else thickness
+    report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, local, stage.spacing, truth)
+    t3 = time.perf_counter()
+    cell_data["capped"] = np.tile(capped[outer.quads].any(axis=1), spec.count).astype(np.uint8)
+    direction, poles = direction_field(stage)
+    fe_cells, fe_points, fe_report = fe_fields(mesh, outer, spec, node_thickness, direction, poles, fibre_angles)
+    cell_data.update(fe_cells)
+    mesh = mesh.replace(cell_data=cell_data, point_data={**mesh.point_data, **fe_points})
+    report["capped"] = plan.summary()
+    relative = measured / node_thickness - 1
+    report["thickness_vs_target"] = {"share_within_5pct": float(np.mean(np.abs(relative) <= 0.05)),
+                                     "share_within_10pct": float(np.mean(np.abs(relative) <= 0.10)),
+                                     "target_mm": _summary(node_thickness), "achieved_mm": _summary(measured)}
+    if mapped is not None:
+        report["thickness_map"] = mapped.summary()
+    report.update(fe_report)
+    if order == 2:
+        mesh, straightened = straighten(to_quadratic(mesh, spec.levels, surface_projection(stage)))
+        det = quadratic_jacobians(mesh.points, mesh.hexahedra)
+        ratio = det.min(axis=1) / np.maximum(np.abs(det).max(axis=1), 1e-300)
+        report["quadratic"] = {"nodes": int(len(mesh.points)), "min_jacobian_ratio": float(ratio.min()),
+                               "inverted_cells": int(np.sum(ratio <= 0)), "straightened_cells": straightened}
+        report["inverted_cells"] += report["quadratic"]["inverted_cells"]
+        report["valid"] = report["valid"] and report["quadratic"]["inverted_cells"] == 0
+    mesh = mesh.replace(point_data={**mesh.point_data, "end": end_labels(mesh)})
+    t4 = time.perf_counter()
+    report["order"] = order
+    report["method"] = method
+    report["offset"] = offset_report
+    report["seconds"] = {"offset": t1 - t0, "hexmesh": t2 - t1, "quality": t3 - t2, "fe": t4 - t3}
+    log.info("%s wall: %d cells, %d inverted, min scaled Jacobian %.3f", method, report["cells"],
+             report["inverted_cells"], report["scaled_jacobian"]["min"])
+    return Wall(method, float(thickness), inner, mesh, report, node_thickness, measured)
+
+
+def _summary(values: np.ndarray) -> dict:
+    return {"min": float(values.min()), "max": float(values.max()), "mean": float(values.mean())}
