@@ -16,6 +16,7 @@ from matplotlib.ticker import FuncFormatter
 
 from ..errors import InputError
 from ..mesh import HexMesh, QuadSurface
+from ..mesh.topology import HEX_EDGES
 
 __all__ = ["save", "surface_figure", "histogram_figure", "jacobian_figure", "cut_figure", "hex_plane_sections", "polygon_areas",
            "colour_limits", "MAX_QUADS", "DPI"]
@@ -28,9 +29,6 @@ _VIEWS = ((20.0, -60.0), (20.0, 120.0))  # (elevation, azimuth), opposite sides
 _PLOT_BOX = (0.08, 0.12, 0.9, 0.8)
 _LAYER_COLOURS = ((0.23, 0.30, 0.75), (0.35, 0.70, 0.90), (0.95, 0.75, 0.30), (0.85, 0.35, 0.30),
                   (0.45, 0.75, 0.45), (0.65, 0.45, 0.80))
-# The 12 edges of a VTK hexahedron.
-_HEX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
-                       [0, 4], [1, 5], [2, 6], [3, 7]])
 
 
 
@@ -78,7 +76,7 @@ def hex_plane_sections(points: np.ndarray, hexahedra: np.ndarray, origin, normal
     above = corner >= 0
     cells = np.flatnonzero(above.any(axis=1) & ~above.all(axis=1))
     corner, cut = corner[cells], hexahedra[cells]
-    a, b = _HEX_EDGES[:, 0], _HEX_EDGES[:, 1]
+    a, b = HEX_EDGES[:, 0], HEX_EDGES[:, 1]
     sa, sb = corner[:, a], corner[:, b]
     crosses = (sa >= 0) != (sb >= 0)
     t = np.where(crosses, sa / np.where(crosses, sa - sb, 1.0), 0.0)

@@ -278,7 +278,7 @@ def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method,
             "fitted outer surface, the inner surface and its wall thickness, the element quality and a cut through "
             f"the wall. Lengths are in millimetres.</p>\n{_banner(problems, scaled, counts)}\n"
             f"<h2>Summary</h2>{_html_value(summary)}\n"
-            + (f"<h2>Interactive 3D view</h2><p>Drag to turn, scroll to zoom; the buttons switch between the inner "
+            + ("<h2>Interactive 3D view</h2><p>Drag to turn, scroll to zoom; the buttons switch between the inner "
                "surface by thickness, the outer surface by fit error, and the wall cut open by the plane through its "
                "centroid across its longest axis, coloured by scaled Jacobian or by layer.</p>" + view if view else "")
             + "\n".join(body) + "\n</body></html>\n")

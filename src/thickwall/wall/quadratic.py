@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import GeometryError
+from ..mesh.topology import HEX_EDGES
 from ..mesh import HexMesh
 
 __all__ = ["to_quadratic", "straighten", "quadratic_jacobians", "HEX20_EDGES", "HEX20_REFERENCE", "MAX_SHIFT"]
@@ -35,8 +36,8 @@ __all__ = ["to_quadratic", "straighten", "quadratic_jacobians", "HEX20_EDGES", "
 MAX_SHIFT = 0.25
 
 #: Corner pairs of the 12 mid-edge nodes, in VTK_QUADRATIC_HEXAHEDRON order.
-HEX20_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
-                        [0, 4], [1, 5], [2, 6], [3, 7]])
+#: The 12 edges of a hexahedron, in the order of the 20-node cell's mid-edge nodes (VTK's).
+HEX20_EDGES = HEX_EDGES
 _CORNERS = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
                      [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
 #: Reference coordinates of the 20 nodes.
