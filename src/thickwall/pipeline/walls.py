@@ -87,10 +87,9 @@ def direction_field(stage: FitStage) -> tuple[np.ndarray, np.ndarray]:
 
 
 def surface_projection(stage: FitStage):
-    """``project(points) -> points`` onto the fitted outer surface (the stage's own, else the spline's)."""
-    own = getattr(stage, "project", None)
-    if callable(own):
-        return own
+    """``project(points) -> points`` onto the outer surface: the spline's foot points, or the remeshed quads'."""
+    if stage.fit is None:
+        return lambda points: stage.project(points)[0]
     return lambda points: project_on_spline(stage.surface, points, iterations=10)[1]
 
 
