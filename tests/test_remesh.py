@@ -203,3 +203,18 @@ def test_three_cut_ends_all_stay_open(caplog):
     assert "3 open boundaries" in caplog.text
     assert stage.prepared.topology == "open"
     check(surface, stage, wall, ends=3)
+
+
+def test_twenty_node_cells_on_a_remeshed_cup():
+    """--order 2 on the remesh path: outer mid-edge nodes on the outer quads, cells not inverted."""
+    surface = cup(3, 30.0)
+    stage = fit_stage(prepare(surface), 2.0)
+    wall = build_wall(stage, 3.0, 2, order=2)
+    mesh = wall.mesh
+    assert mesh.order == 2 and wall.report["quadratic"]["inverted_cells"] == 0
+    outer_cells = mesh.layer == 0
+    mids = np.unique(mesh.hexahedra[outer_cells][:, 12:16])      # mid-edge nodes of the outer faces (edges 4-5 .. 7-4)
+    reference = stage.outer_reference
+    distance = closest_points(mesh.points[mids], reference.points, reference.triangles)[0]
+    # On the surface itself (a chord's middle would sag below it), not merely near it.
+    assert np.percentile(distance, 99) < 1e-6 and distance.max() < 0.05, (np.percentile(distance, 99), distance.max())
