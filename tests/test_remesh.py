@@ -218,3 +218,10 @@ def test_twenty_node_cells_on_a_remeshed_cup():
     distance = closest_points(mesh.points[mids], reference.points, reference.triangles)[0]
     # On the surface itself (a chord's middle would sag below it), not merely near it.
     assert np.percentile(distance, 99) < 1e-6 and distance.max() < 0.05, (np.percentile(distance, 99), distance.max())
+
+
+def test_a_spacing_far_too_fine_is_refused_before_remeshing():
+    surface = cup(3, 30.0)
+    big = TriangleSurface(surface.points * 1e3, surface.triangles)     # 60 m across
+    with pytest.raises(GeometryError, match="would take about"):
+        fit_stage(prepare(big), 2.0)

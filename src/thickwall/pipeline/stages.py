@@ -23,7 +23,7 @@ from .prepare import Prepared
 
 log = logging.getLogger(__name__)
 
-__all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage"]
+__all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage", "check_remesh_count"]
 
 #: The reference triangulation (thickness measures, lumen casts) is 4 times finer than the
 #: quads, but no finer than this (mm): its chord error, h^2 / (8 R), is then below 3 um
@@ -132,9 +132,29 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
     return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
 
 
+def check_remesh_count(surface: TriangleSurface, spacing: float) -> None:
+    """Raise GeometryError if remeshing ``surface`` at ``spacing`` mm takes over ``MAX_SAMPLES`` points.
+
+    The finest sampling the remesh path makes is its reference triangulation
+    (:func:`reference_spacing`): about ``area / h**2`` nodes for an edge ``h``. Checked
+    before any remeshing, so a spacing far too fine for the organ is refused at once
+    rather than after minutes and gigabytes.
+    """
+    corners = surface.points[surface.triangles]
+    area = 0.5 * float(np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                      axis=1).sum())
+    fine = reference_spacing(spacing)
+    count = area / fine ** 2
+    if not count <= MAX_SAMPLES:
+        raise GeometryError(f"quads of {spacing:g} mm (on a reference of {fine:.2g} mm) would take about {count:.2g} "
+                            f"points on an organ of {area:.3g} mm2, more than {MAX_SAMPLES:.2g}; choose a coarser "
+                            "spacing")
+
+
 def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
     """The remesh path's stage, with the distances between the input and the outer quads."""
     t0 = time.perf_counter()
+    check_remesh_count(prepared.surface, spacing)
     remeshed: Remeshed = remesh_quads(prepared.surface, spacing)
     t1 = time.perf_counter()
     outer, source = remeshed.outer, remeshed.source
