@@ -44,8 +44,9 @@ def test_build_with_a_map_named_layers_and_fibres(tube_files, capsys):
     out = work / "wall"
     code = run(["build", surface, "--thickness-map", thickness, "-l", 3, "--layer-fractions", "0.2,0.3,0.5",
                 "--layer-names", "mucosa,submucosa,muscularis", "--fibre-angles", "0,90,0", "--spacing", 3,
-                "--method", "bspline", "--order", 2, "--export", "vtu", "--no-report", "-o", out, "--quiet"])
+                "--method", "bspline", "--path", "bspline", "--order", 2, "--export", "vtu", "-o", out, "--quiet"])
     assert code == 0, capsys.readouterr().err
+    assert (out / "report.html").stat().st_size > 0 and (out / "wall_cut.png").stat().st_size > 0
     report = json.loads((out / "report.json").read_text())
     wall = report["wall"]
     assert wall["valid"] and wall["order"] == 2

@@ -45,7 +45,7 @@ def hex_plane_sections(points: np.ndarray, hexahedra: np.ndarray, origin, normal
     Parameters
     ----------
     points : (n, 3) float array
-    hexahedra : (m, 8) int array, VTK order
+    hexahedra : (m, 8) or (m, 20) int array, VTK order (a 20-node cell is cut through its corners)
     origin : (3,) float array
         A point of the plane.
     normal : (3,) float array
@@ -62,7 +62,8 @@ def hex_plane_sections(points: np.ndarray, hexahedra: np.ndarray, origin, normal
         The hexahedron each polygon comes from.
     """
     points, origin, normal = (np.asarray(x, dtype=float) for x in (points, origin, normal))
-    hexahedra = np.asarray(hexahedra, dtype=np.int64).reshape(-1, 8)
+    hexahedra = np.asarray(hexahedra, dtype=np.int64)
+    hexahedra = hexahedra.reshape(-1, hexahedra.shape[-1] if hexahedra.ndim == 2 else 8)[:, :8]  # corners of 20-node cells
     length = np.linalg.norm(normal)
     if not length > 0:
         raise InputError("the plane normal must not vanish")
