@@ -41,10 +41,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 BLADDER = SHARED / "bladder_ct_mask.nii.gz"
-#: MSS particle updates per second x reference seconds "today" (2026-12-16, the 40K rectum build of
-#: this benchmark on the 2-core development machine under a load of 8: 0.51 M/s x 12.28 s); the
-#: target is 4 times it.
-MSS_TODAY = 6.2e6
+#: MSS particle updates per second x reference seconds "today", as issue 12 measured it: 1.0 M updates/s
+#: from ``benchmarks/run.py`` on the 2-core machine where the reference workload takes 3.7 s (before
+#: this benchmark existed, so from the issue's numbers, not from a run of the old code); the target is
+#: 4 times it.
+MSS_TODAY = 1.0e6 * 3.7
 TARGETS = {"help": 0.14, "report": 1.1, "no_report": 0.7, "real": 4.0}
 
 
