@@ -23,7 +23,6 @@ import logging
 from pathlib import Path
 
 import numpy as np
-import scipy.ndimage as ndi
 import scipy.sparse as sp
 
 from ..errors import InputError
@@ -246,6 +245,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     LabelSurface
         Counter-clockwise seen from outside, in the world frame of ``affine``.
     """
+    import scipy.ndimage as ndi  # here, not at the top: reading a point file need not load it
     from skimage.measure import marching_cubes
 
     volume = np.asarray(volume)
@@ -313,6 +313,7 @@ def _isotropic_distance(mask: np.ndarray, spacing: np.ndarray) -> tuple[np.ndarr
     Returns the field on the new grid and ``step`` (3,): the old voxel index of new index
     ``i`` along each axis is ``i * step``.
     """
+    import scipy.ndimage as ndi  # here, not at the top: reading a point file need not load it
     inside = mask.astype(bool)
     distance = (ndi.distance_transform_edt(~inside, sampling=spacing)
                 - ndi.distance_transform_edt(inside, sampling=spacing))

@@ -125,9 +125,9 @@ def column_directions(points: np.ndarray, normals: np.ndarray, springs: np.ndarr
         bad[springs[converging]] = True
         bad[springs[bad[i] | bad[j]]] = True
         nodes = np.flatnonzero(bad)
-        total = np.zeros_like(m)
-        np.add.at(total, i, weight[:, None] * m[j])
-        np.add.at(total, j, weight[:, None] * m[i])
+        # weighted sums of the neighbours' directions (a bincount per axis: far faster than np.add.at)
+        total = np.stack([np.bincount(i, weight * m[j, k], len(m)) + np.bincount(j, weight * m[i, k], len(m))
+                          for k in range(3)], axis=1)
         moved = total[nodes] / total_weight[nodes, None]
         m[nodes] = moved / np.linalg.norm(moved, axis=1, keepdims=True)
     return m
