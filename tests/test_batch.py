@@ -85,6 +85,16 @@ def test_manifest_paths_defaults_and_options(tmp_path):
     assert label.build_args("O")[3:] == ["--label=--allow-invalid", "--thickness=-3"]
 
 
+def test_comments_above_the_header(tmp_path):
+    path = tmp_path / "m.csv"
+    path.write_text("# cohort of two\n\nid,input,thickness\na,a.xyz,3\nb,b.xyz,2,9\n")
+    with pytest.raises(InputError, match="line 5 has more cells"):
+        read_manifest(path)
+    path.write_text("# cohort of two\nid,input,thickness\na,a.xyz,3\n")
+    (case,) = read_manifest(path)
+    assert (case.id, dict(case.options)) == ("a", {"--thickness": "3"})
+
+
 def test_yaml_manifest(tmp_path):
     pytest.importorskip("yaml")
     path = tmp_path / "m.yaml"

@@ -141,16 +141,19 @@ def _case(row: dict, where: str, base: Path, defaults: dict) -> Case:
 def _rows_csv(path: Path) -> list[tuple[int, dict]]:
     text = path.read_text(encoding="utf-8-sig")
     lines = [line if not line.lstrip().startswith("#") else "" for line in text.splitlines()]
-    reader = csv.DictReader(text_io.StringIO("\n".join(lines)), skipinitialspace=True)
+    # Comments and blank lines above the header would be read as an empty header: start at it
+    # (and count its lines in the messages' line numbers).
+    skip = next((k for k, line in enumerate(lines) if line.strip()), len(lines))
+    reader = csv.DictReader(text_io.StringIO("\n".join(lines[skip:])), skipinitialspace=True)
     if reader.fieldnames is None:
         raise InputError(f"{path}: the manifest is empty")
     reader.fieldnames = [(name or "").strip().lower().replace("-", "_") for name in reader.fieldnames]
     rows = []
     for row in reader:
         if None in row:
-            raise InputError(f"{path}: line {reader.line_num} has more cells than the header has columns")
+            raise InputError(f"{path}: line {reader.line_num + skip} has more cells than the header has columns")
         if any(_cell(v) for v in row.values()):
-            rows.append((reader.line_num, row))
+            rows.append((reader.line_num + skip, row))
     return rows
 
 
