@@ -307,28 +307,9 @@ def sample_cloud(phantom: Phantom, n_points: int = 40_000, noise: float = 0.3,
                  outliers: float = 0.01, outlier_distance: float = 4.0, seed=0) -> Cloud:
     """A noisy point cloud with outliers, sampled on a phantom's true surface.
 
-    Points are uniform by area (triangle drawn with probability proportional to its
-    area, then uniform barycentric coordinates), then get isotropic Gaussian noise
-    of standard deviation ``noise``; then ``round(outliers * n_points)`` of them,
-    drawn at random, are moved along their triangle's normal, inward or outward at
-    random, by a distance uniform in [1, outlier_distance]. The random draws come
-    in that order, so for one seed the clean points do not depend on ``noise`` or
-    ``outliers``, and the points that are not outliers do not depend on ``outliers``.
-
-    Parameters
-    ----------
-    phantom : Phantom or TriangleSurface
-        The truth to sample.
-    n_points : int
-        Number of points, >= 1.
-    noise : float
-        Standard deviation of the noise in mm, >= 0.
-    outliers : float
-        Fraction of outliers, in [0, 1].
-    outlier_distance : float
-        Largest outlier distance in mm, >= 1.
-    seed : int, numpy Generator or None
-        Seed for ``np.random.default_rng``; the same int gives the same cloud, bit for bit.
+    :func:`thickwall.mesh.sampling.sample_surface` on ``phantom.truth`` (or on a
+    TriangleSurface given instead), with its parameters and draws: the same seed gives
+    the same cloud, bit for bit.
 
     Returns
     -------
