@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inner_normals", "quad_normals", "inverted_quads", "quads_keep_orientation", "column_directions"]
+__all__ = ["inner_normals", "quad_normals", "quads_keep_orientation", "column_directions"]
 
 
 def quad_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -50,27 +50,6 @@ def quads_keep_orientation(points: np.ndarray, quads: np.ndarray, reference_norm
     turn = np.einsum("mck,mk->mc", np.cross(nxt, prev), ref)
     scale = np.linalg.norm(nxt, axis=2) * np.linalg.norm(prev, axis=2)
     return np.all(turn > min_sine * scale, axis=1)
-
-
-def inverted_quads(points: np.ndarray, quads: np.ndarray, reference_normals: np.ndarray) -> np.ndarray:
-    """Quads with a corner whose oriented angle has flipped (the paper's Figure 5).
-
-    Parameters
-    ----------
-    points : (n, 3) float array
-    quads : (m, 4) int array
-    reference_normals : (m, 3) float array
-        Outward normal of each quad on the outer surface.
-
-    Returns
-    -------
-    (m,) bool array
-    """
-    p = points[quads]
-    nxt = np.roll(p, -1, axis=1) - p
-    prev = np.roll(p, 1, axis=1) - p
-    turn = np.einsum("mck,mk->mc", np.cross(nxt, prev), reference_normals)
-    return np.any(turn <= 0, axis=1)
 
 
 def column_directions(points: np.ndarray, normals: np.ndarray, springs: np.ndarray, thickness: np.ndarray,
