@@ -68,15 +68,15 @@ def _scaled_colon(name):
 def test_colon_segment_with_extra_openings():
     """The cut end and the hole beside it (touching at a vertex) are one rim once its small hole is closed.
 
-    Valid and open, but the issue's >= 90 % within 10 % of d is NOT met (85 % measured:
-    the MSS stops short across this collapsed, ragged segment, where no node is capped);
-    held here at what it gives, 80 %, so that it does not get worse.
+    Valid, open and, like the others, at least 90 % of the wall within 10 % of d (95 %
+    measured; 87 % while stiffened lattice springs were also made shorter, which pulled
+    the particles near its long ragged rim up short of the wall).
     """
     stage = fit_stage(prepare(_scaled_colon("colon_segment_open.vtk")), 2.0)
     assert stage.prepared.topology == "open"
     error = stage.report["data_to_surface_inliers"]
     assert error["rms"] <= 0.3 and error["p99"] <= 1.5, error
-    _acceptance(build_wall(stage, 2.5, 2), stage, ends=1, within=0.8)
+    _acceptance(build_wall(stage, 2.5, 2), stage, ends=1)
 
 
 @pytest.mark.slow

@@ -43,7 +43,8 @@ distance to a particle of a distant part of the wall, first tries half the move 
 otherwise held where it is; the cells around held particles are checked again until
 none folds (holding a particle back can fold its neighbour's cell). Every ``check_every`` steps the lattice stiffness at the
 held particles is raised by ``stiffening``, spread over the 2-neighbourhood with
-factor ``q**e`` and capped at ``max_stiffening`` (the paper's correction); stiffened
+factor ``q**e`` and capped at ``max_stiffening`` (the paper's correction; the rest lengths
+stay as calibrated unless ``tightening`` shortens them too); stiffened
 particles get a proportional mass, so the stable time step does not shrink and the
 equilibrium is unchanged. The run stops when the wall has settled: 99 % of the
 particles moved less than ``tolerance`` times the thickness over ``check_every``
@@ -101,7 +102,7 @@ class MSSOptions:
     check_every: int = 10
     projection_every: int = 50
     max_move: float = 0.02
-    tightening: float = 0.5
+    tightening: float = 0.0
     min_corner_angle: float = 5.0
     min_jacobian: float = 0.32
     orthogonal: float = 0.2
@@ -277,8 +278,10 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     median_springs = float(np.median(np.bincount(springs.ravel(), minlength=n_nodes)))
 
     def edge_parameters():
-        # Stiffened springs are also made shorter: a taut patch smooths a fold away
-        # (a membrane under pure tension has no folded equilibrium).
+        # With ``tightening`` > 0, stiffened springs are also made shorter (a taut patch
+        # smooths a fold away), but a taut patch also pulls its particles up, short of the
+        # wall: on a real colon segment's ragged rim 13 % of the wall ended 10-40 % thin
+        # with 0.5, 5 % with 0 (the default), and every corpus wall valid with 0.5 stayed valid.
         mean_multiplier = 0.5 * (multiplier[i] + multiplier[j])
         slack = mean_multiplier ** options.tightening
         k_e = options.lattice * K * mean_multiplier
