@@ -217,7 +217,7 @@ def test_mss_strictly_better_on_the_rectum(walls, method):
     dict(lattice=0.0), dict(lattice=-0.1), dict(lattice=float("nan")), dict(external=0.0),
     dict(damping_ratio=-1.0), dict(stiffening=0.0), dict(max_stiffening=-2.0), dict(tolerance=0.0),
     dict(min_ratio=0.0), dict(min_ratio=1.5), dict(min_ratio=float("nan")), dict(pretension=-0.1),
-    dict(pretension=0.5), dict(spread=0.0), dict(spread=1.0),
+    dict(pretension=0.5), dict(spread=0.0), dict(spread=1.0), dict(floor_jacobian=-0.1),
 ], ids=lambda bad: ",".join(f"{k}={v}" for k, v in bad.items()))
 def test_mss_options_reject_bad_values(bad):
     with pytest.raises(GeometryError):
@@ -233,6 +233,27 @@ def test_mss_options_reject_bad_step_settings(bad):
     or silently give a wall a fraction of the asked thickness that still reports ``valid``."""
     with pytest.raises(GeometryError):
         MSSOptions(**bad)
+
+
+def test_guard_keeps_cells_above_the_floor_unless_they_start_near_it():
+    """A cell that starts at a scaled Jacobian of 0.29 is held above 0.22, not let down to half (0.145)."""
+    from thickwall.wall.offset.mss import _guard_thresholds
+    from thickwall.wall.offset.common import quad_normals
+    from thickwall.wall.quality import scaled_jacobians
+
+    outer = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    quads = np.arange(4)[None]
+    results = {}
+    for lean in (0.0, 3.3, 8.0):                  # columns leaning along x: the start cell shears
+        inner = outer - [[-lean * 0.05, 0, 0.05]] * 4
+        start = scaled_jacobians(np.concatenate([inner, outer]), np.array([[0, 1, 2, 3, 4, 5, 6, 7]]))[0]
+        _, min_jacobians = _guard_thresholds(inner, outer, quads, quad_normals(outer, quads), 0.1, 0.32, 0.22)
+        results[lean] = (start, min_jacobians[0])
+    assert results[0.0][1] == pytest.approx(0.32)                   # a good cell: the option's threshold
+    start, held = results[3.3]
+    assert 0.24 < start < 0.45 and held == pytest.approx(0.22)     # not half of its start
+    start, held = results[8.0]
+    assert start < 0.2 and held == pytest.approx(0.9 * start)      # starts near the floor: just below its start
 
 
 def test_mss_options_defaults_accepted():

@@ -111,6 +111,7 @@ class MSSOptions:
     contact: float = 0.75
     start_depth: float = 0.02
     focus: float = 0.5
+    floor_jacobian: float = 0.22
 
     def __post_init__(self):
         for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance",
@@ -118,7 +119,7 @@ class MSSOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise GeometryError(f"MSS option {name} must be a positive number, got {value!r}")
-        for name in ("orthogonal", "min_corner_angle", "min_jacobian", "start_depth", "tightening"):
+        for name in ("orthogonal", "min_corner_angle", "min_jacobian", "start_depth", "tightening", "floor_jacobian"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise GeometryError(f"MSS option {name} must not be negative, got {value!r}")
@@ -174,12 +175,14 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
     return out
 
 
-def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jacobian):
-    """Each cell's guard thresholds: the options', or half what the cell has at the start.
+def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jacobian, floor=0.0):
+    """Each cell's guard thresholds: the options', or less where the cell starts below them.
 
     A sheared outer quad (a corner under asin(min_jacobian), 19 degrees by default) never
     reaches ``min_jacobian``, however tall its column grows; it is held to half its
-    starting value instead, so that it cannot fold either. Quads that start folded (a bad
+    starting value instead, so that it cannot fold either, but never below ``floor``
+    unless it starts within a tenth of it (the wall is judged by a minimum scaled Jacobian
+    of 0.2; a cell that starts at 0.29 would otherwise be let down to 0.145). Quads that start folded (a bad
     outer surface) cannot be held to a state they never had: (0, -inf), not guarded.
 
     Returns
@@ -194,7 +197,8 @@ def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jaco
     turn = np.einsum("mck,mk->mc", np.cross(a, b), unit)
     sine = (turn / np.maximum(np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-300)).min(axis=1)
     guarded = (sj > 0) & (sine > 0)
-    min_jacobians = np.where(guarded, np.minimum(min_jacobian, 0.5 * sj), -np.inf)
+    kept = np.maximum(0.5 * sj, np.minimum(floor, 0.9 * sj))
+    min_jacobians = np.where(guarded, np.minimum(min_jacobian, kept), -np.inf)
     min_sines = np.where(guarded, np.minimum(min_sine, 0.5 * sine), 0.0)
     return min_sines, min_jacobians
 
@@ -305,7 +309,8 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     x_checked = x.copy()
     v = np.zeros_like(x)
     cells = kernels.Cells(quads, reference_quad_normals,
-                          *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian),
+                          *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian,
+                                            options.floor_jacobian),
                           *_node_quads(quads, n_nodes))
 
     def step_constants():
