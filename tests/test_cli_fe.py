@@ -54,6 +54,16 @@ def test_build_with_a_map_named_layers_and_fibres(tube_files, capsys):
     assert wall["thickness_map"]["min_mm"] < 2.3 and wall["thickness_map"]["max_mm"] > 4.7
     assert wall["frames"]["over_limit"]["elsewhere"] == 0
     assert wall["frames"]["fibre_angles_deg"] == [0.0, 90.0, 0.0]
+    assert wall["thickness_map"]["source"] == str(thickness)
+    # report.html says the wall follows the map, and measures it as report.json does: against the local target
+    page = (out / "report.html").read_text(encoding="utf-8")
+    target = wall["thickness_vs_target"]["target_mm"]
+    assert f"follows the thickness map {thickness}, targets {target['min']:.4g}–{target['max']:.4g} mm" in page
+    assert "vs the local target" in page and "nominal thickness d" not in page
+    assert f"d = {target['max']:g} mm" not in page
+    t = report["thickness"]
+    assert f"<td>{100 * t['share_ge_0.9d']:.4g}</td><td>{100 * t['share_within_5pct']:.4g}</td>" \
+           f"<td>{100 * t['share_within_10pct']:.4g}</td>" in page
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -16,7 +16,7 @@ from thickwall.errors import InputError
 from thickwall.surface.fit import fit_surface
 from thickwall.wall.hexmesh import build_hexmesh
 from thickwall.wall.offset.normal import offset_normal
-from thickwall.wall.quality import scaled_jacobians
+from thickwall.wall.quality import scaled_jacobians, thickness_table
 from thickwall.report.figures import colour_limits, hex_plane_sections, polygon_areas
 from thickwall.report.html import FIGURES, SURFACE_FIGURES, write_report
 from thickwall.report.view import MAX_FACES, VIEWS, view_figure
@@ -87,6 +87,23 @@ def test_report_tables_match_thickness_table(wall, tmp_path):
     share = 100 * np.mean(np.abs(t / NOMINAL - 1) <= 0.05)
     assert f"<td>{share:.4g}</td>" in text
     assert '<td class="key">wall</td>' in text  # the default method name
+
+
+def test_a_report_on_a_thickness_map_measures_against_the_local_target(wall, tmp_path):
+    kwargs = {k: v for k, v in wall.items() if k not in ("fit_report", "methods")}
+    t = wall["thickness"]
+    target = np.where(wall["inner"].points[:, 2] > 0, 1.0, 1.1) * t   # every node within 10 % of its own
+    text = write_report(tmp_path, **{**kwargs, "nominal": float(target.max())}, target=target,
+                        target_source="map.csv", interactive=False).read_text(encoding="utf-8")
+    assert "follows the thickness map map.csv, targets " \
+           f"{target.min():.4g}–{target.max():.4g} mm" in text
+    assert "vs the local target" in text and "share ≥ target" in text
+    assert "nominal thickness d" not in text and f"d = {target.max():g} mm" not in text
+    share = thickness_table(t, target)
+    assert share["share_within_10pct"] == 1.0 and share["share_within_5pct"] < 1.0
+    assert f"<td>{100 * share['share_within_5pct']:.4g}</td><td>100</td></tr>" in text
+    with pytest.raises(InputError, match="target"):
+        write_report(tmp_path, **kwargs, target=target[:-1])
 
 
 def test_report_without_fit_error_and_overwrites(wall, tmp_path):

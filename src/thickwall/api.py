@@ -379,12 +379,18 @@ def _compile_notice() -> None:
 
 def write_html(directory, stage: FitStage, walls: dict, chosen: str, tables: dict, problems=(),
                title: str | None = None) -> Path:
-    """report.html of wall ``walls[chosen]`` (the others compared in its thickness plots)."""
+    """report.html of wall ``walls[chosen]`` (the others compared in its thickness plots); a wall on a
+    thickness map is measured against each node's own target, as in its report.json."""
     from .report import write_report
     wall = walls[chosen]
-    title = title or f"thickwall: {chosen} wall, d = {wall.thickness:g} mm, {wall.mesh.n_layers} layers"
+    mapped = wall.report.get("thickness_map")
+    target = wall.node_thickness if mapped is not None else None
+    thickness = f"d = {wall.thickness:g} mm" if target is None else \
+        f"thickness map {float(target.min()):.3g}–{float(target.max()):.3g} mm"
+    title = title or f"thickwall: {chosen} wall, {thickness}, {wall.mesh.n_layers} layers"
     return write_report(directory, outer=stage.outer, fit_error=fit_error_at_nodes(stage), inner=wall.inner,
                         thickness=wall.measured_thickness, nominal=wall.thickness, wall=wall.mesh,
                         scaled_jacobian=wall.mesh.cell_data["scaled_jacobian"],
                         methods={m: w.measured_thickness for m, w in walls.items()}, tables=tables, title=title,
-                        problems=list(problems), fit_summary=fit_summary(stage)["fit_error"])
+                        problems=list(problems), fit_summary=fit_summary(stage)["fit_error"], target=target,
+                        target_source=(mapped or {}).get("source"))

@@ -186,7 +186,7 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
                                      "share_within_10pct": float(np.mean(np.abs(relative) <= 0.10)),
                                      "target_mm": _summary(node_thickness), "achieved_mm": _summary(measured)}
     if mapped is not None:
-        report["thickness_map"] = mapped.summary()
+        report["thickness_map"] = {"source": getattr(thickness_map, "source", "") or None, **mapped.summary()}
     report.update(fe_report)
     if order == 2:
         mesh, straightened = straighten(to_quadratic(mesh, spec.levels, surface_projection(stage)))

@@ -180,8 +180,12 @@ def surface_figure(surface: QuadSurface, values: np.ndarray | None, cmap: str, l
     return figure
 
 
-def histogram_figure(methods: dict, nominal: float) -> Figure:
-    """The paper's Figure 2b: thickness distribution per method, d, 0.9 d and the bands."""
+def histogram_figure(methods: dict, nominal: float, relative: bool = False) -> Figure:
+    """The paper's Figure 2b: thickness distribution per method, d, 0.9 d and the bands.
+
+    With ``relative``, ``methods`` hold each node's thickness over its own target (a
+    thickness map) and ``nominal`` is 1: the lines and bands are then the target's.
+    """
     figure = _new_figure(9.0, 4.8)
     ax = figure.add_axes(_PLOT_BOX)
     data = [np.asarray(v, dtype=float) for v in methods.values()]
@@ -189,15 +193,17 @@ def histogram_figure(methods: dict, nominal: float) -> Figure:
     high = max(max(float(v.max()) for v in data), 1.15 * nominal)
     bins = np.linspace(low, high, 81)
     low, high = low - 0.02 * (high - low), high + 0.02 * (high - low)
-    ax.axvspan(0.9 * nominal, 1.1 * nominal, color="tab:green", alpha=0.12, label="d ± 10 %")
-    ax.axvspan(0.95 * nominal, 1.05 * nominal, color="tab:green", alpha=0.22, label="d ± 5 %")
+    d, unit = ("target", "") if relative else ("d", " mm")
+    ax.axvspan(0.9 * nominal, 1.1 * nominal, color="tab:green", alpha=0.12, label=f"{d} ± 10 %")
+    ax.axvspan(0.95 * nominal, 1.05 * nominal, color="tab:green", alpha=0.22, label=f"{d} ± 5 %")
     for k, (name, values) in enumerate(zip(methods, data)):
         ax.hist(values, bins=bins, weights=np.full(len(values), 100.0 / len(values)), histtype="step",
-                linewidth=1.8, color=f"C{k}", label=f"{name} (mean {values.mean():.4g} mm)")
-    ax.axvline(nominal, color="black", linewidth=1.5, label=f"d = {nominal:g} mm")
-    ax.axvline(0.9 * nominal, color="black", linestyle="--", linewidth=1.2, label=f"0.9 d = {0.9 * nominal:g} mm")
-    ax.set(xlabel="wall thickness at inner node (mm)", ylabel="share of inner nodes (%)",
-           title="Wall thickness distribution", xlim=(low, high))
+                linewidth=1.8, color=f"C{k}", label=f"{name} (mean {values.mean():.4g}{unit})")
+    ax.axvline(nominal, color="black", linewidth=1.5, label=f"{d} = {nominal:g}{unit}" if not relative else d)
+    ax.axvline(0.9 * nominal, color="black", linestyle="--", linewidth=1.2,
+               label=f"0.9 {d} = {0.9 * nominal:g}{unit}" if not relative else f"0.9 {d}")
+    ax.set(xlabel="wall thickness / local target at inner node" if relative else "wall thickness at inner node (mm)",
+           ylabel="share of inner nodes (%)", title="Wall thickness distribution", xlim=(low, high))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     return figure

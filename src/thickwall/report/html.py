@@ -8,7 +8,8 @@ matplotlib's Agg canvas)::
 
     outer_fit_error.png      outer surface coloured by fit error (two views)
     inner_thickness.png      inner surface coloured by wall thickness (two views)
-    thickness_histogram.png  thickness per method, d, 0.9 d and the +-5/10 % bands
+    thickness_histogram.png  thickness per method, d, 0.9 d and the +-5/10 % bands (over the local
+                             target instead, for a wall on a thickness map)
     scaled_jacobian.png      scaled Jacobian histogram, the 0.3 line, inverted cells
     wall_cut.png             a planar cut through the wall showing its layers
 
@@ -90,12 +91,15 @@ def _table(caption: str, header: list, rows: list) -> str:
     return f"<table><caption>{html.escape(caption)}</caption><tr>{head}</tr>{body}</table>"
 
 
-def _thickness_tables(tables: dict, nominal: float) -> str:
-    one = _table(f"Table 1: wall thickness (mm), nominal d = {nominal:g} mm",
+def _thickness_tables(tables: dict, nominal: float, mapped: str | None = None) -> str:
+    """Tables 1 and 2; ``mapped`` (the thickness map's words) when each node has its own target."""
+    against = f"vs the local target ({mapped})" if mapped else f"nominal d = {nominal:g} mm"
+    d = "target" if mapped else "d"
+    one = _table(f"Table 1: wall thickness (mm), {against}",
                  ["method", "nodes", "min", "max", "mean", "std"],
                  [[m, t["nodes"], t["min"], t["max"], t["mean"], t["std"]] for m, t in tables.items()])
-    two = _table("Table 2: share of inner nodes (%)",
-                 ["method", "share ≥ d", "share ≥ 0.9 d", "share within ±5 %", "share within ±10 %"],
+    two = _table("Table 2: share of inner nodes (%)" + (", each vs its local target" if mapped else ""),
+                 ["method", f"share ≥ {d}", f"share ≥ 0.9 {d}", "share within ±5 %", "share within ±10 %"],
                  [[m] + [100 * t[k] for k in ("share_ge_d", "share_ge_0.9d", "share_within_5pct",
                                               "share_within_10pct")] for m, t in tables.items()])
     return one + two
@@ -115,12 +119,19 @@ def _vector(values, length: int, name: str) -> np.ndarray:
     return array
 
 
+def _map_words(target: np.ndarray, source: str | None) -> str:
+    """How the report names a thickness map: its source and the range of its targets."""
+    where = f"the thickness map {source}" if source else "a thickness map"
+    return f"{where}, targets {float(target.min()):.4g}–{float(target.max()):.4g} mm"
+
+
 def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None, inner: QuadSurface,
                  thickness: np.ndarray, nominal: float, wall: HexMesh, scaled_jacobian: np.ndarray,
                  methods: dict[str, np.ndarray] | None = None, tables: dict | None = None,
                  title: str = "thickwall report", problems: list[str] | None = None,
                  fit_summary: dict | None = None, interactive: bool = True,
-                 surface_pictures: bool = False) -> Path:
+                 surface_pictures: bool = False, target: np.ndarray | None = None,
+                 target_source: str | None = None) -> Path:
     """Write ``report.html`` and its PNGs (:data:`FIGURES`, less :data:`SURFACE_FIGURES` by default) into ``directory``.
 
     Parameters
@@ -157,6 +168,13 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
         Embed the interactive 3D view (plotly, about 5 MB of page).
     surface_pictures : bool
         Also draw :data:`SURFACE_FIGURES`, the outer and inner surfaces as static PNGs.
+    target : (n_inner,) float array, optional
+        The thickness asked for at each inner node, for a wall that follows a thickness
+        map: the summary, Tables 1-2 and the histogram then measure every node (of every
+        method) against its own target instead of ``nominal``, which only scales the
+        pictures. Without it, everything is measured against ``nominal``.
+    target_source : str, optional
+        Where the targets come from (the thickness map's file), named in the report.
 
     Returns
     -------
@@ -182,7 +200,16 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
         {str(k): _vector(v, np.size(v), f"methods[{k!r}]") for k, v in methods.items()}
     if any(v.size == 0 for v in methods.values()):
         raise InputError("every method needs at least one thickness value")
-    per_method = {name: thickness_table(values, nominal) for name, values in methods.items()}
+    if target is not None:
+        target = _vector(target, len(thickness), "target")
+        if not np.all(target > 0):
+            raise InputError("every target thickness must be a positive length in mm")
+        wrong = [k for k, v in methods.items() if v.size != target.size]
+        if wrong:
+            raise InputError(f"methods[{wrong[0]!r}] must hold one thickness per target, {target.size} values")
+    mapped = None if target is None else _map_words(target, target_source)
+    per_method = {name: thickness_table(values, nominal if target is None else target)
+                  for name, values in methods.items()}
 
     limits = colour_limits(thickness, include=nominal)
     renderers = {
@@ -191,8 +218,10 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
             "signed fit error (mm)",
             "Outer surface: fit error to the data" if fit_error is not None else "Outer surface (no fit error given)"),
         "inner_thickness.png": lambda: surface_figure(
-            inner, thickness, "viridis", limits, "wall thickness (mm)", "Inner surface: wall thickness", nominal),
-        "thickness_histogram.png": lambda: histogram_figure(methods, nominal),
+            inner, thickness, "viridis", limits, "wall thickness (mm)", "Inner surface: wall thickness",
+            nominal if target is None else None),
+        "thickness_histogram.png": lambda: histogram_figure(methods, nominal) if target is None else
+        histogram_figure({k: v / target for k, v in methods.items()}, 1.0, relative=True),
         "scaled_jacobian.png": lambda: jacobian_figure(scaled),
         "wall_cut.png": lambda: cut_figure(wall, nominal),
     }
@@ -211,7 +240,7 @@ def write_report(directory, *, outer: QuadSurface, fit_error: np.ndarray | None,
             view = view_html(outer, inner, wall, thickness, fit_error, scaled, nominal)
             log.debug("interactive view in %.2f s", time.perf_counter() - t1)
         page = _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables,
-                     problems or [], fit_summary, view, names)
+                     problems or [], fit_summary, view, names, mapped)
         (temporary / "report.html").write_text(page, encoding="utf-8")
         for name in (*names, "report.html"):  # the page last: it never links a missing picture
             os.replace(temporary / name, directory / name)
@@ -233,9 +262,10 @@ def _banner(problems: list[str], scaled: np.ndarray, counts: dict) -> str:
 
 
 def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method, tables, problems, fit_summary,
-          view, names) -> str:
+          view, names, mapped=None) -> str:
+    asked = {"wall thickness": f"follows {mapped}"} if mapped else {"nominal thickness d (mm)": nominal}
     summary = {"outer nodes": len(outer.points), "quads per skin": len(outer.quads), "hexahedra": len(wall.hexahedra),
-               "layers": wall.n_layers, "nominal thickness d (mm)": nominal,
+               "layers": wall.n_layers, **asked,
                "thickness min / mean / max (mm)": " / ".join(f"{f(thickness):.4g}" for f in (np.min, np.mean, np.max)),
                "scaled Jacobian min": float(scaled.min()), "cells with scaled Jacobian ≤ 0": int(np.sum(scaled <= 0)),
                "cells with scaled Jacobian < 0.3": int(np.sum(scaled < 0.3))}
@@ -256,7 +286,10 @@ def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method,
         summary["fit error: definition"] = "signed distance at the outer nodes, as coloured in the pictures (mm)"
     captions = ("Outer surface coloured by the signed fit error (mm) of the data point nearest each node, "
                 "two opposite views.",
+                f"Inner surface coloured by wall thickness; the wall follows {mapped}." if mapped else
                 f"Inner surface coloured by wall thickness; the red mark on the colour bar is d = {nominal:g} mm.",
+                "Thickness at the inner nodes for each method relative to the local target (1 = on target), with "
+                "0.9 and the ±5 % and ±10 % bands." if mapped else
                 "Thickness at the inner nodes for each method, with d, 0.9 d and the ±5 % and ±10 % bands.",
                 "Scaled Jacobian of every hexahedron (log scale), with the 0.3 line.",
                 "Cells cut by the plane through the wall's centroid spanned by its two main principal axes, by layer.")
@@ -266,7 +299,7 @@ def _page(title, outer, wall, thickness, nominal, fit_error, scaled, per_method,
                 "hickwall draws it as a PNG when asked (<code>write_report(..., surface_pictures=True)</code>).</p>"
     body = [f"<h2>{h}</h2>" + (_figure_html(name, c) if name in names else elsewhere)
             for h, name, c in zip(headings, FIGURES, captions)]
-    body.insert(3, _thickness_tables(per_method, nominal))
+    body.insert(3, _thickness_tables(per_method, nominal, mapped))
     if tables:
         scalars = {k: v for k, v in tables.items() if not isinstance(v, dict)}
         nested = "".join(f"<h3>{_format(k)}</h3>{_html_value(v)}" for k, v in tables.items() if isinstance(v, dict))
