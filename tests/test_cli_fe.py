@@ -1,5 +1,5 @@
-"""``thickwall build`` with the FE options: --thickness-map, --layer-fractions, --layer-names,
---fibre-angles, --order; bad values exit 2 with one line and write nothing."""
+"""``thickwall build`` (and ``compare``) with the FE options: --thickness-map, --layer-fractions,
+--layer-names, --fibre-angles, --order; bad values exit 2 with one line and write nothing."""
 
 from __future__ import annotations
 
@@ -73,13 +73,39 @@ def test_build_with_a_map_named_layers_and_fibres(tube_files, capsys):
     (["-t", 3, "--thickness-map", "MAP"], "not allowed with argument"),
     (["--thickness-map", "missing.csv"], "no such file"),
 ])
-def test_bad_fe_options_exit_2_with_one_line(tube_files, capsys, extra, message):
+@pytest.mark.parametrize("command", ["build", "compare"])
+def test_bad_fe_options_exit_2_with_one_line(tube_files, capsys, extra, message, command):
     work, surface, thickness = tube_files
     out = work / "bad"
-    code = run(["build", surface, *[thickness if e == "MAP" else e for e in extra], "-o", out, "--quiet"])
+    code = run([command, surface, *[thickness if e == "MAP" else e for e in extra], "-o", out, "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) in (1, 2) and message in err[-1] and "Traceback" not in "\n".join(err)
     assert not out.exists()
+
+
+def test_compare_takes_the_fe_options_of_build(tube_files, capsys):
+    work, surface, thickness = tube_files
+    out = work / "compared"
+    code = run(["compare", surface, "--thickness-map", thickness, "-l", 2, "--layer-fractions", "0.4,0.6",
+                "--layer-names", "outer_wall,inner_wall", "--fibre-angles", "30,-30", "--order", 2,
+                "--spacing", 3, "-o", out, "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    report = json.loads((out / "compare.json").read_text())
+    assert set(report["methods"]) == {"mss", "normal"}            # a remeshed surface has no B-spline
+    for method, wall in report["methods"].items():
+        assert wall["thickness_map"]["source"] == str(thickness), method
+        assert wall["thickness_map"]["min_mm"] < 2.3 and wall["thickness_map"]["max_mm"] > 4.7
+        assert [row["name"] for row in wall["layer_thickness"]] == ["outer_wall", "inner_wall"]
+        assert wall["order"] == 2 and wall["frames"]["fibre_angles_deg"] == [30.0, -30.0]
+        assert wall["thickness"]["share_within_10pct"] > 0.9      # against the local target, not the map's 5 mm
+    table = (out / "compare.md").read_text().splitlines()
+    assert f"vs the local target of the thickness map {thickness} (targets " in table[0]
+    assert any(line.startswith("| >= 0.9 target (%) |") for line in table)
+    row = next(line for line in table if line.startswith("| within +-10 % (%) |"))
+    shares = [float(c) for c in row.strip("|").split("|")[1:]]
+    assert shares == [pytest.approx(100 * report["methods"][m]["thickness"]["share_within_10pct"], abs=0.05)
+                      for m in ("mss", "normal")]
+    assert "follows the thickness map" in (out / "report.html").read_text(encoding="utf-8")
 
 
 def test_a_map_that_does_not_cover_the_organ_exits_2(tube_files, capsys):

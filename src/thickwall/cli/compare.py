@@ -1,4 +1,9 @@
-"""``thickwall compare INPUT -t MM -l N -o DIR``: every offset method on one fit, side by side."""
+"""``thickwall compare INPUT -t MM -l N -o DIR``: every offset method on one fit, side by side.
+
+The wall options are ``thickwall build``'s, FE options included (``add_wall(p, fe=True)``):
+``--thickness-map`` instead of ``-t`` (every method then measured against each node's own
+target), ``--layer-fractions``, ``--layer-names``, ``--fibre-angles``, ``--order``.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,8 @@ import logging
 from ..wall.offset import METHODS
 from ..pipeline import build_wall, check_wall_options
 from .build import write_html
-from .common import add_input, add_output, add_wall, base_report, fit_from_args, output_directory, write_json
+from .common import add_input, add_output, add_wall, base_report, fe_wall_arguments, fit_from_args, \
+    output_directory, write_json
 from .fit import fit_summary
 
 HELP = "run every offset method on one fit and tabulate them like the paper's Tables 1 and 2"
@@ -20,22 +26,38 @@ ROWS = [("min", "Min (mm)"), ("max", "Max (mm)"), ("mean", "Mean (mm)"), ("std",
 
 def add_arguments(p) -> None:
     add_input(p)
-    add_wall(p)
+    add_wall(p, fe=True)
     add_output(p)
     p.add_argument("--no-report", action="store_true", help="skip report.html and its pictures")
 
 
-def compare_walls(stage, thickness, layers, progress=None, truth=None) -> dict:
-    """Every method the stage allows (the remesh path has no spline, so no B-spline offset)."""
+def compare_walls(stage, thickness, layers, progress=None, truth=None, **fe) -> dict:
+    """Every method the stage allows (the remesh path has no spline, so no B-spline offset).
+
+    ``fe``: ``thickness_map`` (with ``thickness`` None), ``fibre_angles``, ``order``, as
+    :func:`~thickwall.pipeline.build_wall` takes them.
+    """
     methods = [m for m in METHODS if stage.fit is not None or m != "bspline"]
-    return {m: build_wall(stage, thickness, layers, m, truth=truth, progress=progress) for m in methods}
+    return {m: build_wall(stage, thickness, layers, m, truth=truth, progress=progress, **fe) for m in methods}
 
 
-def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str:
+def table_markdown(walls: dict, thickness: float | None, key: str = "thickness") -> str:
+    """The paper's Tables 1 and 2; ``thickness`` None for walls on a thickness map (each node vs its target)."""
     methods = list(walls)
-    lines = [f"Wall thickness, d = {thickness:g} mm (distance of each inner node to the outer surface)", "",
+    first = walls[methods[0]]
+    mapped = first.report.get("thickness_map") if thickness is None else None
+    what = "distance of each inner node to the outer surface"
+    if mapped is not None:
+        where = f"the thickness map {mapped['source']}" if mapped.get("source") else "a thickness map"
+        target = first.node_thickness
+        head = (f"Wall thickness vs the local target of {where} (targets {target.min():.4g}–{target.max():.4g} mm; "
+                f"{what})")
+    else:
+        head = f"Wall thickness, d = {thickness:g} mm ({what})"
+    lines = [head, "",
              "| | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
     for field, name in ROWS:
+        name = name.replace(" d (", " target (") if mapped is not None else name
         cells = []
         for m in methods:
             v = walls[m].report[key][field]
@@ -50,9 +72,12 @@ def table_markdown(walls: dict, thickness: float, key: str = "thickness") -> str
 
 
 def run(args) -> int:
-    check_wall_options(args.thickness, args.layers, "mss", args.spacing)
+    fe = fe_wall_arguments(args)       # the FE options parsed (and the thickness map read) before the fit
+    layers = fe.pop("layers")
+    nominal = args.thickness if fe["thickness_map"] is None else float(fe["thickness_map"].thickness.max())
+    check_wall_options(nominal, layers.count, "mss", args.spacing)
     stage, progress = fit_from_args(args, log)
-    walls = compare_walls(stage, args.thickness, args.layers, progress)
+    walls = compare_walls(stage, args.thickness, layers, progress, **fe)
     progress.done()
     report = base_report(args, "compare")
     report["fit"] = fit_summary(stage)
