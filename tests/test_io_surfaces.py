@@ -197,6 +197,25 @@ def test_legacy_vtk_polydata(tmp_path, binary, modern):
     np.testing.assert_allclose(normals[:, 2], [-1, -1, 1, 1])  # bottom down, top up: one orientation per strip
 
 
+@pytest.mark.parametrize("modern", [False, True])
+def test_the_vtk_format_layer_walks_a_legacy_polydata_on_its_own(tmp_path, modern):
+    from thickwall.io import point_data, surfaces, vtk_formats
+
+    path = tmp_path / "cube.vtk"
+    path.write_bytes(_legacy(True, modern))
+    cur, dataset = vtk_formats.legacy_vtk_cursor(path)
+    assert dataset == "POLYDATA" and cur.binary
+    words = cur.line()
+    assert words[0] == b"POINTS"
+    np.testing.assert_allclose(cur.values(24, vtk_formats.VTK_TYPES[words[2].decode()]).reshape(-1, 3), CUBE_P)
+    while (words := cur.line())[0] not in vtk_formats.CELL_KEYS:   # METADATA blocks of VTK 5.1
+        pass
+    np.testing.assert_array_equal(vtk_formats.vtk_cells(cur, words), CUBE_Q)
+    # the surface and point-data readers share it; the names still import from io.surfaces
+    assert surfaces.legacy_vtk_cursor is vtk_formats.legacy_vtk_cursor is point_data.legacy_vtk_cursor
+    assert all(hasattr(surfaces, name) for name in surfaces.__all__)
+
+
 def test_mixed_polygons_ascii_ply_and_legacy_vtk(tmp_path):
     faces = [list(q) for q in CUBE_Q[:5]] + [[1, 2, 6], [1, 6, 5]]
     points = "".join(f"{x} {y} {z}\n" for x, y, z in CUBE_P)

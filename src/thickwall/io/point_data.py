@@ -1,7 +1,7 @@
 """Named point-data arrays of VTK surfaces: ``.vtp`` PointData and legacy POLYDATA POINT_DATA.
 
 meshio reads neither (legacy POLYDATA and VTK XML PolyData are outside its formats), so
-these walk the files with the same decoders as :mod:`.surfaces`: the points of the file
+these walk the files with the same decoders as :mod:`.surfaces` (:mod:`.vtk_formats`): the points of the file
 and one array, by name (a thickness map's ``thickness``).
 """
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from .points import check_file
-from .surfaces import _VTK_CELL_KEYS, _VTK_TYPES, _Cursor, _vtk_cells, _vtp_document, legacy_vtk_cursor
+from .vtk_formats import CELL_KEYS, VTK_TYPES, Cursor, legacy_vtk_cursor, vtk_cells, vtp_document
 
 __all__ = ["read_vtp_point_array", "read_vtk_point_array"]
 
@@ -27,7 +27,7 @@ def read_vtp_point_array(path, name: str) -> tuple[np.ndarray, np.ndarray]:
     path = check_file(path)
     points, values = [], []
     try:
-        root, decoder = _vtp_document(path)
+        root, decoder = vtp_document(path)
         for piece in root.iter("Piece"):
             xyz = decoder.read_data(piece.find("Points/DataArray")).reshape(-1, 3)
             arrays = [a for a in piece.findall("PointData/DataArray") if a.get("Name") == name]
@@ -46,7 +46,7 @@ def read_vtp_point_array(path, name: str) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(points), np.concatenate(values)
 
 
-def _named_point_array(cur: _Cursor, n: int, name: str):
+def _named_point_array(cur: Cursor, n: int, name: str):
     """Walk a POINT_DATA section for the array ``name``: (n, k) float array, or None."""
     while (words := cur.line()) is not None:
         key = words[0].upper()
@@ -58,22 +58,22 @@ def _named_point_array(cur: _Cursor, n: int, name: str):
             table = cur.line()
             if not table or table[0].upper() != b"LOOKUP_TABLE":
                 cur.pos = save
-            values = cur.values(n * components, _VTK_TYPES[words[2].decode().lower()])
+            values = cur.values(n * components, VTK_TYPES[words[2].decode().lower()])
             found = words[1].decode(errors="replace")
         elif key == b"FIELD":
             for _ in range(int(words[2])):
                 head = cur.line()
                 components, tuples = int(head[1]), int(head[2])
-                values = cur.values(components * tuples, _VTK_TYPES[head[3].decode().lower()])
+                values = cur.values(components * tuples, VTK_TYPES[head[3].decode().lower()])
                 if head[0].decode(errors="replace") == name:
                     return values.astype(np.float64).reshape(tuples, components)
             continue
         elif key in (b"VECTORS", b"NORMALS"):
             components, found = 3, words[1].decode(errors="replace")
-            values = cur.values(3 * n, _VTK_TYPES[words[2].decode().lower()])
+            values = cur.values(3 * n, VTK_TYPES[words[2].decode().lower()])
         elif key == b"TEXTURE_COORDINATES":
             components, found = int(words[2]), words[1].decode(errors="replace")
-            values = cur.values(components * n, _VTK_TYPES[words[3].decode().lower()])
+            values = cur.values(components * n, VTK_TYPES[words[3].decode().lower()])
         elif key in (b"METADATA", b"INFORMATION", b"NAME", b"DATA"):
             continue
         else:
@@ -101,10 +101,10 @@ def read_vtk_point_array(path, name: str) -> tuple[np.ndarray, np.ndarray]:
         while (words := cur.line()) is not None:
             key = words[0].upper()
             if key == b"POINTS":
-                points = cur.values(3 * int(words[1]), _VTK_TYPES[words[2].decode().lower()])
+                points = cur.values(3 * int(words[1]), VTK_TYPES[words[2].decode().lower()])
                 points = points.astype(np.float64).reshape(-1, 3)
-            elif key in _VTK_CELL_KEYS:
-                _vtk_cells(cur, words)
+            elif key in CELL_KEYS:
+                vtk_cells(cur, words)
             elif key == b"POINT_DATA":
                 if points is None or int(words[1]) != len(points):
                     raise InputError(f"{path}: POINT_DATA does not match the POINTS")

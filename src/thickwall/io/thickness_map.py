@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import InputError
 from .points import check_file, read_ply, read_text_rows
 from .point_data import read_vtk_point_array, read_vtp_point_array
-from .surfaces import legacy_vtk_cursor
+from .vtk_formats import legacy_vtk_cursor
 
 __all__ = ["ThicknessMap", "read_thickness_map", "MAP_SUFFIXES", "FIELD"]
 
