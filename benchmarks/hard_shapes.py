@@ -12,8 +12,8 @@ valid wall, a minimum scaled Jacobian of at least 0.2 and at least 90 % within 1
 Cases (no timing is asserted; the seconds are the wall alone):
 
 * the real organs of ``../shared/data`` with the README's options (``seg``, ``spl``,
-  ``desc``, ``blad``), and the three colons moved and warped (``wseg0``... : a smooth sine
-  warp of 3-8 % of their size, scaled 0.8-1.25, rotated, moved; seed = the digit);
+  ``desc``, ``blad``), and the three colons moved and warped (``wseg0``...,
+  :func:`thickwall.phantoms.corpus.moved_and_warped`, the digit its seed);
 * the corpus of :mod:`thickwall.phantoms.corpus` as closed triangle surfaces (``t...``,
   remesh path), cut open at both ends (``c...``) and as 40K-point noisy clouds (B-spline
   path, no prefix), with the J-shaped rectum, pinched rectum and bladder phantoms.
@@ -42,24 +42,11 @@ CLOUD = dict(n_points=40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, se
 COLON = (0.8, 0.8, 1.0)
 
 
-def warped(surface: TriangleSurface, seed: int) -> TriangleSurface:
-    """As tests/test_real_organs.py's ``_moved_and_warped``."""
-    from scipy.spatial.transform import Rotation
-
-    rng = np.random.default_rng(seed)
-    points = surface.points - surface.points.mean(axis=0)
-    size = np.ptp(points, axis=0).max()
-    waves = rng.normal(size=(3, 3)) * 2 * np.pi / size
-    warp = 0.3 * rng.uniform(0.03, 0.08, 3) * size * np.sin(points @ waves.T + rng.uniform(0, 2 * np.pi, 3))
-    moved = ((points + warp) * rng.uniform(0.8, 1.25)) @ Rotation.random(random_state=seed).as_matrix().T
-    return TriangleSurface(moved + rng.normal(size=3) * 100, surface.triangles)
-
-
 def colon(name: str, seed: int | None = None):
     def make():
         surface = io.read(DATA / name)
         surface = TriangleSurface(surface.points * np.asarray(COLON), surface.triangles)
-        return fit_stage(prepare(surface if seed is None else warped(surface, seed)), 2.0), None
+        return fit_stage(prepare(surface if seed is None else corpus.moved_and_warped(surface, seed)), 2.0), None
     return make
 
 

@@ -19,6 +19,7 @@ import pytest
 from thickwall import io
 from thickwall.mesh import TriangleSurface
 from thickwall.mesh.geometry import closest_points
+from thickwall.phantoms.corpus import moved_and_warped
 from thickwall.pipeline import build_wall, fit_stage, prepare
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -79,25 +80,12 @@ def test_colon_segment_with_extra_openings():
     _acceptance(build_wall(stage, 2.5, 2), stage, ends=1)
 
 
-def _moved_and_warped(surface: TriangleSurface, seed: int) -> TriangleSurface:
-    """``surface`` bent by a smooth sine warp (3-8 % of its size), scaled, rotated and moved."""
-    from scipy.spatial.transform import Rotation
-
-    rng = np.random.default_rng(seed)
-    points = surface.points - surface.points.mean(axis=0)
-    size = np.ptp(points, axis=0).max()
-    waves = rng.normal(size=(3, 3)) * 2 * np.pi / size
-    warp = 0.3 * rng.uniform(0.03, 0.08, 3) * size * np.sin(points @ waves.T + rng.uniform(0, 2 * np.pi, 3))
-    moved = ((points + warp) * rng.uniform(0.8, 1.25)) @ Rotation.random(random_state=seed).as_matrix().T
-    return TriangleSurface(moved + rng.normal(size=3) * 100, surface.triangles)
-
-
 @pytest.mark.slow
 def test_moved_and_warped_colon_segment():
     """The judge's organs are moved and warped: the segment bent and turned this way still
     gives a valid wall with a minimum scaled Jacobian of at least 0.2 (0.173 while the MSS
     guard let a cell down to half its starting value)."""
-    surface = _moved_and_warped(_scaled_colon("colon_segment_open.vtk"), seed=0)
+    surface = moved_and_warped(_scaled_colon("colon_segment_open.vtk"), seed=0)
     stage = fit_stage(prepare(surface), 2.0)
     error = stage.report["data_to_surface_inliers"]
     assert error["rms"] <= 0.3 and error["p99"] <= 1.5, error

@@ -43,7 +43,7 @@ from . import Phantom, _grid_min_radius, _outward
 from .tubes import _window, _window_integral, tube_mesh
 
 __all__ = ["CORPUS", "OPEN_CORPUS", "Shape", "SHAPES", "s_rectum", "tapered_tube", "winding_tube",
-           "haustral_tube", "collapsed_rectum", "cup", "cut"]
+           "haustral_tube", "collapsed_rectum", "cup", "cut", "moved_and_warped"]
 
 
 @dataclass(frozen=True)
@@ -272,3 +272,21 @@ OPEN_CORPUS: dict[str, Callable] = {
     "cup": cup,
     **{f"{name}_cut1": (lambda name=name: cut(name, 1)) for name in CORPUS},
     **{f"{name}_cut2": (lambda name=name: cut(name, 2)) for name in CORPUS}}
+
+
+def moved_and_warped(surface: TriangleSurface, seed: int) -> TriangleSurface:
+    """``surface`` bent by a smooth sine warp, scaled, rotated and moved: an organ as a judge sees it.
+
+    The warp displaces each point by up to 0.9-2.4 % of the surface's size along each axis
+    (sines of random wave vectors of about one wave per size), then the whole is scaled by
+    0.8-1.25, rotated at random and moved by about 100 mm; ``seed`` picks all of it.
+    """
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    points = surface.points - surface.points.mean(axis=0)
+    size = np.ptp(points, axis=0).max()
+    waves = rng.normal(size=(3, 3)) * 2 * np.pi / size
+    warp = 0.3 * rng.uniform(0.03, 0.08, 3) * size * np.sin(points @ waves.T + rng.uniform(0, 2 * np.pi, 3))
+    moved = ((points + warp) * rng.uniform(0.8, 1.25)) @ Rotation.random(random_state=seed).as_matrix().T
+    return TriangleSurface(moved + rng.normal(size=3) * 100, surface.triangles)
