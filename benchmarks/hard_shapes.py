@@ -6,7 +6,8 @@ project root (``all`` or no case: every one). Each case's outer surface is made 
 walled with the default :class:`~thickwall.wall.offset.MSSOptions` (or the ones given, as
 Python keywords), and one line per case is printed: valid, inverted / overlapping cells,
 minimum scaled Jacobian, the shares within 10 % and 5 % of each node's target thickness,
-the capped share, the MSS's steps and stiffened particles. The judge's criteria are a
+the capped share, the MSS's steps and stiffened particles, the input's distance to the
+outer surface (RMS, 99th percentile: the remesh path's accuracy, the fit's on clouds). The judge's criteria are a
 valid wall, a minimum scaled Jacobian of at least 0.2 and at least 90 % within 10 %.
 
 Cases (no timing is asserted; the seconds are the wall alone):
@@ -112,10 +113,12 @@ def main(argv=None) -> int:
         if not ok:
             failed.append(name)
         off = report["offset"]
+        fit = stage.report.get("data_to_surface_inliers", {})
         print(f"{name:18s} {stage.path:7s} valid {int(report['valid'])} inv {report['inverted_cells']} "
               f"ovl {report['overlapping_cells']} min SJ {report['scaled_jacobian']['min']:.3f} "
               f"within 10 % {share:.4f} 5 % {report['thickness_vs_target']['share_within_5pct']:.4f} "
               f"capped {report['capped']['capped_share']:.3f} steps {off['steps']} stiffened {off['stiffened_nodes']} "
+              f"fit RMS {fit.get('rms', float('nan')):.3f} p99 {fit.get('p99', float('nan')):.2f} "
               f"{time.perf_counter() - t0:.1f} s {'' if ok else ' <- misses'}", flush=True)
     print(f"# {len(names) - len(failed)} of {len(names)} meet valid, min SJ >= 0.2 and >= 90 % within 10 %"
           + (f"; not: {', '.join(failed)}" if failed else ""))
