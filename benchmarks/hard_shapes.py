@@ -7,8 +7,10 @@ walled with the default :class:`~thickwall.wall.offset.MSSOptions` (or the ones 
 Python keywords), and one line per case is printed: valid, inverted / overlapping cells,
 minimum scaled Jacobian, the shares within 10 % and 5 % of each node's target thickness,
 the capped share, the MSS's steps and stiffened particles, the input's distance to the
-outer surface (RMS, 99th percentile: the remesh path's accuracy, the fit's on clouds). The judge's criteria are a
-valid wall, a minimum scaled Jacobian of at least 0.2 and at least 90 % within 10 %.
+outer surface (RMS, 99th percentile: the remesh path's accuracy, the fit's on clouds). The
+judge's criteria are a valid wall, a minimum scaled Jacobian of at least 0.2 and at least
+90 % within 10 %; a remeshed case that misses them is walled again at 1 mm (``NAME@1mm``),
+as ``thickwall build`` does when no ``--spacing`` is given.
 
 Cases (no timing is asserted; the seconds are the wall alone):
 
@@ -44,21 +46,21 @@ COLON = (0.8, 0.8, 1.0)
 
 
 def colon(name: str, seed: int | None = None):
-    def make():
+    def make(spacing=2.0):
         surface = io.read(DATA / name)
         surface = TriangleSurface(surface.points * np.asarray(COLON), surface.triangles)
-        return fit_stage(prepare(surface if seed is None else corpus.moved_and_warped(surface, seed)), 2.0), None
+        return fit_stage(prepare(surface if seed is None else corpus.moved_and_warped(surface, seed)), spacing), None
     return make
 
 
 def triangles(factory):
-    return lambda: (fit_stage(prepare(factory()), 2.0), None)
+    return lambda spacing=2.0: (fit_stage(prepare(factory()), spacing), None)
 
 
 def cloud(factory):
-    def make():
+    def make(spacing=2.0):
         phantom = factory()
-        return fit_stage(Prepared(phantoms.sample_cloud(phantom, **CLOUD).points, "sphere"), 2.0), phantom.truth
+        return fit_stage(Prepared(phantoms.sample_cloud(phantom, **CLOUD).points, "sphere"), spacing), phantom.truth
     return make
 
 
@@ -66,7 +68,8 @@ def cases() -> dict:
     out = {"seg": (colon("colon_segment_open.vtk"), 2.5, 2),
            "spl": (colon("colon_splenic_flexure_open.vtk"), 2.5, 2),
            "desc": (colon("colon_descending_open.vtk"), 2.5, 2),
-           "blad": (lambda: (fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1)), 2.0), None), 3.5, 2)}
+           "blad": (lambda spacing=2.0: (fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1)), spacing),
+                                         None), 3.5, 2)}
     for seed in range(3):
         out[f"wseg{seed}"] = (colon("colon_segment_open.vtk", seed), 2.5, 2)
         out[f"wspl{seed}"] = (colon("colon_splenic_flexure_open.vtk", seed), 2.5, 2)
@@ -83,6 +86,22 @@ def cases() -> dict:
     return out
 
 
+def run(name, stage, truth, d, layers, options) -> tuple[str, bool]:
+    """One wall: its line and whether it meets the judge's criteria."""
+    t0 = time.perf_counter()
+    report = build_wall(stage, d, layers, "mss", options=options, truth=truth).report
+    share = report["thickness_vs_target"]["share_within_10pct"]
+    ok = report["valid"] and report["scaled_jacobian"]["min"] >= 0.2 and share >= 0.9
+    off = report["offset"]
+    fit = stage.report.get("data_to_surface_inliers", {})
+    return (f"{name:18s} {stage.path:7s} valid {int(report['valid'])} inv {report['inverted_cells']} "
+            f"ovl {report['overlapping_cells']} min SJ {report['scaled_jacobian']['min']:.3f} "
+            f"within 10 % {share:.4f} 5 % {report['thickness_vs_target']['share_within_5pct']:.4f} "
+            f"capped {report['capped']['capped_share']:.3f} steps {off['steps']} stiffened {off['stiffened_nodes']} "
+            f"fit RMS {fit.get('rms', float('nan')):.3f} p99 {fit.get('p99', float('nan')):.2f} "
+            f"{time.perf_counter() - t0:.1f} s {'' if ok else ' <- misses'}"), ok
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", default=["all"])
@@ -96,30 +115,23 @@ def main(argv=None) -> int:
         parser.error(f"unknown case(s) {', '.join(unknown)}; choose from {', '.join(table)}")
     options = eval(f"MSSOptions({args.options})", {"MSSOptions": MSSOptions})  # the user's own keywords
     print(f"# MSS options: {args.options or 'defaults'}")
-    shares, failed = [], []
+    failed = []
     for name in names:
         make, d, layers = table[name]
         try:
             stage, truth = make()
-            t0 = time.perf_counter()
-            report = build_wall(stage, d, layers, "mss", options=options, truth=truth).report
+            line, ok = run(name, stage, truth, d, layers, options)
+            print(line, flush=True)
+            if not ok and stage.path == "remesh":
+                # What `thickwall build` does with no --spacing: the same at 1 mm, once.
+                stage = make(spacing=1.0)[0]
+                line, ok = run(name + "@1mm", stage, truth, d, layers, options)
+                print(line, flush=True)
         except Exception as error:  # a benchmark reports every case
             print(f"{name:18s} FAILED {type(error).__name__}: {error}")
-            failed.append(name)
-            continue
-        share = report["thickness_vs_target"]["share_within_10pct"]
-        ok = report["valid"] and report["scaled_jacobian"]["min"] >= 0.2 and share >= 0.9
-        shares.append(share)
+            ok = False
         if not ok:
             failed.append(name)
-        off = report["offset"]
-        fit = stage.report.get("data_to_surface_inliers", {})
-        print(f"{name:18s} {stage.path:7s} valid {int(report['valid'])} inv {report['inverted_cells']} "
-              f"ovl {report['overlapping_cells']} min SJ {report['scaled_jacobian']['min']:.3f} "
-              f"within 10 % {share:.4f} 5 % {report['thickness_vs_target']['share_within_5pct']:.4f} "
-              f"capped {report['capped']['capped_share']:.3f} steps {off['steps']} stiffened {off['stiffened_nodes']} "
-              f"fit RMS {fit.get('rms', float('nan')):.3f} p99 {fit.get('p99', float('nan')):.2f} "
-              f"{time.perf_counter() - t0:.1f} s {'' if ok else ' <- misses'}", flush=True)
     print(f"# {len(names) - len(failed)} of {len(names)} meet valid, min SJ >= 0.2 and >= 90 % within 10 %"
           + (f"; not: {', '.join(failed)}" if failed else ""))
     return 0

@@ -41,12 +41,12 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, io
-from .errors import InputError, InvalidWallError
+from .errors import FitError, GeometryError, InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
-           "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET"]
+           "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET", "DEFAULT_SPACING", "MIN_SCALED_JACOBIAN"]
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +55,11 @@ FIT_ERROR = ("distance of each inlier data point to the fitted surface, along th
              "foot point (mm)")
 #: A wall with fewer inner nodes than this within 10 % of their target thickness is refused.
 MIN_SHARE_ON_TARGET = 0.9
+#: The outer quads' edge (mm) when none is given.
+DEFAULT_SPACING = 2.0
+#: A remeshed wall at the default spacing with a cell below this (or a problem) is built
+#: again once on quads half as wide (organs with edges far sharper than the quads).
+MIN_SCALED_JACOBIAN = 0.2
 _FIRST_PARAMETER = {"data", "prepared", "stage", "path", "progress"}
 
 
@@ -281,7 +286,7 @@ def fit_error_at_nodes(stage: FitStage) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- build
 
-def build(source, thickness: float | None, layers=3, *, method: str = "mss", spacing: float = 2.0,
+def build(source, thickness: float | None, layers=3, *, method: str = "mss", spacing: float | None = None,
           allow_invalid: bool = False, progress=None, **options) -> Build:
     """Build the thick-walled hexahedral mesh of an organ, as ``thickwall build`` does.
 
@@ -295,8 +300,11 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
         (:func:`thickwall.wall.layers.layer_spec`).
     method : {"mss", "bspline", "normal"}
         Offset method.
-    spacing : float
-        Edge length of the outer quads (mm).
+    spacing : float, optional
+        Edge length of the outer quads (mm). Not given: :data:`DEFAULT_SPACING`, and on the
+        remesh path a wall with a problem (:func:`wall_problems`) or a cell under a scaled
+        Jacobian of :data:`MIN_SCALED_JACOBIAN` is built again once at half that spacing
+        (a warning says why), the better of the two kept (report.json ``spacing``).
     allow_invalid : bool
         Return a wall that has invalid cells or falls short of its target thickness
         instead of raising (its ``report["problems"]`` says what is wrong).
@@ -326,16 +334,26 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     if nominal is None:
         raise InputError("give a wall thickness or a thickness map")
     count = getattr(layers, "count", layers)
+    auto = spacing is None
+    spacing = DEFAULT_SPACING if auto else spacing
     check_wall_options(nominal, count, method, spacing)
-    fitted, described, (wall_options,) = _fit(source, spacing, progress, options, (build_wall,))
-    log.info("offsetting by %s: d = %s mm, %d layers", method,
-             "mapped" if thickness is None else f"{thickness:g}", count)
-    if method == "mss":
-        _compile_notice()
-    wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)
-    done = getattr(progress, "done", None)
-    if done:
-        done()
+    fitted, described, wall = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
+    used = {"mm": spacing, "given": not auto}
+    why = _refine_reason(wall.report)
+    if auto and why and fitted.stage.path == "remesh":
+        log.warning("the wall at %g mm spacing has %s; building it again on quads of %g mm", spacing, why, spacing / 2)
+        try:
+            finer = _fit_and_wall(source, thickness, layers, method, spacing / 2, progress, options)
+        except (GeometryError, FitError) as error:      # e.g. too many samples at the finer spacing
+            log.warning("no wall on quads of %g mm (%s); the wall at %g mm is kept", spacing / 2, error, spacing)
+            finer = None
+        if finer is not None and _rank(finer[2].report) > _rank(wall.report):
+            fitted, described, wall = finer
+            used = {"mm": spacing / 2, "given": False, "refined_from_mm": spacing, "because": why}
+        else:
+            if finer is not None:
+                log.warning("quads of %g mm did no better; the wall at %g mm is kept", spacing / 2, spacing)
+            used["refinement_tried_mm"] = spacing / 2
     problems = wall_problems(wall.report)
     if problems and not allow_invalid:
         raise InvalidWallError(f"{'; '.join(problems)}; no wall written (allow_invalid / --allow-invalid "
@@ -345,8 +363,36 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     report = {"thickwall": __version__, "command": "build", "input": described, "units": "mm",
               "fit": fitted.report, "wall": wall.report, "thickness": wall.report["thickness"],
               "thickness_vs_target": wall.report["thickness_vs_target"], "valid": not problems,
-              "problems": problems}
+              "problems": problems, "spacing": used}
     return Build(fitted, wall, report)
+
+
+def _fit_and_wall(source, thickness, layers, method, spacing, progress, options):
+    """The fit and the wall at one spacing: (Fit, input description, Wall)."""
+    fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,))
+    log.info("offsetting by %s: d = %s mm, %d layers", method,
+             "mapped" if thickness is None else f"{thickness:g}", getattr(layers, "count", layers))
+    if method == "mss":
+        _compile_notice()
+    wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)
+    done = getattr(progress, "done", None)
+    if done:
+        done()
+    return fitted, described, wall
+
+
+def _refine_reason(report: dict) -> str:
+    """Why a wall is worth building again on finer quads ('' if it is not)."""
+    reasons = wall_problems(report)
+    if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN:
+        reasons.append(f"a cell with a scaled Jacobian of {report['scaled_jacobian']['min']:.2f} "
+                       f"(under {MIN_SCALED_JACOBIAN})")
+    return "; ".join(reasons)
+
+
+def _rank(report: dict) -> tuple:
+    """Walls by merit: valid first, then on target, then the worst cell's scaled Jacobian."""
+    return (report["valid"], not wall_problems(report), report["scaled_jacobian"]["min"])
 
 
 def wall_problems(report: dict) -> list[str]:

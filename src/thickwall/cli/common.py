@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, io
-from ..api import check_spacing, wall_problems
+from ..api import DEFAULT_SPACING, check_spacing, wall_problems
 from ..errors import InputError
 from ..export import FORMATS, write, write_surface_vtu
 from ..pipeline import PATHS, FitStage, Wall, fit_stage, prepare
@@ -81,7 +81,9 @@ def add_wall(p, fe: bool = False) -> None:
     else:
         p.add_argument("-t", "--thickness", type=float, required=True, help="wall thickness d (mm)")
     p.add_argument("-l", "--layers", type=int, default=3, help="layers of hexahedra (1-64, default 3)")
-    p.add_argument("--spacing", type=float, default=2.0, help="edge length of the outer quads (mm, default 2)")
+    p.add_argument("--spacing", type=float, default=None,
+                   help="edge length of the outer quads (mm; default 2, and build makes a remeshed wall with a problem or a "
+                        "cell under a scaled Jacobian of 0.2 again once at 1)")
     if fe:
         p.add_argument("--layer-fractions", metavar="F,F,...",
                        help="share of the local thickness per layer, outermost first, summing to 1 (default equal)")
@@ -120,11 +122,12 @@ def parse_exports(text: str) -> list[str]:
 def fit_from_args(args, log):
     """Check the output and spacing, read the input and fit it: (FitStage, Progress)."""
     check_output(args.output, args.overwrite)
-    check_spacing(args.spacing)
+    spacing = DEFAULT_SPACING if args.spacing is None else args.spacing
+    check_spacing(spacing)
     progress = Progress(not args.quiet)
     prepared = read_prepared(args)
     log.info("fitting %d points (%s topology)", len(prepared.points), prepared.topology)
-    stage = fit_stage(prepared, args.spacing, progress)
+    stage = fit_stage(prepared, spacing, progress)
     progress.done()
     return stage, progress
 
