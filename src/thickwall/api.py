@@ -46,7 +46,8 @@ from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
-           "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET", "DEFAULT_SPACING", "MIN_SCALED_JACOBIAN"]
+           "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET", "DEFAULT_SPACING", "MIN_SCALED_JACOBIAN",
+           "REMESH_ERROR"]
 
 log = logging.getLogger(__name__)
 
@@ -57,9 +58,12 @@ FIT_ERROR = ("distance of each inlier data point to the fitted surface, along th
 MIN_SHARE_ON_TARGET = 0.9
 #: The outer quads' edge (mm) when none is given.
 DEFAULT_SPACING = 2.0
-#: A remeshed wall at the default spacing with a cell below this (or a problem) is built
-#: again once on quads half as wide (organs with edges far sharper than the quads).
+#: A remeshed wall at the default spacing with a cell below this (or a problem, or an outer
+#: surface farther from the input than REMESH_ERROR) is built again once on quads half as
+#: wide (organs with edges far sharper than the quads).
 MIN_SCALED_JACOBIAN = 0.2
+#: RMS and 99th percentile (mm) of the input's distance to a remeshed outer surface.
+REMESH_ERROR = (0.3, 1.5)
 _FIRST_PARAMETER = {"data", "prepared", "stage", "path", "progress"}
 
 
@@ -302,8 +306,9 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
         Offset method.
     spacing : float, optional
         Edge length of the outer quads (mm). Not given: :data:`DEFAULT_SPACING`, and on the
-        remesh path a wall with a problem (:func:`wall_problems`) or a cell under a scaled
-        Jacobian of :data:`MIN_SCALED_JACOBIAN` is built again once at half that spacing
+        remesh path a wall with a problem (:func:`wall_problems`), a cell under a scaled
+        Jacobian of :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the input
+        than :data:`REMESH_ERROR` is built again once at half that spacing
         (a warning says why), the better of the two kept (report.json ``spacing``).
     allow_invalid : bool
         Return a wall that has invalid cells or falls short of its target thickness
@@ -339,7 +344,7 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     check_wall_options(nominal, count, method, spacing)
     fitted, described, wall = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
     used = {"mm": spacing, "given": not auto}
-    why = _refine_reason(wall.report)
+    why = _refine_reason(wall.report, fitted.stage.report)
     if auto and why and fitted.stage.path == "remesh":
         log.warning("the wall at %g mm spacing has %s; building it again on quads of %g mm", spacing, why, spacing / 2)
         try:
@@ -347,7 +352,7 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
         except (GeometryError, FitError) as error:      # e.g. too many samples at the finer spacing
             log.warning("no wall on quads of %g mm (%s); the wall at %g mm is kept", spacing / 2, error, spacing)
             finer = None
-        if finer is not None and _rank(finer[2].report) > _rank(wall.report):
+        if finer is not None and _rank(finer[0], finer[2]) > _rank(fitted, wall):
             fitted, described, wall = finer
             used = {"mm": spacing / 2, "given": False, "refined_from_mm": spacing, "because": why}
         else:
@@ -381,18 +386,26 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
     return fitted, described, wall
 
 
-def _refine_reason(report: dict) -> str:
+def _refine_reason(report: dict, stage_report: dict) -> str:
     """Why a wall is worth building again on finer quads ('' if it is not)."""
     reasons = wall_problems(report)
+    error = stage_report.get("data_to_surface_inliers", {})
+    if error.get("rms", 0) > REMESH_ERROR[0] or error.get("p99", 0) > REMESH_ERROR[1]:
+        reasons.append(f"an outer surface {error['rms']:.2f} mm RMS, {error['p99']:.2f} mm at the 99th percentile "
+                       f"from the input (at most {REMESH_ERROR[0]:g} and {REMESH_ERROR[1]:g})")
     if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN:
         reasons.append(f"a cell with a scaled Jacobian of {report['scaled_jacobian']['min']:.2f} "
                        f"(under {MIN_SCALED_JACOBIAN})")
     return "; ".join(reasons)
 
 
-def _rank(report: dict) -> tuple:
-    """Walls by merit: valid first, then on target, then the worst cell's scaled Jacobian."""
-    return (report["valid"], not wall_problems(report), report["scaled_jacobian"]["min"])
+def _rank(fitted: Fit, wall: Wall) -> tuple:
+    """Walls by merit: valid, on target, worst cell over MIN_SCALED_JACOBIAN, outer surface
+    within REMESH_ERROR of the input, then the worst cell's scaled Jacobian."""
+    report, error = wall.report, fitted.stage.report.get("data_to_surface_inliers", {})
+    close = error.get("rms", 0) <= REMESH_ERROR[0] and error.get("p99", 0) <= REMESH_ERROR[1]
+    worst = report["scaled_jacobian"]["min"]
+    return (report["valid"], not wall_problems(report), worst >= MIN_SCALED_JACOBIAN, close, worst)
 
 
 def wall_problems(report: dict) -> list[str]:
