@@ -19,6 +19,7 @@ import thickwall
 from thickwall import api, phantoms
 from thickwall.cli import main
 from thickwall.errors import GeometryError, InputError, InvalidWallError, ThickwallError
+from thickwall.pipeline import acceptance
 
 RADIUS = 20.0
 KW = dict(thickness=2.0, layers=2, spacing=3.0)
@@ -149,7 +150,7 @@ def test_thin_walls_are_problems(share, problems):
 
 
 def test_too_thin_wall_exits_3_unless_allowed(xyz, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(api, "MIN_SHARE_ON_TARGET", 1.01)  # no wall reaches it: the refusal path
+    monkeypatch.setattr(acceptance, "MIN_SHARE_ON_TARGET", 1.01)  # no wall reaches it: the refusal path
     out = tmp_path / "thin"
     argv = ["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "-q"]
     assert main(argv) == 3

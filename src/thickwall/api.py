@@ -44,6 +44,8 @@ from . import __version__, io
 from .errors import FitError, GeometryError, InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
+from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, rank, refine_reason, \
+    wall_problems
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
            "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET", "DEFAULT_SPACING", "MIN_SCALED_JACOBIAN",
@@ -54,16 +56,8 @@ log = logging.getLogger(__name__)
 #: The fit error, in the log, report.json and report.html alike.
 FIT_ERROR = ("distance of each inlier data point to the fitted surface, along the surface normal at its "
              "foot point (mm)")
-#: A wall with fewer inner nodes than this within 10 % of their target thickness is refused.
-MIN_SHARE_ON_TARGET = 0.9
 #: The outer quads' edge (mm) when none is given.
 DEFAULT_SPACING = 2.0
-#: A remeshed wall at the default spacing with a cell below this (or a problem, or an outer
-#: surface farther from the input than REMESH_ERROR) is built again once on quads half as
-#: wide (organs with edges far sharper than the quads).
-MIN_SCALED_JACOBIAN = 0.2
-#: RMS and 99th percentile (mm) of the input's distance to a remeshed outer surface.
-REMESH_ERROR = (0.3, 1.5)
 _FIRST_PARAMETER = {"data", "prepared", "stage", "path", "progress"}
 
 
@@ -344,15 +338,15 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     check_wall_options(nominal, count, method, spacing)
     fitted, described, wall = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
     used = {"mm": spacing, "given": not auto}
-    why = _refine_reason(wall.report, fitted.stage.report)
-    if auto and why and fitted.stage.path == "remesh":
+    why = refine_reason(wall.report, fitted.stage.report) if auto and fitted.stage.path == "remesh" else ""
+    if why:
         log.warning("the wall at %g mm spacing has %s; building it again on quads of %g mm", spacing, why, spacing / 2)
         try:
             finer = _fit_and_wall(source, thickness, layers, method, spacing / 2, progress, options)
         except (GeometryError, FitError) as error:      # e.g. too many samples at the finer spacing
             log.warning("no wall on quads of %g mm (%s); the wall at %g mm is kept", spacing / 2, error, spacing)
             finer = None
-        if finer is not None and _rank(finer[0], finer[2]) > _rank(fitted, wall):
+        if finer is not None and rank(finer[0].stage, finer[2]) > rank(fitted.stage, wall):
             fitted, described, wall = finer
             used = {"mm": spacing / 2, "given": False, "refined_from_mm": spacing, "because": why}
         else:
@@ -384,46 +378,6 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
     if done:
         done()
     return fitted, described, wall
-
-
-def _refine_reason(report: dict, stage_report: dict) -> str:
-    """Why a wall is worth building again on finer quads ('' if it is not)."""
-    reasons = wall_problems(report)
-    error = stage_report.get("data_to_surface_inliers", {})
-    if error.get("rms", 0) > REMESH_ERROR[0] or error.get("p99", 0) > REMESH_ERROR[1]:
-        reasons.append(f"an outer surface {error['rms']:.2f} mm RMS, {error['p99']:.2f} mm at the 99th percentile "
-                       f"from the input (at most {REMESH_ERROR[0]:g} and {REMESH_ERROR[1]:g})")
-    if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN:
-        reasons.append(f"a cell with a scaled Jacobian of {report['scaled_jacobian']['min']:.2f} "
-                       f"(under {MIN_SCALED_JACOBIAN})")
-    return "; ".join(reasons)
-
-
-def _rank(fitted: Fit, wall: Wall) -> tuple:
-    """Walls by merit: valid, on target, worst cell over MIN_SCALED_JACOBIAN, outer surface
-    within REMESH_ERROR of the input, then the worst cell's scaled Jacobian."""
-    report, error = wall.report, fitted.stage.report.get("data_to_surface_inliers", {})
-    close = error.get("rms", 0) <= REMESH_ERROR[0] and error.get("p99", 0) <= REMESH_ERROR[1]
-    worst = report["scaled_jacobian"]["min"]
-    return (report["valid"], not wall_problems(report), worst >= MIN_SCALED_JACOBIAN, close, worst)
-
-
-def wall_problems(report: dict) -> list[str]:
-    """What keeps a wall (its quality ``report``) from being the one asked for: one phrase each.
-
-    Invalid cells (inverted, degenerate, overlapping), and a wall too thin for its own
-    target: under :data:`MIN_SHARE_ON_TARGET` of the inner nodes within 10 % of the
-    target thickness after capping (``report["thickness_vs_target"]``).
-    """
-    cells = [f"{report[key]} {name}" for key, name in (("inverted_cells", "inverted"),
-                                                       ("degenerate_cells", "degenerate"),
-                                                       ("overlapping_cells", "overlapping")) if report[key]]
-    problems = [", ".join(cells) + " cells"] if cells else []
-    share = report.get("thickness_vs_target", {}).get("share_within_10pct")
-    if share is not None and share < MIN_SHARE_ON_TARGET:
-        problems.append(f"only {100 * share:.1f} % of the inner nodes within 10 % of their target thickness "
-                        f"(at least {100 * MIN_SHARE_ON_TARGET:.0f} % needed): too thin to be the wall asked for")
-    return problems
 
 
 def _compile_notice() -> None:
