@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 from scipy.spatial.transform import Rotation
 
+import shared_fits
+
 from thickwall.surface import bspline as bs
 from thickwall.surface import fit
 from thickwall.surface.bspline import BSplineSurface
@@ -85,10 +87,9 @@ def sphere_points(n, seed=0, radius=RADIUS):
     return radius * p / np.linalg.norm(p, axis=1)[:, None]
 
 
-@functools.lru_cache(maxsize=None)
 def fitted_sphere():
-    """fit_surface of 10K noise-free sphere points (the same cloud as in test_fit)."""
-    return fit.fit_surface(sphere_points(10_000, seed=0)).surface
+    """fit_surface of 10K noise-free sphere points (the same cloud and fit as in test_fit: shared_fits)."""
+    return shared_fits.exact_sphere_stage().fit.surface
 
 
 @functools.lru_cache(maxsize=None)

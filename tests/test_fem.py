@@ -34,8 +34,8 @@ from scipy.sparse.linalg import splu  # noqa: E402
 from skfem.helpers import dot  # noqa: E402
 from skfem.models.elasticity import lame_parameters, linear_elasticity  # noqa: E402
 
+import shared_fits  # noqa: E402
 from thickwall import io, pipeline  # noqa: E402
-from thickwall.pipeline import Prepared, build_wall, fit_stage  # noqa: E402
 from thickwall.wall.quality import hex_volumes
 
 slow = pytest.mark.slow
@@ -148,11 +148,10 @@ def outer_normals(wall):
 
 @pytest.fixture(scope="module")
 def shell():
-    rng = np.random.default_rng(0)
-    p = rng.standard_normal((10_000, 3))
-    p = B_OUT * p / np.linalg.norm(p, axis=1, keepdims=True)
-    stage = fit_stage(Prepared(p, "sphere"))
-    wall = build_wall(stage, B_OUT - A_IN, 3, "mss")
+    # 10K noise-free points of the sphere of radius b (default_rng(0)), fitted at 2 mm, mss wall of
+    # b - a = 3 mm in 3 layers: built once for this file and test_offset (shared_fits)
+    assert shared_fits.SPHERE_RADIUS == B_OUT and B_OUT - A_IN == 3.0
+    wall = shared_fits.exact_sphere_wall()
     return wall, Solution(wall.mesh)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import shared_fits
 from thickwall.surface import fit
 from thickwall.mesh import geometry
 from thickwall import phantoms
@@ -93,7 +94,7 @@ def name(request):
 
 @pytest.fixture(scope="module")
 def clean_sphere():
-    return fit.fit_surface(sphere_points(10_000, seed=0))
+    return shared_fits.exact_sphere_stage().fit     # fit_surface(sphere_points(10_000, seed=0)), fitted once
 
 
 # ----------------------------------------------------------------------------- exact sphere

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from thickwall.surface import fit
+import shared_fits
 from thickwall.errors import GeometryError
 from thickwall.wall.hexmesh import MAX_LAYERS, build_hexmesh
 from thickwall.mesh import QuadSurface
@@ -68,18 +68,12 @@ def corner_determinants(points, hexahedra):
     return np.stack([np.linalg.det(trilinear_jacobians(points, hexahedra, c)) for c in VTK_CORNERS], axis=1)
 
 
-def sphere_points(n, radius=R_OUT, seed=0):
-    rng = np.random.default_rng(seed)
-    p = rng.standard_normal((n, 3))
-    return radius * p / np.linalg.norm(p, axis=1, keepdims=True)
-
-
 # ----------------------------------------------------------------------------- fixtures
 
 @pytest.fixture(scope="module")
 def sphere_surface():
-    """A closed B-spline fitted to 10,000 noise-free points of the sphere of radius 20."""
-    return fit.fit_surface(sphere_points(10_000)).surface
+    """A closed B-spline fitted to 10,000 noise-free points of the sphere of radius 20 (fitted once: shared_fits)."""
+    return shared_fits.exact_sphere_stage().fit.surface
 
 
 def exact_shell(surface, spacing):

@@ -23,6 +23,7 @@ import math
 import numpy as np
 import pytest
 
+import shared_fits
 from thickwall.surface import fit
 from thickwall import phantoms
 from thickwall.errors import GeometryError
@@ -74,12 +75,13 @@ def summary(report, key="thickness") -> str:
 
 @pytest.fixture(scope="module")
 def sphere_stage():
-    return fit_stage(Prepared(sphere_points(10_000), "sphere"), 2.0)
+    return shared_fits.exact_sphere_stage()     # fit_stage(Prepared(sphere_points(10_000), "sphere"), 2.0), once
 
 
 @pytest.fixture(scope="module")
 def sphere_wall(sphere_stage):
-    return build_wall(sphere_stage, D_SPHERE, 3, "mss")
+    assert shared_fits.SPHERE_RADIUS == R_OUT
+    return shared_fits.exact_sphere_wall()      # build_wall(sphere_stage, D_SPHERE, 3, "mss"), once
 
 
 @pytest.fixture(scope="module")

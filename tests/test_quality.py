@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import shared_fits
 from thickwall.surface import fit
 from thickwall.wall.hexmesh import build_hexmesh
 from thickwall.mesh import QuadSurface, TriangleSurface
@@ -149,10 +150,8 @@ SPACING = 3.0
 @pytest.fixture(scope="module")
 def shell():
     """Exact spherical shell 20 / 17 mm on the quad grid of a fitted sphere (3 mm quads)."""
-    rng = np.random.default_rng(0)
-    p = rng.standard_normal((10_000, 3))
-    p = 20.0 * p / np.linalg.norm(p, axis=1, keepdims=True)
-    sampled = sample_quads(fit.fit_surface(p).surface, SPACING)
+    # the fit of 10K noise-free points of the sphere of radius 20 (default_rng(0)), fitted once: shared_fits
+    sampled = sample_quads(shared_fits.exact_sphere_stage().fit.surface, SPACING)
     u = sampled.points / np.linalg.norm(sampled.points, axis=1, keepdims=True)
     outer = QuadSurface(20.0 * u, sampled.quads, u, sampled.uv)
     return outer, outer.with_points(17.0 * u, u)

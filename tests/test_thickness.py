@@ -11,6 +11,7 @@ import re
 import numpy as np
 import pytest
 
+import shared_fits
 from thickwall import phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import QuadSurface, TriangleSurface
@@ -23,8 +24,7 @@ from thickwall.wall.thickness import (MATERIAL, gradient_limited, inscribed_radi
 
 @pytest.fixture(scope="module")
 def sphere_stage():
-    p = np.random.default_rng(0).standard_normal((10_000, 3))
-    return fit_stage(Prepared(20.0 * p / np.linalg.norm(p, axis=1, keepdims=True), "sphere"), 2.0)
+    return shared_fits.exact_sphere_stage()      # 10K noise-free points (default_rng(0)), 2 mm, fitted once
 
 
 @pytest.fixture(scope="module")

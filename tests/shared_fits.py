@@ -1,0 +1,42 @@
+"""Fits and walls that several test files build alike, computed once per test session.
+
+Each is cached (functools.lru_cache): the first test file that asks computes it and the
+files after it reuse it; a file run alone computes what it needs itself. What comes back
+is shared between files, so tests must not modify it.
+
+* The exact sphere: 10K noise-free points uniform on the sphere of radius 20 mm about the
+  origin (``default_rng(0)``), fitted and sampled at the default 2 mm (test_bspline,
+  test_fem, test_fit, test_hexmesh, test_offset, test_quality, test_thickness), and its
+  mss wall of 3 mm in 3 layers (test_fem, test_offset).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from thickwall.pipeline import Prepared, build_wall, fit_stage
+
+SPHERE_RADIUS = 20.0
+
+
+@lru_cache(maxsize=None)
+def exact_sphere_points(n: int = 10_000, seed: int = 0, radius: float = SPHERE_RADIUS) -> np.ndarray:
+    """``n`` exact points uniform on a sphere of ``radius`` about the origin (read-only)."""
+    p = np.random.default_rng(seed).standard_normal((n, 3))
+    points = radius * p / np.linalg.norm(p, axis=1, keepdims=True)
+    points.setflags(write=False)
+    return points
+
+
+@lru_cache(maxsize=None)
+def exact_sphere_stage():
+    """The exact sphere's fit (``fit_stage(...).fit`` is ``fit_surface`` of the points) at 2 mm quads."""
+    return fit_stage(Prepared(exact_sphere_points(), "sphere"), 2.0)
+
+
+@lru_cache(maxsize=None)
+def exact_sphere_wall():
+    """The mss wall of 3 mm in 3 layers on :func:`exact_sphere_stage` (a shell 20 / 17 mm)."""
+    return build_wall(exact_sphere_stage(), 3.0, 3, "mss")
