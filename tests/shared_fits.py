@@ -8,6 +8,8 @@ is shared between files, so tests must not modify it.
   origin (``default_rng(0)``), fitted and sampled at the default 2 mm (test_bspline,
   test_fem, test_fit, test_hexmesh, test_offset, test_quality, test_thickness), and its
   mss wall of 3 mm in 3 layers (test_fem, test_offset).
+* The phantoms' noisy 40K-point clouds (sigma 0.3 mm, 1 % outliers 4 mm off, seed 1)
+  fitted at 2 mm (test_fit, test_offset, test_sample), and the phantoms themselves.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from thickwall import phantoms
 from thickwall.pipeline import Prepared, build_wall, fit_stage
 
 SPHERE_RADIUS = 20.0
@@ -40,3 +43,24 @@ def exact_sphere_stage():
 def exact_sphere_wall():
     """The mss wall of 3 mm in 3 layers on :func:`exact_sphere_stage` (a shell 20 / 17 mm)."""
     return build_wall(exact_sphere_stage(), 3.0, 3, "mss")
+
+
+@lru_cache(maxsize=None)
+def phantom(name: str):
+    """``phantoms.PHANTOMS[name]()``."""
+    return phantoms.PHANTOMS[name]()
+
+
+def phantom_stage(name: str, n_points: int = 40_000, noise: float = 0.3, outliers: float = 0.01,
+                  outlier_distance: float = 4.0, seed: int = 1):
+    """``fit_stage`` at 2 mm of ``phantoms.sample_cloud(phantom(name), n_points, ...)`` as a closed organ.
+
+    Its ``.fit`` is ``fit_surface`` of the cloud. Cached by value, however the options are passed.
+    """
+    return _phantom_stage(name, int(n_points), float(noise), float(outliers), float(outlier_distance), int(seed))
+
+
+@lru_cache(maxsize=None)
+def _phantom_stage(name, n_points, noise, outliers, outlier_distance, seed):
+    cloud = phantoms.sample_cloud(phantom(name), n_points, noise, outliers, outlier_distance, seed)
+    return fit_stage(Prepared(cloud.points, "sphere"), 2.0)

@@ -47,9 +47,8 @@ def sphere_points(n, seed=0, radius=RADIUS):
     return radius * p / np.linalg.norm(p, axis=1)[:, None]
 
 
-@functools.lru_cache(maxsize=None)
 def phantom(name):
-    return phantoms.PHANTOMS[name]()
+    return shared_fits.phantom(name)        # phantoms.PHANTOMS[name](), built once
 
 
 @functools.lru_cache(maxsize=None)
@@ -60,9 +59,9 @@ def cloud(name, outliers=CLOUD["outliers"]):
     return points
 
 
-@functools.lru_cache(maxsize=None)
 def fitted(name):
-    return fit.fit_surface(cloud(name))
+    # fit.fit_surface(cloud(name)), the fit of fit_stage: fitted once for this file, test_offset and test_sample
+    return shared_fits.phantom_stage(name, N_POINTS, **CLOUD).fit
 
 
 def fitted_to_true(surface, truth_points, truth_triangles):

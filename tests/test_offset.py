@@ -25,11 +25,10 @@ import pytest
 
 import shared_fits
 from thickwall.surface import fit
-from thickwall import phantoms
 from thickwall.errors import GeometryError
 from thickwall.mesh import QuadSurface
 from thickwall.wall.offset import METHODS, MSSOptions, offset_normal
-from thickwall.pipeline import Prepared, build_wall, check_wall_options, fit_stage
+from thickwall.pipeline import build_wall, check_wall_options
 from thickwall.wall.quality import DEGENERATE
 from thickwall.surface.sample import sample_quads
 from thickwall.wall.quality import hex_volumes
@@ -90,9 +89,9 @@ def phantom_data():
 
     def get(name):
         if name not in cache:
-            ph = phantoms.PHANTOMS[name]()
-            cloud = phantoms.sample_cloud(ph, **CLOUD)
-            cache[name] = (ph, fit_stage(Prepared(cloud.points, "sphere"), 2.0))
+            # fit_stage(Prepared(phantoms.sample_cloud(ph, **CLOUD).points, "sphere"), 2.0): fitted once for
+            # this file, test_fit and test_sample
+            cache[name] = (shared_fits.phantom(name), shared_fits.phantom_stage(name, **CLOUD))
         return cache[name]
     return get
 

@@ -7,6 +7,7 @@ import functools
 import numpy as np
 import pytest
 
+import shared_fits
 from thickwall.surface import fit
 from thickwall import phantoms
 from thickwall.mesh import topology
@@ -24,10 +25,9 @@ CYLINDER_RADIUS, CYLINDER_LENGTH = 10.0, 50.0
 
 @functools.lru_cache(maxsize=None)
 def fitted_surface(name):
-    """fit_surface of the 40K-point noisy cloud of a phantom (computed once per session)."""
-    ph = phantoms.PHANTOMS[name]()
-    points = phantoms.sample_cloud(ph, 40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1).points
-    return fit.fit_surface(points).surface
+    """fit_surface of the 40K-point noisy cloud of a phantom (computed once per session, with test_fit's and
+    test_offset's: shared_fits)."""
+    return shared_fits.phantom_stage(name, 40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1).fit.surface
 
 
 @functools.lru_cache(maxsize=None)
