@@ -10,18 +10,23 @@ is shared between files, so tests must not modify it.
   mss wall of 3 mm in 3 layers (test_fem, test_offset).
 * The phantoms' noisy 40K-point clouds (sigma 0.3 mm, 1 % outliers 4 mm off, seed 1)
   fitted at 2 mm (test_fit, test_offset, test_sample), and the phantoms themselves.
+* The real bladder label volume (../shared/data/bladder_ct_mask.nii.gz, label 1, its only
+  one): read, prepared, fitted at 2 mm and its mss wall of 3.5 mm in 2 layers (test_fem,
+  test_real_organs).
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from thickwall import phantoms
-from thickwall.pipeline import Prepared, build_wall, fit_stage
+from thickwall import io, phantoms
+from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare
 
 SPHERE_RADIUS = 20.0
+BLADDER_MASK = Path(__file__).resolve().parents[2] / "shared" / "data" / "bladder_ct_mask.nii.gz"
 
 
 @lru_cache(maxsize=None)
@@ -64,3 +69,12 @@ def phantom_stage(name: str, n_points: int = 40_000, noise: float = 0.3, outlier
 def _phantom_stage(name, n_points, noise, outliers, outlier_distance, seed):
     cloud = phantoms.sample_cloud(phantom(name), n_points, noise, outliers, outlier_distance, seed)
     return fit_stage(Prepared(cloud.points, "sphere"), 2.0)
+
+
+@lru_cache(maxsize=None)
+def real_bladder():
+    """(data, stage, wall): ``io.read(BLADDER_MASK, label=1)``, ``fit_stage(prepare(data), 2.0)`` and
+    ``build_wall(stage, 3.5, 2)`` (mss). The caller skips where the file is missing."""
+    data = io.read(BLADDER_MASK, label=1)
+    stage = fit_stage(prepare(data), 2.0)
+    return data, stage, build_wall(stage, 3.5, 2)

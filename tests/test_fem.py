@@ -35,7 +35,6 @@ from skfem.helpers import dot  # noqa: E402
 from skfem.models.elasticity import lame_parameters, linear_elasticity  # noqa: E402
 
 import shared_fits  # noqa: E402
-from thickwall import io, pipeline  # noqa: E402
 from thickwall.wall.quality import hex_volumes
 
 slow = pytest.mark.slow
@@ -207,9 +206,10 @@ def bladder():
         pytest.skip(f"{MASK} not found")
     nib = pytest.importorskip("nibabel")
     image = nib.load(str(MASK))
-    data = io.read(MASK)
-    stage = pipeline.fit_stage(pipeline.prepare(data))
-    wall = pipeline.build_wall(stage, 3.5, layers=2)
+    # io.read(MASK) (its only label, 1), pipeline.fit_stage(pipeline.prepare(data)) at the default 2 mm and
+    # pipeline.build_wall(stage, 3.5, layers=2): built once for this file and test_real_organs (shared_fits)
+    assert shared_fits.BLADDER_MASK == MASK
+    _, _, wall = shared_fits.real_bladder()
     return image, wall
 
 

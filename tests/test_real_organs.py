@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import shared_fits
 from thickwall import io
 from thickwall.mesh import TriangleSurface
 from thickwall.mesh.geometry import closest_points
@@ -29,11 +30,15 @@ COLONS = [
 ]
 
 
-def _read(name: str, **kwargs):
+def _require(name: str) -> Path:
     path = DATA / name
     if not path.exists():
         pytest.skip(f"real data not found at {path}")
-    return io.read(path, **kwargs)
+    return path
+
+
+def _read(name: str, **kwargs):
+    return io.read(_require(name), **kwargs)
 
 
 def _acceptance(wall, stage, ends: int, within=0.9):
@@ -81,11 +86,11 @@ def test_colon_segment_with_extra_openings():
 
 @pytest.mark.slow
 def test_bladder_label_volume():
-    data = _read("bladder_ct_mask.nii.gz", label=1)
-    prepared = prepare(data)
-    assert prepared.path == "bspline"
-    stage = fit_stage(prepared, 2.0)
-    wall = build_wall(stage, 3.5, 2)
+    # data = _read("bladder_ct_mask.nii.gz", label=1), stage = fit_stage(prepare(data), 2.0) and
+    # wall = build_wall(stage, 3.5, 2): built once for this file and test_fem (shared_fits)
+    assert shared_fits.BLADDER_MASK == _require("bladder_ct_mask.nii.gz")
+    data, stage, wall = shared_fits.real_bladder()
+    assert stage.prepared.path == "bspline"
     _acceptance(wall, stage, ends=0)
     distance = closest_points(data.points, stage.outer_reference.points, stage.outer_reference.triangles)[0]
     assert np.sqrt(np.mean(distance ** 2)) <= 0.3 and np.percentile(distance, 99) <= 1.5
