@@ -31,7 +31,7 @@ import pytest
 
 skfem = pytest.importorskip("skfem")
 from scipy.sparse.linalg import splu  # noqa: E402
-from skfem.helpers import dot  # noqa: E402
+from skfem.helpers import dot, grad  # noqa: E402
 from skfem.models.elasticity import lame_parameters, linear_elasticity  # noqa: E402
 
 import shared_fits  # noqa: E402
@@ -64,6 +64,26 @@ def rigid_modes(x):
     return g.reshape(3 * n, 6)
 
 
+def elasticity(e=E, nu=NU):
+    """skfem's ``linear_elasticity(*lame_parameters(e, nu))`` written out, as a skfem BilinearForm.
+
+    2 mu eps(u) : eps(v) + lambda div u div v, with eps(u) : eps(v) = (grad u : grad v +
+    grad u : grad v^T) / 2: the same matrix to round-off (test_elasticity_form_is_skfems),
+    assembled about 3 times faster (skfem calls the form once for each of the 24 x 24 pairs
+    of a hexahedron's basis functions, and the model's sym_grad, eye and ddot allocate on
+    every call: 34 s of the bladder's 80 s).
+    """
+    lam, mu = lame_parameters(e, nu)
+
+    @skfem.BilinearForm
+    def form(u, v, w):
+        gu, gv = grad(u), grad(v)
+        return (mu * (np.einsum("ij...,ij...->...", gu, gv) + np.einsum("ij...,ji...->...", gu, gv))
+                + lam * np.einsum("ii...->...", gu) * np.einsum("ii...->...", gv))
+
+    return form
+
+
 class Solution:
     """Linear elastic wall under internal pressure on its inner (lumen) faces."""
 
@@ -77,7 +97,7 @@ class Solution:
         self.reference_sign = np.sign(reference.mapping().detDF(skfem.Basis(reference, skfem.ElementHex1()).X))
         self.element_volumes = basis.dx.sum(axis=1)
 
-        K = linear_elasticity(*lame_parameters(e, nu)).assemble(basis)
+        K = elasticity(e, nu).assemble(basis)
         boundary = m.boundary_facets()
         on_inner = np.zeros(m.nvertices, bool)
         on_inner[mesh.inner_nodes] = True
@@ -141,6 +161,17 @@ def outer_normals(wall):
         np.add.at(acc, mesh.outer_faces()[:, k], face)
     n = acc[mesh.outer_nodes]
     return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def test_elasticity_form_is_skfems():
+    """The written-out form assembles skfem's linear_elasticity matrix (on 64 distorted hexahedra)."""
+    m = skfem.MeshHex().refined(2)
+    p = m.p + np.random.default_rng(0).uniform(-0.05, 0.05, m.p.shape)
+    basis = skfem.Basis(skfem.MeshHex(p, m.t), skfem.ElementVector(skfem.ElementHex1()), intorder=2)
+    for e, nu in ((E, NU), (210.0, 0.45)):
+        ours = elasticity(e, nu).assemble(basis)
+        theirs = linear_elasticity(*lame_parameters(e, nu)).assemble(basis)
+        assert abs(ours - theirs).max() <= 1e-12 * abs(theirs).max()
 
 
 # ----------------------------------------------------------------------------- spherical shell
