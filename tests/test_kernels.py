@@ -15,6 +15,13 @@ QUAD = np.array([[0, 1, 2, 3]], dtype=np.int64)
 SQUARE = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
 
 
+def readonly(a):
+    """``a``, read-only: offset_mss passes the outer points so, and a writable array would make numba
+    compile close_pairs a second time (some 7 s on a fresh cache) for the same code."""
+    a.setflags(write=False)
+    return a
+
+
 def numpy_cell_ok(inner, outer, quads, min_sine, min_jacobian):
     """The guard's test written with the library's numpy functions."""
     cells = np.concatenate([quads, quads + len(inner)], axis=1)
@@ -56,7 +63,7 @@ def test_cell_ok_on_a_cube_and_a_flipped_cell():
 def test_close_pairs_are_exactly_the_pairs_within_the_radius(seed, radius, exclusion):
     rng = np.random.default_rng(seed)
     x = rng.uniform(0, 1, size=(400, 3))
-    outer = x + rng.normal(scale=0.05, size=x.shape)
+    outer = readonly(x + rng.normal(scale=0.05, size=x.shape))
     got = kernels.close_pairs(x, outer, radius, exclusion)
     assert np.all(got[:, 0] < got[:, 1])
     want = cKDTree(x).query_pairs(radius, output_type="ndarray")
@@ -67,7 +74,7 @@ def test_close_pairs_are_exactly_the_pairs_within_the_radius(seed, radius, exclu
 def test_close_pairs_of_a_flat_cloud():
     # A zero extent along one axis must not break the cell list.
     x = np.stack([np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)], axis=1)
-    pairs = kernels.close_pairs(x, x, 0.03, 0.0)
+    pairs = kernels.close_pairs(x, readonly(x.copy()), 0.03, 0.0)
     assert len(pairs) == 49
 
 
