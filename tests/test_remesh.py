@@ -20,6 +20,8 @@ percentile) of the input, and at least 90 % of the wall within 10 % of its thick
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -75,8 +77,15 @@ def cup(level: int, radius: float) -> TriangleSurface:
     return TriangleSurface(v[used], f.reshape(-1, 3))
 
 
-def build(surface: TriangleSurface, thickness: float, layers: int = 2):
-    stage = fit_stage(prepare(surface), 2.0)
+@functools.lru_cache(maxsize=None)
+def cup_stage(level: int, radius: float):
+    """``fit_stage(prepare(cup(level, radius)), 2.0)``: remeshed once for the tests of the same cup."""
+    return fit_stage(prepare(cup(level, radius)), 2.0)
+
+
+def build(surface: TriangleSurface, thickness: float, layers: int = 2, stage=None):
+    """``fit_stage(prepare(surface), 2.0)`` (or ``stage``, the one of that surface) and its wall."""
+    stage = fit_stage(prepare(surface), 2.0) if stage is None else stage
     assert stage.path == "remesh" and stage.fit is None
     return stage, build_wall(stage, thickness, layers)
 
@@ -118,7 +127,7 @@ def test_long_winding_tube():
 
 def test_cup_is_built_open():
     surface = cup(4, 20.0)
-    stage, wall = build(surface, 3.0)
+    stage, wall = build(surface, 3.0, stage=cup_stage(4, 20.0))
     check(surface, stage, wall, ends=1)
     assert stage.prepared.topology == "open"
 
@@ -127,7 +136,7 @@ def test_coarse_cup():
     surface = cup(3, 30.0)
     edges = np.linalg.norm(surface.points[surface.triangles] - surface.points[np.roll(surface.triangles, 1, 1)], axis=2)
     assert 400 <= len(np.unique(surface.triangles)) <= 600 and 4.0 <= np.median(edges) <= 6.0
-    stage, wall = build(surface, 3.0)
+    stage, wall = build(surface, 3.0, stage=cup_stage(3, 30.0))
     check(surface, stage, wall, ends=1)
 
 
@@ -173,7 +182,7 @@ def test_remeshed_quads_are_good_and_open_where_the_input_is():
 
 def test_stage_projects_onto_the_outer_surface_on_both_paths():
     surface = cup(4, 20.0)
-    stage = fit_stage(prepare(surface), 2.0)
+    stage = cup_stage(4, 20.0)          # fit_stage(prepare(surface), 2.0)
     rng = np.random.default_rng(1)
     points = stage.outer.points[rng.choice(len(stage.outer.points), 50)] + rng.normal(0, 0.3, (50, 3))
     foot, normals = stage.project(points)
@@ -207,8 +216,7 @@ def test_three_cut_ends_all_stay_open(caplog):
 
 def test_twenty_node_cells_on_a_remeshed_cup():
     """--order 2 on the remesh path: outer mid-edge nodes on the outer quads, cells not inverted."""
-    surface = cup(3, 30.0)
-    stage = fit_stage(prepare(surface), 2.0)
+    stage = cup_stage(3, 30.0)          # fit_stage(prepare(cup(3, 30.0)), 2.0)
     wall = build_wall(stage, 3.0, 2, order=2)
     mesh = wall.mesh
     assert mesh.order == 2 and wall.report["quadratic"]["inverted_cells"] == 0
