@@ -6,10 +6,12 @@ test_cli.py, so that one build serves the whole file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import subprocess
 import sys
+from io import StringIO
 
 import meshio
 import numpy as np
@@ -79,10 +81,22 @@ def test_write_by_extension_and_to_meshio(built, tmp_path):
         built.write(tmp_path / "wall.obj")
 
 
-def test_cli_gives_the_same_wall(built, xyz, tmp_path):
-    out = tmp_path / "wall"
-    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "--no-report",
-                 "-q"]) == 0
+@pytest.fixture(scope="module")
+def cli_built(xyz, tmp_path_factory):
+    """``thickwall build`` of the same file and options (no report): its folder and its stderr.
+
+    One run for the two tests that read it (the same wall; the log of a run that is not quiet).
+    """
+    out = tmp_path_factory.mktemp("cli") / "named"
+    err = StringIO()
+    with contextlib.redirect_stderr(err):        # the CLI's logging writes to sys.stderr as it is at the call
+        code = main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "--no-report"])
+    assert code == 0, err.getvalue()
+    return out, err.getvalue()
+
+
+def test_cli_gives_the_same_wall(built, cli_built):
+    out, _ = cli_built
     report = json.loads((out / "report.json").read_text())
     assert report["thickness"] == built.report["thickness"]
     assert report["fit"]["fit_error"] == built.report["fit"]["fit_error"]
@@ -164,10 +178,8 @@ def test_too_thin_wall_exits_3_unless_allowed(xyz, tmp_path, monkeypatch, capsys
     assert f"<td>{rms:.4g} / " in page and api.FIT_ERROR in page  # the log's fit error, named alike
 
 
-def test_logs_name_the_final_folder_and_the_fit_error(xyz, tmp_path, capsys):
-    out = tmp_path / "named"
-    assert main(["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "--no-report"]) == 0
-    err = capsys.readouterr().err
+def test_logs_name_the_final_folder_and_the_fit_error(cli_built):
+    out, err = cli_built
     assert f"to {out}/wall.vtu" in err and f"-> {out}" in err
     assert f"/.{out.name}." not in err  # the hidden temporary folder is never named
     report = json.loads((out / "report.json").read_text())
