@@ -110,10 +110,12 @@ def test_arrays_and_meshio_meshes_in(cloud):
     quads = meshio.Mesh(np.eye(4, 3), [("quad", np.array([[0, 1, 2, 3]]))])
     assert api._as_data(quads, {})[0].triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
     assert isinstance(api._as_data(meshio.Mesh(cloud, []), {})[0], thickwall.Cloud)
-    truth = phantoms.sphere().truth
-    fitted = thickwall.fit(meshio.Mesh(truth.points, [("triangle", truth.triangles)]), spacing=3.0)
+    # A sphere of radius 20 mm as a meshio triangle mesh: 10K vertices (the sphere phantom's truth, 41K,
+    # took 4 times as long to remesh, 9 s, for the same check)
+    vertices, triangles = phantoms._icosphere(5)
+    fitted = thickwall.fit(meshio.Mesh(RADIUS * vertices, [("triangle", triangles)]), spacing=3.0)
     outer = fitted.outer.points
-    assert np.abs(np.linalg.norm(outer - truth.points.mean(axis=0), axis=1) - RADIUS).max() < 0.2
+    assert np.abs(np.linalg.norm(outer - RADIUS * vertices.mean(axis=0), axis=1) - RADIUS).max() < 0.2
 
 
 def test_fit_evaluates_and_samples(cloud):
