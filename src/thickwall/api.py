@@ -233,14 +233,19 @@ def fit(source, *, spacing: float = 2.0, progress=None, **options) -> Fit:
     return _fit(source, spacing, progress, options, ())[0]
 
 
-def _fit(source, spacing, progress, options: dict, later: tuple):
+def _fit(source, spacing, progress, options: dict, later: tuple, again=None):
+    """Read, prepare and fit ``source``; ``again``: the (Prepared, description) of an earlier
+    call on the same source, fitted anew at this spacing without reading it again."""
     check_spacing(spacing)
     read_options, prepare_options, fit_options, *rest = _route(options, io.read, prepare, fit_stage, *later)
-    if not isinstance(source, (str, os.PathLike)):  # what only the reader takes has no use here
-        read_options = {k: v for k, v in read_options.items()
-                        if k not in prepare_options and k not in fit_options and v is not None}
-    data, described = _as_data(source, read_options)
-    prepared = prepare(data, **prepare_options)
+    if again is not None:
+        prepared, described = again
+    else:
+        if not isinstance(source, (str, os.PathLike)):  # what only the reader takes has no use here
+            read_options = {k: v for k, v in read_options.items()
+                            if k not in prepare_options and k not in fit_options and v is not None}
+        data, described = _as_data(source, read_options)
+        prepared = prepare(data, **prepare_options)
     if prepared.path == "remesh":
         log.info("remeshing the surface (%s topology)", prepared.topology)
     else:
@@ -342,7 +347,8 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     if why:
         log.warning("the wall at %g mm spacing has %s; building it again on quads of %g mm", spacing, why, spacing / 2)
         try:
-            finer = _fit_and_wall(source, thickness, layers, method, spacing / 2, progress, options)
+            finer = _fit_and_wall(source, thickness, layers, method, spacing / 2, progress, options,
+                                  again=(fitted.stage.prepared, described))
         except (GeometryError, FitError) as error:      # e.g. too many samples at the finer spacing
             log.warning("no wall on quads of %g mm (%s); the wall at %g mm is kept", spacing / 2, error, spacing)
             finer = None
@@ -366,9 +372,9 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     return Build(fitted, wall, report)
 
 
-def _fit_and_wall(source, thickness, layers, method, spacing, progress, options):
-    """The fit and the wall at one spacing: (Fit, input description, Wall)."""
-    fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,))
+def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None):
+    """The fit and the wall at one spacing: (Fit, input description, Wall); ``again`` as :func:`_fit`'s."""
+    fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,), again)
     log.info("offsetting by %s: d = %s mm, %d layers", method,
              "mapped" if thickness is None else f"{thickness:g}", getattr(layers, "count", layers))
     if method == "mss":
