@@ -1,10 +1,14 @@
-"""The rules a built wall is judged by: refused, worth building again on finer quads, the better of two."""
+"""The rules a built wall is judged by: refused, worth building again (on the remesh path, on finer quads), the better of two."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
-from thickwall.pipeline.acceptance import rank, refine_reason, wall_problems
+import numpy as np
+
+from thickwall.errors import GeometryError
+from thickwall.pipeline import Prepared
+from thickwall.pipeline.acceptance import better_wall, rank, refine_reason, wall_problems
 
 
 def wall_report(inverted=0, overlapping=0, worst=0.4, share=0.97):
@@ -29,6 +33,7 @@ def test_each_reason_to_refine_is_named():
     assert "1.60 mm at the 99th" in refine_reason(wall_report(), fitted(0.2, 1.6))
     # A fit report without the remesh path's distances (the B-spline path) is no reason.
     assert refine_reason(wall_report(), {}) == ""
+    assert refine_reason(wall_report(), {"data_to_surface_inliers": {"rms": 0.32, "max": 3.0}}) == ""
 
 
 def test_walls_rank_validity_first_then_the_criteria_then_the_worst_cell():
@@ -39,3 +44,89 @@ def test_walls_rank_validity_first_then_the_criteria_then_the_worst_cell():
     assert ranked(wall_report(worst=0.21)) > ranked(wall_report(worst=0.19))
     assert ranked(wall_report(worst=0.25)) > ranked(wall_report(worst=0.4), fitted(0.35, 1.0))
     assert ranked(wall_report(worst=0.3)) > ranked(wall_report(worst=0.25))
+
+
+def stage(path="bspline", spacing=2.0, surface=True, rms=0.1):
+    prepared = Prepared(np.zeros((1, 3)), "sphere", path=path, surface=object() if surface else None)
+    return SimpleNamespace(path=path, spacing=spacing, prepared=prepared, report=fitted(rms))
+
+
+def walls(*outcomes):
+    """An ``attempt`` that builds the walls ``outcomes`` in turn (a wall report, or an error to raise),
+    and the list of (path, spacing) it was asked for."""
+    asked, pending = [], list(outcomes)
+
+    def attempt(prepared, spacing):
+        asked.append((prepared.path, spacing))
+        outcome = pending.pop(0)
+        if isinstance(outcome, Exception):
+            raise outcome
+        return stage(prepared.path, spacing), SimpleNamespace(report=outcome), "again"
+    return attempt, asked
+
+
+def test_a_good_wall_is_not_built_again():
+    attempt, asked = walls()
+    first = (stage(), SimpleNamespace(report=wall_report()), "first")
+    assert better_wall(first, attempt) == (first, {"path": {"used": "bspline"}, "spacing": {"mm": 2.0}})
+    assert asked == []
+
+
+def test_a_missed_bspline_wall_of_a_surface_is_remeshed_then_refined():
+    attempt, asked = walls(wall_report(overlapping=10), wall_report(worst=0.28))
+    first = (stage(), SimpleNamespace(report=wall_report(inverted=2, worst=-0.3)), "first")
+    chosen, record = better_wall(first, attempt)
+    assert asked == [("remesh", 2.0), ("remesh", 1.0)]
+    assert chosen[0].path == "remesh" and chosen[0].spacing == 1.0
+    assert record["path"]["switched_from"] == "bspline" and "2 inverted" in record["path"]["because"]
+    assert record["spacing"]["refined_from_mm"] == 2.0 and "10 overlapping" in record["spacing"]["because"]
+
+
+def test_retries_the_user_ruled_out_are_not_made():
+    bad = SimpleNamespace(report=wall_report(inverted=2, worst=-0.3))
+    attempt, asked = walls()
+    assert better_wall((stage(), bad, "first"), attempt, switch_path=False)[0][2] == "first"
+    assert better_wall((stage("remesh"), bad, "first"), attempt, refine=False)[0][2] == "first"
+    assert asked == []
+
+
+def test_a_retry_that_fails_or_does_worse_keeps_the_first_wall(caplog):
+    first = (stage("remesh"), SimpleNamespace(report=wall_report(worst=0.15)), "first")
+    attempt, asked = walls(GeometryError("too many samples"))
+    with caplog.at_level("WARNING"):
+        chosen, record = better_wall(first, attempt)
+    assert chosen is first and record["spacing"] == {"mm": 2.0, "refinement_tried_mm": 1.0}
+    assert "too many samples" in caplog.text
+    attempt, asked = walls(wall_report(overlapping=3))
+    chosen, record = better_wall(first, attempt)
+    assert chosen is first and asked == [("remesh", 1.0)]
+    first = (stage(), SimpleNamespace(report=wall_report(worst=0.15)), "first")
+    attempt, asked = walls(wall_report(overlapping=3))
+    chosen, record = better_wall(first, attempt)
+    assert chosen is first and record["path"] == {"used": "bspline", "tried": ["remesh"]}
+    assert asked == [("remesh", 2.0)]      # the kept B-spline wall is not refined
+
+
+def test_a_missed_cloud_wall_is_remeshed_on_a_reconstructed_surface(monkeypatch, caplog):
+    """A point cloud has no triangles: the remesh path gets the surface that on_remesh_path
+    reconstructs; a cloud it cannot reconstruct (GeometryError) keeps the first wall."""
+    from thickwall.pipeline import acceptance
+    reconstructed = []
+
+    def reconstruct(stage):
+        if stage.prepared.topology != "sphere":
+            raise GeometryError("not a closed organ")
+        reconstructed.append(stage)
+        return Prepared(stage.prepared.points, "sphere", path="remesh", surface=object())
+    monkeypatch.setattr(acceptance, "on_remesh_path", reconstruct)
+    first = (stage(surface=False), SimpleNamespace(report=wall_report(inverted=2, worst=-0.3)), "first")
+    attempt, asked = walls(wall_report(worst=0.3))
+    with caplog.at_level("WARNING"):
+        chosen, record = better_wall(first, attempt)
+    assert "a surface reconstructed through the points" in caplog.text
+    assert reconstructed == [first[0]] and asked == [("remesh", 2.0)]
+    assert record["path"]["surface"] == "screened Poisson" and chosen[0].path == "remesh"
+    cut = first[0]
+    cut.prepared = Prepared(cut.prepared.points, "cylinder")
+    attempt, asked = walls()
+    assert better_wall(first, attempt)[0] is first and asked == []

@@ -233,38 +233,3 @@ def test_a_spacing_far_too_fine_is_refused_before_remeshing():
     big = TriangleSurface(surface.points * 1e3, surface.triangles)     # 60 m across
     with pytest.raises(GeometryError, match="would take about"):
         fit_stage(prepare(big), 2.0)
-
-
-def flattened_tube() -> TriangleSurface:
-    """An open tube (radius 12 mm, 60 mm) whose section flattens to 18 x 1 mm on its middle:
-    edges of curvature radius 0.06 mm, far sharper than 2 mm quads can follow."""
-    z = np.linspace(0.0, 60.0, 61)
-    flat = np.exp(-((z - 30.0) / 12.0) ** 2)
-    a, b = 12.0 + 6.0 * flat, 12.0 - 11.0 * flat
-    theta = 2 * np.pi * np.arange(96) / 96
-    points = np.concatenate([np.stack([a[k] * np.cos(theta), b[k] * np.sin(theta), np.full(96, z[k])], 1)
-                             for k in range(len(z))])
-    i, j = np.meshgrid(np.arange(96), np.arange(len(z) - 1), indexing="ij")
-    i, j = i.ravel(), j.ravel()
-    k = lambda ii, jj: jj * 96 + ii % 96
-    triangles = np.concatenate([np.stack([k(i, j), k(i + 1, j), k(i + 1, j + 1)], 1),
-                                np.stack([k(i, j), k(i + 1, j + 1), k(i, j + 1)], 1)])
-    return TriangleSurface(points, triangles)
-
-
-@pytest.mark.slow
-def test_a_collapsed_section_is_built_again_on_finer_quads(caplog):
-    """At 2 mm the flattened tube's wall overlaps itself; with no spacing given, build tries
-    1 mm quads once, says so, and keeps that valid wall (min scaled Jacobian >= 0.2)."""
-    import thickwall
-
-    surface = flattened_tube()
-    given = thickwall.build(surface, 3.0, 2, spacing=2.0, allow_invalid=True)
-    assert not given.report["valid"] or given.report["wall"]["scaled_jacobian"]["min"] < 0.2
-    assert given.report["spacing"] == {"mm": 2.0, "given": True}
-    with caplog.at_level("WARNING"):
-        auto = thickwall.build(surface, 3.0, 2)
-    assert "building it again on quads of 1 mm" in caplog.text
-    assert auto.report["spacing"]["mm"] == 1.0 and auto.report["spacing"]["refined_from_mm"] == 2.0
-    assert auto.report["valid"] and auto.report["wall"]["scaled_jacobian"]["min"] >= 0.2
-    assert set(np.unique(auto.wall.mesh.point_data["end"])) == {0, 1, 2}

@@ -41,10 +41,11 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, io
-from .errors import FitError, GeometryError, InputError, InvalidWallError
+from .errors import InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
-from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, rank, refine_reason, \
+from .pipeline.summary import FIT_ERROR, fit_error_at_nodes, fit_summary
+from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
     wall_problems
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
@@ -53,9 +54,6 @@ __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", 
 
 log = logging.getLogger(__name__)
 
-#: The fit error, in the log, report.json and report.html alike.
-FIT_ERROR = ("distance of each inlier data point to the fitted surface, along the surface normal at its "
-             "foot point (mm)")
 #: The outer quads' edge (mm) when none is given.
 DEFAULT_SPACING = 2.0
 _FIRST_PARAMETER = {"data", "prepared", "stage", "path", "progress"}
@@ -260,33 +258,6 @@ def _fit(source, spacing, progress, options: dict, later: tuple, again=None):
     return Fit(stage, summary), described, rest
 
 
-def fit_summary(stage: FitStage) -> dict:
-    """The ``fit`` part of report.json: the fit's own report, the fit error, the outer quads."""
-    from .surface.sample import quad_angles
-    angles = quad_angles(stage.outer.points, stage.outer.quads)
-    report = dict(stage.report)
-    inliers = report["data_to_surface_inliers"]
-    report["fit_error"] = {"definition": FIT_ERROR, "rms": inliers["rms"], "max": inliers["max"]}
-    report["outer_surface"] = {"nodes": len(stage.outer.points), "quads": len(stage.outer.quads),
-                               "spacing_mm": stage.spacing, "min_angle_deg": float(angles.min()),
-                               "max_angle_deg": float(angles.max())}
-    report["seconds_sample"] = stage.seconds["sample"]
-    return report
-
-
-def fit_error_at_nodes(stage: FitStage) -> np.ndarray:
-    """The fit error (:data:`FIT_ERROR`, signed) of the inlier data point nearest each outer node: (n_outer,)."""
-    from scipy.spatial import cKDTree
-    if stage.fit is None:
-        # The remesh path: the input's vertices, along the outer normal (nodes lie on the input).
-        points = stage.prepared.points
-        _, near = cKDTree(points).query(stage.outer.points)
-        return np.einsum("nk,nk->n", points[near] - stage.outer.points, stage.outer.normals)
-    inlier = stage.fit.weights > 0
-    _, near = cKDTree(stage.prepared.points[inlier]).query(stage.outer.points)
-    return np.asarray(stage.fit.residuals[inlier][near], dtype=float)
-
-
 # ----------------------------------------------------------------------------- build
 
 def build(source, thickness: float | None, layers=3, *, method: str = "mss", spacing: float | None = None,
@@ -304,11 +275,14 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     method : {"mss", "bspline", "normal"}
         Offset method.
     spacing : float, optional
-        Edge length of the outer quads (mm). Not given: :data:`DEFAULT_SPACING`, and on the
-        remesh path a wall with a problem (:func:`wall_problems`), a cell under a scaled
-        Jacobian of :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the input
-        than :data:`REMESH_ERROR` is built again once at half that spacing
-        (a warning says why), the better of the two kept (report.json ``spacing``).
+        Edge length of the outer quads (mm). Not given: :data:`DEFAULT_SPACING`.
+        A wall with a problem (:func:`wall_problems`), a cell under a scaled Jacobian of
+        :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the input than
+        :data:`REMESH_ERROR` is built again (a warning says why), the better kept:
+        a wall on the B-spline path on the remesh path (a cloud on a surface reconstructed
+        through it) unless ``route`` was given or ``method`` is "bspline"; then a remeshed
+        wall on quads half as wide unless ``spacing`` was given (:func:`thickwall.pipeline.acceptance.better_wall`;
+        report.json ``path`` and ``spacing`` say what was tried).
     allow_invalid : bool
         Return a wall that has invalid cells or falls short of its target thickness
         instead of raising (its ``report["problems"]`` says what is wrong).
@@ -341,24 +315,16 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     auto = spacing is None
     spacing = DEFAULT_SPACING if auto else spacing
     check_wall_options(nominal, count, method, spacing)
-    fitted, described, wall = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
-    used = {"mm": spacing, "given": not auto}
-    why = refine_reason(wall.report, fitted.stage.report) if auto and fitted.stage.path == "remesh" else ""
-    if why:
-        log.warning("the wall at %g mm spacing has %s; building it again on quads of %g mm", spacing, why, spacing / 2)
-        try:
-            finer = _fit_and_wall(source, thickness, layers, method, spacing / 2, progress, options,
-                                  again=(fitted.stage.prepared, described))
-        except (GeometryError, FitError) as error:      # e.g. too many samples at the finer spacing
-            log.warning("no wall on quads of %g mm (%s); the wall at %g mm is kept", spacing / 2, error, spacing)
-            finer = None
-        if finer is not None and rank(finer[0].stage, finer[2]) > rank(fitted.stage, wall):
-            fitted, described, wall = finer
-            used = {"mm": spacing / 2, "given": False, "refined_from_mm": spacing, "because": why}
-        else:
-            if finer is not None:
-                log.warning("quads of %g mm did no better; the wall at %g mm is kept", spacing / 2, spacing)
-            used["refinement_tried_mm"] = spacing / 2
+    first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
+    described = first[2]
+
+    def attempt(prepared, at):
+        return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described))
+
+    # The path stays where the user chose it, or where the offset method needs the spline.
+    switch = options.get("route", "auto") == "auto" and method != "bspline"
+    (stage, wall, _, fitted), tried = better_wall(first, attempt, switch_path=switch, refine=auto)
+    used = {**tried["spacing"], "given": not auto}
     problems = wall_problems(wall.report)
     if problems and not allow_invalid:
         raise InvalidWallError(f"{'; '.join(problems)}; no wall written (allow_invalid / --allow-invalid "
@@ -368,12 +334,12 @@ def build(source, thickness: float | None, layers=3, *, method: str = "mss", spa
     report = {"thickwall": __version__, "command": "build", "input": described, "units": "mm",
               "fit": fitted.report, "wall": wall.report, "thickness": wall.report["thickness"],
               "thickness_vs_target": wall.report["thickness_vs_target"], "valid": not problems,
-              "problems": problems, "spacing": used}
+              "problems": problems, "spacing": used, "path": tried["path"]}
     return Build(fitted, wall, report)
 
 
 def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None):
-    """The fit and the wall at one spacing: (Fit, input description, Wall); ``again`` as :func:`_fit`'s."""
+    """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again`` as :func:`_fit`'s."""
     fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,), again)
     log.info("offsetting by %s: d = %s mm, %d layers", method,
              "mapped" if thickness is None else f"{thickness:g}", getattr(layers, "count", layers))
@@ -383,7 +349,7 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
     done = getattr(progress, "done", None)
     if done:
         done()
-    return fitted, described, wall
+    return fitted.stage, wall, described, fitted
 
 
 def _compile_notice() -> None:

@@ -4,8 +4,8 @@
 ``HexMesh``); :mod:`.geometry` (normals, closest points, curvature), :mod:`.intersect`
 (rays, self-intersections), :mod:`.topology` (boundary loops, components),
 :mod:`.repair` (small holes), :mod:`.validate` (manifold checks of input surfaces),
-:mod:`.sampling` (area-uniform points) and :mod:`.cloud` (principal axes, voxel nodes,
-pieces) work on them.
+:mod:`.sampling` (area-uniform points), :mod:`.cloud` (principal axes, voxel nodes,
+pieces) and :mod:`.reconstruct` (a surface through an oriented cloud) work on them.
 """
 
 from .types import HEX_VTK_ORDER, Cloud, HexMesh, LabelSurface, QuadSurface, TriangleSurface

@@ -2,14 +2,33 @@
 
 :func:`wall_problems` is the rule ``thickwall build`` refuses a wall by (exit 3): invalid
 cells, or too thin for its own target. :func:`refine_reason` and :func:`rank` are the
-rules of its one retry on finer quads (:func:`thickwall.api.build`): a remeshed wall with a
+rules of its retries (:func:`thickwall.api.build`, by :func:`better_wall`): a wall with a
 problem, a cell under :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the
 input than :data:`REMESH_ERROR` is worth building again, and the better wall is kept.
+
+The retries, each at most once and only while the wall still misses:
+
+1. **Another path.** An input that took the B-spline path by itself is built again on the
+   remesh path, at the same spacing (:func:`thickwall.pipeline.stages.on_remesh_path`): a
+   triangle surface (a label volume's, or a cut surface capped by ``topology="sphere"``)
+   is remeshed; a closed organ's point cloud is first reconstructed into a surface
+   (screened Poisson). A B-spline fitted to a collapsed section folds over at its edges;
+   the remeshed surface follows them.
+2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
+   as wide (organs with edges far sharper than the quads).
 """
 
 from __future__ import annotations
 
-__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason", "rank"]
+import logging
+
+from ..errors import FitError, GeometryError
+from .stages import on_remesh_path
+
+__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason", "rank",
+           "better_wall"]
+
+log = logging.getLogger(__name__)
 
 #: A wall with fewer inner nodes than this within 10 % of their target thickness is refused.
 MIN_SHARE_ON_TARGET = 0.9
@@ -22,10 +41,12 @@ REMESH_ERROR = (0.3, 1.5)
 
 
 def refine_reason(report: dict, stage_report: dict) -> str:
-    """Why a wall is worth building again on finer quads ('' if it is not)."""
+    """Why a wall is worth building again, on the remesh path or on finer quads ("" if it is not)."""
     reasons = wall_problems(report)
-    error = {"rms": 0.0, "p99": 0.0, **stage_report.get("data_to_surface_inliers", {})}
-    if error["rms"] > REMESH_ERROR[0] or error["p99"] > REMESH_ERROR[1]:
+    # The remesh path's distances to the input surface; a B-spline fit's residuals hold
+    # the cloud's noise, so they are no reason to build again.
+    error = stage_report.get("data_to_surface_inliers", {})
+    if "p99" in error and (error["rms"] > REMESH_ERROR[0] or error["p99"] > REMESH_ERROR[1]):
         reasons.append(f"an outer surface {error['rms']:.2f} mm RMS, {error['p99']:.2f} mm at the 99th percentile "
                        f"from the input (at most {REMESH_ERROR[0]:g} and {REMESH_ERROR[1]:g})")
     if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN:
@@ -59,3 +80,70 @@ def wall_problems(report: dict) -> list[str]:
         problems.append(f"only {100 * share:.1f} % of the inner nodes within 10 % of their target thickness "
                         f"(at least {100 * MIN_SHARE_ON_TARGET:.0f} % needed): too thin to be the wall asked for")
     return problems
+
+
+def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
+    """The better of a wall and its retries (see the module's docstring), and what was tried.
+
+    Parameters
+    ----------
+    first : tuple (stage, wall, ...)
+        The first wall: its :class:`~thickwall.pipeline.FitStage`, its
+        :class:`~thickwall.pipeline.Wall`, then anything the caller keeps with them.
+    attempt : callable(prepared, spacing) -> tuple like ``first``
+        Builds the wall again from a :class:`~thickwall.pipeline.Prepared` at a spacing (mm);
+        may raise GeometryError or FitError (that retry is then dropped, with a warning).
+    switch_path : bool
+        Whether a wall on the B-spline path may be retried on the remesh path (false where
+        the user chose the path).
+    refine : bool
+        Whether a remeshed wall may be retried on finer quads (false where the user chose
+        the spacing).
+
+    Returns
+    -------
+    chosen : tuple like ``first``
+    record : dict
+        ``path``: ``{"used", "switched_from", "because", "surface"}`` (``surface``: ``"input"``
+        or ``"screened Poisson"``) or ``{"used", "tried"}``;
+        ``spacing``: ``{"mm", "refined_from_mm", "because"}`` or ``{"mm", "refinement_tried_mm"}``
+        (only the keys of what happened).
+    """
+    best = first
+    stage = best[0]
+    path = {"used": stage.path}
+    spacing = {"mm": stage.spacing}
+    if switch_path and stage.path == "bspline":
+        why = refine_reason(best[1].report, stage.report)
+        if why:
+            surface = "input" if stage.prepared.surface is not None else "screened Poisson"
+            how = "on the remesh path (" + ("the input triangles remeshed)" if surface == "input" else
+                                            "a surface reconstructed through the points, remeshed)")
+            best, won = _retry(best, attempt, lambda: on_remesh_path(stage), stage.spacing,
+                               f"the B-spline wall has {why}", how)
+            path = ({"used": "remesh", "switched_from": "bspline", "because": why, "surface": surface} if won
+                    else {"used": "bspline", "tried": ["remesh"]})
+    stage = best[0]
+    if refine and stage.path == "remesh":
+        why = refine_reason(best[1].report, stage.report)
+        if why:
+            finer = stage.spacing / 2
+            best, won = _retry(best, attempt, lambda: stage.prepared, finer,
+                               f"the wall at {stage.spacing:g} mm spacing has {why}", f"on quads of {finer:g} mm")
+            spacing = ({"mm": finer, "refined_from_mm": stage.spacing, "because": why} if won
+                       else {"mm": stage.spacing, "refinement_tried_mm": finer})
+    return best, {"path": path, "spacing": spacing}
+
+
+def _retry(best, attempt, prepared, spacing, what, how):
+    """``best`` or the wall ``attempt(prepared(), spacing)`` gives, whichever ranks higher; and whether it won."""
+    log.warning("%s; building it again %s", what, how)
+    try:
+        other = attempt(prepared(), spacing)
+    except (GeometryError, FitError) as error:       # e.g. too many samples at the finer spacing
+        log.warning("no wall %s (%s); the first wall is kept", how, error)
+        return best, False
+    if rank(other[0], other[1]) > rank(best[0], best[1]):
+        return other, True
+    log.warning("the wall %s did no better; the first wall is kept", how)
+    return best, False

@@ -46,7 +46,8 @@ class Prepared:
         How the outer surface is made (see the module's docstring).
     surface : TriangleSurface or None
         The cleaned input surface (small holes closed, cuts capped if asked) that the
-        remesh path remeshes.
+        remesh path remeshes; kept on the B-spline path too, for a retry on the remesh
+        path (:func:`thickwall.pipeline.acceptance.better_wall`). None for a point cloud.
     """
 
     points: np.ndarray
@@ -178,5 +179,4 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if len(points) < MIN_SURFACE_SAMPLES:
         extra = sample_surface(data, MIN_SURFACE_SAMPLES, seed=seed)
         points = np.concatenate([points, extra])
-    return Prepared(check_points(points), topology, rims, "surface", "remesh" if remesh else "bspline",
-                    data if remesh else None)
+    return Prepared(check_points(points), topology, rims, "surface", "remesh" if remesh else "bspline", data)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from ..mesh import QuadSurface, TriangleSurface
 from ..surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, sample_quads
 from ..surface.project import project as project_on_spline
 from ..surface.remesh import Remeshed, project_onto_quads, quad_samples, remesh_quads
+from ..mesh.reconstruct import poisson_surface
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects
 
@@ -23,7 +24,8 @@ from .prepare import Prepared
 
 log = logging.getLogger(__name__)
 
-__all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage", "check_remesh_count"]
+__all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage", "check_remesh_count",
+           "on_remesh_path"]
 
 #: The reference triangulation (thickness measures, lumen casts) is 4 times finer than the
 #: quads, but no finer than this (mm): its chord error, h^2 / (8 R), is then below 3 um
@@ -171,3 +173,27 @@ def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
              report["data_to_surface_inliers"]["max"])
     return FitStage(prepared, None, outer, float(spacing), remeshed.reference,
                     {"fit": t1 - t0, "sample": time.perf_counter() - t1}, "remesh", report)
+
+
+def on_remesh_path(stage: FitStage) -> Prepared:
+    """The input of a B-spline-path ``stage`` made ready for the remesh path.
+
+    A triangle surface (a label volume's, or a cut surface capped) is its own; a closed
+    organ's point cloud is reconstructed into one through its inlier points, oriented by
+    the fitted spline's normals (:func:`thickwall.mesh.reconstruct.poisson_surface`).
+
+    Raises
+    ------
+    GeometryError
+        For a cloud fitted as a cut tube (no closed surface to reconstruct).
+    """
+    prepared = stage.prepared
+    if prepared.surface is not None:
+        return replace(prepared, path="remesh")
+    if prepared.topology != "sphere" or stage.fit is None:
+        raise GeometryError("only the points of a closed organ are reconstructed into a surface for the remesh path")
+    inliers = prepared.points[stage.fit.weights > 0]
+    normals = stage.project(inliers)[1]
+    log.info("reconstructing a surface through the %d inlier points (screened Poisson) for the remesh path",
+             len(inliers))
+    return replace(prepared, path="remesh", surface=poisson_surface(inliers, normals))

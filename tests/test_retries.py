@@ -1,0 +1,121 @@
+"""build's retries (thickwall.pipeline.acceptance.better_wall) on collapsed organs, end to end:
+on finer quads, on the remesh path of a label volume's surface, on a surface reconstructed
+through a point cloud."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from thickwall.mesh import TriangleSurface
+from thickwall.mesh.reconstruct import poisson_surface
+
+
+def flattened_tube() -> TriangleSurface:
+    """An open tube (radius 12 mm, 60 mm) whose section flattens to 18 x 1 mm on its middle:
+    edges of curvature radius 0.06 mm, far sharper than 2 mm quads can follow."""
+    z = np.linspace(0.0, 60.0, 61)
+    flat = np.exp(-((z - 30.0) / 12.0) ** 2)
+    a, b = 12.0 + 6.0 * flat, 12.0 - 11.0 * flat
+    theta = 2 * np.pi * np.arange(96) / 96
+    points = np.concatenate([np.stack([a[k] * np.cos(theta), b[k] * np.sin(theta), np.full(96, z[k])], 1)
+                             for k in range(len(z))])
+    i, j = np.meshgrid(np.arange(96), np.arange(len(z) - 1), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    k = lambda ii, jj: jj * 96 + ii % 96
+    triangles = np.concatenate([np.stack([k(i, j), k(i + 1, j), k(i + 1, j + 1)], 1),
+                                np.stack([k(i, j), k(i + 1, j + 1), k(i, j + 1)], 1)])
+    return TriangleSurface(points, triangles)
+
+
+@pytest.mark.slow
+def test_a_collapsed_section_is_built_again_on_finer_quads(caplog):
+    """At 2 mm the flattened tube's wall overlaps itself; with no spacing given, build tries
+    1 mm quads once, says so, and keeps that valid wall (min scaled Jacobian >= 0.2)."""
+    import thickwall
+
+    surface = flattened_tube()
+    given = thickwall.build(surface, 3.0, 2, spacing=2.0, allow_invalid=True)
+    assert not given.report["valid"] or given.report["wall"]["scaled_jacobian"]["min"] < 0.2
+    assert given.report["spacing"] == {"mm": 2.0, "given": True}
+    with caplog.at_level("WARNING"):
+        auto = thickwall.build(surface, 3.0, 2)
+    assert "building it again on quads of 1 mm" in caplog.text
+    assert auto.report["spacing"]["mm"] == 1.0 and auto.report["spacing"]["refined_from_mm"] == 2.0
+    assert auto.report["valid"] and auto.report["wall"]["scaled_jacobian"]["min"] >= 0.2
+    assert set(np.unique(auto.wall.mesh.point_data["end"])) == {0, 1, 2}
+
+
+def flattened_capsule_volume(voxel=0.8):
+    """A label volume (0.8 mm voxels) of a capsule 96 mm long, round of radius 12 mm at its
+    ends and collapsed in the middle to a 32 x 4 mm section (edges of curvature radius
+    0.5 mm, a voxel's width after smoothing): (volume, affine)."""
+    x = np.arange(-20, 20, voxel) + voxel / 2
+    z = np.arange(-8, 88, voxel) + voxel / 2
+    X, Y, Z = np.meshgrid(x, x, z, indexing="ij")
+    along = np.clip(Z, 12, 68)
+    flat = np.exp(-((along - 40) / 12) ** 2)
+    inside = (X / (12 + 4 * flat)) ** 2 + (Y / (12 - 10 * flat)) ** 2 + ((Z - along) / 12) ** 2 < 1
+    affine = np.diag([voxel, voxel, voxel, 1.0])
+    affine[:3, 3] = [x[0], x[0], z[0]]
+    return inside.astype(np.uint8), affine
+
+
+@pytest.mark.slow
+def test_a_collapsed_organ_from_a_label_volume_is_remeshed_when_its_bspline_wall_fails(tmp_path, caplog):
+    """A label volume takes the B-spline path; where the fit folds over at a collapsed section's
+    edges and the wall is invalid, build remeshes the volume's surface instead, and keeps that
+    valid wall (report.json ``path`` says so)."""
+    import nibabel as nib
+    import thickwall
+
+    volume, affine = flattened_capsule_volume()
+    nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
+    assert "building it again on the remesh path" in caplog.text
+    path = built.report["path"]
+    assert path["used"] == "remesh" and path["switched_from"] == "bspline"
+    assert "inverted" in path["because"] or "overlapping" in path["because"]
+    assert built.report["valid"] and built.report["wall"]["scaled_jacobian"]["min"] >= 0.2
+    assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
+
+
+
+@pytest.mark.slow
+def test_a_collapsed_organ_as_points_is_walled_on_a_reconstructed_surface(caplog):
+    """A cloud of the same capsule: its B-spline fit folds over at the collapsed edges and the
+    wall is invalid; build reconstructs a surface through the points (screened Poisson) and
+    walls it on the remesh path, valid."""
+    import thickwall
+    from thickwall.io.volumes import label_surface
+    from thickwall.mesh.sampling import sample_surface
+
+    points = sample_surface(label_surface(*flattened_capsule_volume()), 20_000, seed=0)
+    points = points + np.random.default_rng(1).normal(0.0, 0.1, points.shape)
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(points, 3.0, 2, spacing=2.0)
+    assert "a surface reconstructed through the points" in caplog.text
+    path = built.report["path"]
+    assert path["used"] == "remesh" and path["surface"] == "screened Poisson"
+    assert "overlapping" in path["because"] or "inverted" in path["because"]
+    assert built.report["valid"] and built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
+
+
+def test_poisson_surface_of_a_sphere_cloud_is_closed_outward_and_on_the_sphere():
+    """Noisy points on a sphere of radius 20 mm with their outward normals: one watertight,
+    outward piece within 0.1 mm RMS of the sphere; the same points give the same surface."""
+    from thickwall.mesh.topology import boundary_components
+    from thickwall.phantoms import enclosed_volume
+
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(3000, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    points = 20.0 * normals + rng.normal(0.0, 0.1, (3000, 1)) * normals
+    surface = poisson_surface(points, normals, depth=6)
+    assert boundary_components(surface.triangles, len(surface.points)) == []
+    radius = np.linalg.norm(surface.points, axis=1)
+    assert np.sqrt(np.mean((radius - 20.0) ** 2)) < 0.1
+    assert enclosed_volume(surface) == pytest.approx(4 / 3 * np.pi * 20.0 ** 3, rel=0.02)
+    again = poisson_surface(points, normals, depth=6)
+    assert np.array_equal(again.points, surface.points) and np.array_equal(again.triangles, surface.triangles)
