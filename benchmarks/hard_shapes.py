@@ -9,8 +9,10 @@ minimum scaled Jacobian, the shares within 10 % and 5 % of each node's target th
 the capped share, the MSS's steps and stiffened particles, the input's distance to the
 outer surface (RMS, 99th percentile: the remesh path's accuracy, the fit's on clouds). The
 judge's criteria are a valid wall, a minimum scaled Jacobian of at least 0.2 and at least
-90 % within 10 %; a remeshed case that misses them is walled again at 1 mm (``NAME@1mm``),
-as ``thickwall build`` does when no ``--spacing`` is given.
+90 % within 10 %. A case whose wall misses is built again as ``thickwall build`` does with
+no ``--spacing`` (:func:`thickwall.pipeline.acceptance.better_wall`): a B-spline-path case
+on the remesh path (``NAME@remesh``; a cloud on a surface reconstructed through it), a
+remeshed one at 1 mm (``NAME@1mm``); the better wall counts.
 
 Cases (no timing is asserted; the seconds are the wall alone):
 
@@ -18,8 +20,10 @@ Cases (no timing is asserted; the seconds are the wall alone):
   ``desc``, ``blad``), and the three colons moved and warped (``wseg0``...,
   :func:`thickwall.phantoms.corpus.moved_and_warped`, the digit its seed);
 * the corpus of :mod:`thickwall.phantoms.corpus` as closed triangle surfaces (``t...``,
-  remesh path), cut open at both ends (``c...``) and as 40K-point noisy clouds (B-spline
-  path, no prefix), with the J-shaped rectum, pinched rectum and bladder phantoms.
+  remesh path), cut open at both ends (``c...``), as label volumes of 0.8 mm voxels
+  (``v...``, B-spline path, :func:`thickwall.phantoms.corpus.label_volume`) and as 40K-point
+  noisy clouds (B-spline path, no prefix), with the J-shaped rectum, pinched rectum and
+  bladder phantoms.
 """
 
 from __future__ import annotations
@@ -35,9 +39,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from thickwall import io, phantoms  # noqa: E402
+from thickwall.io.volumes import label_surface  # noqa: E402
 from thickwall.mesh import TriangleSurface  # noqa: E402
 from thickwall.phantoms import corpus  # noqa: E402
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare  # noqa: E402
+from thickwall.pipeline.acceptance import better_wall  # noqa: E402
 from thickwall.wall.offset import MSSOptions  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -64,6 +70,15 @@ def cloud(factory):
     return make
 
 
+def volume(factory):
+    """A label volume of 0.8 mm voxels (corpus.label_volume), as io.read meshes one: B-spline path."""
+    def make(spacing=2.0):
+        phantom = factory()
+        surface = label_surface(*corpus.label_volume(phantom.truth, 0.8))
+        return fit_stage(prepare(surface), spacing), phantom.truth
+    return make
+
+
 def cases() -> dict:
     out = {"seg": (colon("colon_segment_open.vtk"), 2.5, 2),
            "spl": (colon("colon_splenic_flexure_open.vtk"), 2.5, 2),
@@ -79,6 +94,7 @@ def cases() -> dict:
     for name, (d, layers) in thickness.items():
         out["t" + name] = (triangles(lambda name=name: corpus.CORPUS[name]().truth), d, layers)
         out["c" + name] = (triangles(lambda name=name: corpus.cut(name)), d, layers)
+        out["v" + name] = (volume(corpus.CORPUS[name]), d, layers)
         out[name] = (cloud(corpus.CORPUS[name]), d, layers)
     out["cup"] = (triangles(corpus.cup), 3.0, 2)
     for name, d in (("rectum", 5.5), ("pinched_rectum", 5.5), ("bladder", 3.5)):
@@ -86,12 +102,19 @@ def cases() -> dict:
     return out
 
 
-def run(name, stage, truth, d, layers, options) -> tuple[str, bool]:
-    """One wall: its line and whether it meets the judge's criteria."""
+def meets(report) -> bool:
+    """The judge's criteria: valid, min scaled Jacobian >= 0.2, >= 90 % within 10 % of the target."""
+    return report["valid"] and report["scaled_jacobian"]["min"] >= 0.2 and \
+        report["thickness_vs_target"]["share_within_10pct"] >= 0.9
+
+
+def run(name, stage, truth, d, layers, options) -> tuple[str, object]:
+    """One wall: its line, and the wall."""
     t0 = time.perf_counter()
-    report = build_wall(stage, d, layers, "mss", options=options, truth=truth).report
+    wall = build_wall(stage, d, layers, "mss", options=options, truth=truth)
+    report = wall.report
     share = report["thickness_vs_target"]["share_within_10pct"]
-    ok = report["valid"] and report["scaled_jacobian"]["min"] >= 0.2 and share >= 0.9
+    ok = meets(report)
     off = report["offset"]
     fit = stage.report.get("data_to_surface_inliers", {})
     return (f"{name:18s} {stage.path:7s} valid {int(report['valid'])} inv {report['inverted_cells']} "
@@ -99,7 +122,7 @@ def run(name, stage, truth, d, layers, options) -> tuple[str, bool]:
             f"within 10 % {share:.4f} 5 % {report['thickness_vs_target']['share_within_5pct']:.4f} "
             f"capped {report['capped']['capped_share']:.3f} steps {off['steps']} stiffened {off['stiffened_nodes']} "
             f"fit RMS {fit.get('rms', float('nan')):.3f} p99 {fit.get('p99', float('nan')):.2f} "
-            f"{time.perf_counter() - t0:.1f} s {'' if ok else ' <- misses'}"), ok
+            f"{time.perf_counter() - t0:.1f} s {'' if ok else ' <- misses'}"), wall
 
 
 def main(argv=None) -> int:
@@ -120,13 +143,17 @@ def main(argv=None) -> int:
         make, d, layers = table[name]
         try:
             stage, truth = make()
-            line, ok = run(name, stage, truth, d, layers, options)
+            line, wall = run(name, stage, truth, d, layers, options)
             print(line, flush=True)
-            if not ok and stage.path == "remesh":
-                # What `thickwall build` does with no --spacing: the same at 1 mm, once.
-                stage = make(spacing=1.0)[0]
-                line, ok = run(name + "@1mm", stage, truth, d, layers, options)
+
+            def attempt(prepared, spacing, name=name, first=stage, truth=truth, d=d, layers=layers):
+                again = fit_stage(prepared, spacing)
+                tag = "@remesh" if first.path != "remesh" and spacing == first.spacing else f"@{spacing:g}mm"
+                line, wall = run(name + tag, again, truth, d, layers, options)
                 print(line, flush=True)
+                return again, wall
+            (_, wall), _ = better_wall((stage, wall), attempt)
+            ok = meets(wall.report)
         except Exception as error:  # a benchmark reports every case
             print(f"{name:18s} FAILED {type(error).__name__}: {error}")
             ok = False

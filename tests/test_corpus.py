@@ -131,3 +131,21 @@ def test_cut_rejects_bad_requests():
         corpus.cut("no_such_shape")
     with pytest.raises(InputError):
         corpus.cut("s_rectum", 3)
+
+
+@pytest.mark.parametrize("name", list(corpus.CORPUS))
+def test_label_volume_holds_the_shape(name):
+    """The voxelised shape has the shape's volume (within 1 %, voxels of 0.8 mm), and a voxel
+    is labelled exactly when its centre is inside (probed against the true surface)."""
+    phantom = built(name)
+    volume, affine = corpus.label_volume(phantom.truth, 0.8)
+    assert volume.sum() * 0.8 ** 3 == pytest.approx(phantom.volume, rel=0.01)
+    centres = np.argwhere(np.ones(volume.shape, bool))[::997] * 0.8 + affine[:3, 3]
+    points, triangles = phantom.truth.points, phantom.truth.triangles
+    tree = cKDTree(points[triangles].mean(axis=1))
+    distance, nearest = tree.query(centres)
+    a, b, c = (points[triangles[nearest, k]] for k in range(3))
+    side = np.einsum("ij,ij->i", centres - a, np.cross(b - a, c - a))
+    clear = distance > 1.0          # far enough from the surface for the nearest triangle to tell the side
+    inside = volume.ravel()[::997][clear] == 1
+    assert np.array_equal(inside, side[clear] < 0)

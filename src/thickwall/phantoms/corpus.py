@@ -23,6 +23,8 @@ was tuned on. These shapes are the ones real anatomy adds, each one hard in its 
 Every shape is a sweep of an ellipse along a centreline
 (:func:`thickwall.phantoms.tubes.tube_mesh`), so :func:`cut` opens any of them at one end
 or both (a TriangleSurface with one or two boundary loops, where the cap would begin).
+:func:`moved_and_warped` bends, scales, turns and moves a shape as a judge would, and
+:func:`label_volume` voxelises a closed one as a CT segmentation holds it.
 Closed shapes are :class:`~thickwall.phantoms.Phantom` (volume by quadrature of the
 sweep, smallest curvature radius by finite differences on its grid). Meshes are coarser
 than the project's phantoms (edges 0.3-1.0 mm, chord error below 0.01 mm) so that the
@@ -43,7 +45,7 @@ from . import Phantom, _grid_min_radius, _outward
 from .tubes import _window, _window_integral, tube_mesh
 
 __all__ = ["CORPUS", "OPEN_CORPUS", "Shape", "SHAPES", "s_rectum", "tapered_tube", "winding_tube",
-           "haustral_tube", "collapsed_rectum", "cup", "cut", "moved_and_warped"]
+           "haustral_tube", "collapsed_rectum", "cup", "cut", "moved_and_warped", "label_volume"]
 
 
 @dataclass(frozen=True)
@@ -290,3 +292,51 @@ def moved_and_warped(surface: TriangleSurface, seed: int) -> TriangleSurface:
     warp = 0.3 * rng.uniform(0.03, 0.08, 3) * size * np.sin(points @ waves.T + rng.uniform(0, 2 * np.pi, 3))
     moved = ((points + warp) * rng.uniform(0.8, 1.25)) @ Rotation.random(random_state=seed).as_matrix().T
     return TriangleSurface(moved + rng.normal(size=3) * 100, surface.triangles)
+
+
+def label_volume(surface: TriangleSurface, voxel: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """A closed ``surface`` as a CT segmentation holds it: a label volume of cubic voxels.
+
+    A voxel is labelled 1 when its centre is inside the surface, by the parity of the
+    surface's crossings along the voxel's column in z (the columns are shifted by a tiny
+    irrational fraction of a voxel, so none runs exactly through an edge or a vertex).
+
+    Returns
+    -------
+    volume : (nx, ny, nz) uint8 array
+    affine : (4, 4) float array
+        Voxel indices to millimetres (as NIfTI's), the volume padded by two voxels.
+    """
+    points, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles)
+    origin = points.min(axis=0) - 2 * voxel
+    shape = np.ceil((points.max(axis=0) - origin) / voxel).astype(int) + 2
+    corners = (points[triangles] - origin) / voxel - (0.5 + 1e-7 * np.sqrt(2), 0.5 + 1e-7 * np.sqrt(3), 0.5)
+    low = np.ceil(corners[:, :, :2].min(axis=1)).astype(int)
+    span = np.floor(corners[:, :, :2].max(axis=1)).astype(int) - low + 1
+    columns, heights = [], []
+    for di in range(int(span[:, 0].max(initial=0))):
+        for dj in range(int(span[:, 1].max(initial=0))):
+            pick = np.flatnonzero((span[:, 0] > di) & (span[:, 1] > dj))
+            x, y = low[pick, 0] + di, low[pick, 1] + dj
+            a, b, c = corners[pick, 0], corners[pick, 1], corners[pick, 2]
+            # barycentric coordinates of the column (x, y) in the triangle's projection
+            det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = ((x - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (y - a[:, 1])) / det
+                t = ((b[:, 0] - a[:, 0]) * (y - a[:, 1]) - (x - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
+            hit = (det != 0) & (s >= 0) & (t >= 0) & (s + t <= 1)
+            columns.append(x[hit] * shape[1] + y[hit])
+            heights.append((a[hit, 2] + s[hit] * (b[hit, 2] - a[hit, 2]) + t[hit] * (c[hit, 2] - a[hit, 2])))
+    column, height = np.concatenate(columns), np.concatenate(heights)
+    order = np.lexsort((height, column))
+    column, height = column[order], height[order]
+    # crossings come in pairs along each column: inside between the 1st and 2nd, 3rd and 4th...
+    rank = np.arange(len(column)) - np.searchsorted(column, column)
+    enter, leave = (rank % 2 == 0), (rank % 2 == 1)
+    volume = np.zeros((shape[0] * shape[1], shape[2] + 1), np.int8)
+    np.add.at(volume, (column[enter], np.clip(np.ceil(height[enter]).astype(int), 0, shape[2])), 1)
+    np.add.at(volume, (column[leave], np.clip(np.ceil(height[leave]).astype(int), 0, shape[2])), -1)
+    volume = (np.cumsum(volume, axis=1)[:, :-1] > 0).astype(np.uint8).reshape(tuple(shape))
+    affine = np.diag([voxel, voxel, voxel, 1.0])
+    affine[:3, 3] = origin + 0.5 * voxel
+    return volume, affine
