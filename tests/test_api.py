@@ -168,7 +168,8 @@ def test_thin_walls_are_problems(share, problems):
 def test_too_thin_wall_exits_3_unless_allowed(xyz, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(acceptance, "MIN_SHARE_ON_TARGET", 1.01)  # no wall reaches it: the refusal path
     out = tmp_path / "thin"
-    argv = ["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "-o", str(out), "-q"]
+    # --path and --spacing given: no retry (none could reach the share either)
+    argv = ["build", str(xyz), "-t", "2", "-l", "2", "--spacing", "3", "--path", "bspline", "-o", str(out), "-q"]
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert "too thin to be the wall asked for" in err and not out.exists()
