@@ -44,8 +44,10 @@ def test_build_with_a_map_named_layers_and_fibres(tube_files, capsys):
     out = work / "wall"
     code = run(["build", surface, "--thickness-map", thickness, "-l", 3, "--layer-fractions", "0.2,0.3,0.5",
                 "--layer-names", "mucosa,submucosa,muscularis", "--fibre-angles", "0,90,0", "--spacing", 3,
-                "--method", "bspline", "--path", "bspline", "--order", 2, "--export", "vtu", "-o", out, "--quiet"])
-    assert code == 0, capsys.readouterr().err
+                "--method", "bspline", "--path", "bspline", "--order", 2, "--export", "vtu", "-o", out])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "within 10 % of the map" in err and "of d," not in err     # the closing line names what was asked
     assert (out / "report.html").stat().st_size > 0 and (out / "wall_cut.png").stat().st_size > 0
     report = json.loads((out / "report.json").read_text())
     wall = report["wall"]

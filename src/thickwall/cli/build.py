@@ -57,8 +57,9 @@ def run(args) -> int:
             report["files"].append("report.html")
         write_json(tmp / "report.json", report)
     t = report["thickness"]
+    asked = "the map" if report["wall"].get("thickness_map") is not None else "d"
     log.info("wall: %d hexahedra, min scaled Jacobian %.2f; thickness %.2f +- %.2f mm, %.1f %% within 10 %% "
-             "of d, %.1f %% of its target -> %s", report["wall"]["cells"], report["wall"]["scaled_jacobian"]["min"],
-             t["mean"], t["std"], 100 * t["share_within_10pct"],
+             "of %s, %.1f %% of its target -> %s", report["wall"]["cells"], report["wall"]["scaled_jacobian"]["min"],
+             t["mean"], t["std"], 100 * t["share_within_10pct"], asked,
              100 * report["thickness_vs_target"]["share_within_10pct"], args.output)
     return 0
