@@ -204,3 +204,57 @@ def test_thick_slices_are_interpolated(spacing):
     error = np.linalg.norm(surface.points - centre, axis=1) - 15.0
     assert np.sqrt(np.mean(error**2)) < 0.35
     assert enclosed_volume(*_pt(surface)) == pytest.approx(mask.sum() * spacing.prod(), rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- organs cut by the image's edge
+
+def bent_tube_volume(voxel=0.8, length=60.0, both=True):
+    """An elliptic tube (semi-axes 12 x 9 mm, bent sideways) running out of the image at z = 0
+    and, if ``both``, at z = ``length`` (else it ends in a round cap inside): (volume, affine)."""
+    x = np.arange(-20, 20, voxel) + voxel / 2
+    z = np.arange(0, length + (0 if both else 14), voxel) + voxel / 2
+    X, Y, Z = np.meshgrid(x, x, z, indexing="ij")
+    centre = 4 * np.sin(Z / 20)
+    tip = np.clip(Z - length, 0, None) if not both else 0.0
+    inside = ((X - centre) / 12) ** 2 + (Y / 9) ** 2 + (tip / 9) ** 2 < 1
+    affine = np.diag([voxel, voxel, voxel, 1.0])
+    affine[:3, 3] = [x[0], x[0], z[0]]
+    return inside.astype(np.uint8), affine
+
+
+@pytest.mark.parametrize("both", [True, False])
+def test_an_organ_cut_by_the_image_edge_is_left_open_on_the_edge_plane(both, caplog):
+    from thickwall.mesh.topology import boundary_components
+    volume, affine = bent_tube_volume(both=both)
+    with caplog.at_level("WARNING"):
+        surface = label_surface(volume, affine)
+    assert "reaches the edge of the image" in caplog.text and "cut there" in caplog.text
+    loops = boundary_components(surface.triangles, len(surface.points))
+    assert len(loops) == (2 if both else 1)
+    # each rim lies on the edge plane, half a voxel beyond the last slice's centres
+    edges = sorted(float(surface.points[loop][:, 2].mean()) for loop in loops)
+    assert edges == pytest.approx([0.0, 60.0][:len(loops)], abs=1e-9)
+    assert all(np.ptp(surface.points[loop][:, 2]) < 1e-9 for loop in loops)
+    # outward: away from the tube's axis at mid-length
+    corners = surface.points[surface.triangles]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    centre = corners.mean(axis=1)
+    middle = np.abs(centre[:, 2] - 30) < 5
+    axis = np.stack([4 * np.sin(centre[:, 2] / 20), 0 * centre[:, 2], centre[:, 2]], axis=1)
+    assert np.all(np.einsum("ij,ij->i", normal[middle], (centre - axis)[middle]) > 0)
+    # the open rim is not the voxel staircase: smoothed within the plane, about the ellipse
+    rim = surface.points[loops[0]]
+    ellipse = ((rim[:, 0] - 4 * np.sin(rim[:, 2] / 20)) / 12) ** 2 + (rim[:, 1] / 9) ** 2
+    assert np.all(np.abs(np.sqrt(ellipse) - 1) < 0.08)
+
+
+@pytest.mark.slow
+def test_a_segment_cut_by_the_image_edges_gets_an_open_wall_with_its_end_sets(tmp_path):
+    import thickwall
+    volume, affine = bent_tube_volume()
+    nib.save(nib.Nifti1Image(volume, affine), tmp_path / "segment.nii.gz")
+    built = thickwall.build(tmp_path / "segment.nii.gz", 2.5, 2)
+    assert built.report["valid"] and built.report["fit"]["topology"] == "cylinder"
+    assert built.report["path"]["used"] == "remesh"
+    assert set(np.unique(built.wall.mesh.point_data["end"])) == {0, 1, 2}
+    assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.95

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..mesh import LabelSurface
+from .border import drop_edge_caps, edge_planes, pin_to_planes
 from .labels import as_labels, check_voxel_budget, choose_label, label_table_names, parse_label, \
     totalsegmentator_classes
 from .metaimage import read_metaimage
@@ -295,6 +296,9 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     if enclosed_volume(points, faces) < 0:  # index-space winding combined with det(affine)
         faces = faces[:, ::-1].copy()
         log.debug("%s: flipped triangle winding (affine determinant %.3g)", name, np.linalg.det(affine[:3, :3]))
+    planes = edge_planes(mask)
+    if planes:
+        return _cut_label_surface(points, verts, faces, affine, planes, iterations, name, label, n_voxels)
     points = taubin_smooth(points, faces, iterations)
     target = n_voxels * abs(np.linalg.det(affine[:3, :3]))
     current = enclosed_volume(points, faces)
@@ -304,6 +308,19 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     points = centre + (points - centre) * (target / current) ** (1.0 / 3.0)
     log.info("%s: label %d -> %d vertices, %d triangles, %.1f mm^3 (%d voxels)", name, label,
              len(points), len(faces), target, n_voxels)
+    return LabelSurface(points, faces)
+
+
+def _cut_label_surface(points, verts, faces, affine, planes, iterations, name, label, n_voxels) -> LabelSurface:
+    """The label's surface left open where the mask touches the image's edge (:mod:`.border`)."""
+    faces = drop_edge_caps(verts, faces, planes)
+    used, inverse = np.unique(faces, return_inverse=True)
+    points, verts, faces = points[used], verts[used], inverse.reshape(-1, 3)
+    points = pin_to_planes(taubin_smooth(points, faces, iterations), verts, affine, planes)
+    sides = ", ".join(f"its {'first' if value < 0 else 'last'} {'ijk'[axis]} slice" for axis, value in planes)
+    log.warning("%s: label %d reaches the edge of the image (%s): the organ is cut there, and its wall is left "
+                "open (--topology sphere closes it)", name, label, sides)
+    log.info("%s: label %d -> %d vertices, %d triangles (%d voxels)", name, label, len(points), len(faces), n_voxels)
     return LabelSurface(points, faces)
 
 

@@ -149,7 +149,8 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     # Label volumes keep the B-spline path (on the bladder: min scaled Jacobian 0.61 against
     # 0.45 remeshed, both within 10 % everywhere), and so do cut surfaces asked to be capped
     # (the B-spline smooths the crease where the flat cap meets the organ).
-    remesh = route == "remesh" or (route == "auto" and not isinstance(data, LabelSurface)
+    # A label volume's organ cut by the image's edge is open there like a cut surface.
+    remesh = route == "remesh" or (route == "auto" and (not isinstance(data, LabelSurface) or bool(loops))
                                   and not (topology == "sphere" and loops))
     where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
                       for loop in loops[:5])
