@@ -258,3 +258,22 @@ def test_a_segment_cut_by_the_image_edges_gets_an_open_wall_with_its_end_sets(tm
     assert built.report["path"]["used"] == "remesh"
     assert set(np.unique(built.wall.mesh.point_data["end"])) == {0, 1, 2}
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.95
+
+
+def test_an_organ_that_only_touches_the_image_edge_stays_closed(caplog):
+    """A ball (radius 15 mm) whose mask reaches the last slice over a few voxels (under 25 mm2)
+    is not cut there: its surface stays closed."""
+    from thickwall.mesh.topology import boundary_components
+    voxel = 1.0
+    x = np.arange(-20, 20, voxel) + voxel / 2
+    z = np.arange(-20.7, 14.5, voxel) + voxel / 2          # the last slice centres at z = 14.8
+    X, Y, Z = np.meshgrid(x, x, z, indexing="ij")
+    volume = (X ** 2 + Y ** 2 + Z ** 2 < 15.0 ** 2).astype(np.uint8)
+    touching = int(volume[:, :, -1].sum())
+    assert 0 < touching < 25
+    affine = np.diag([voxel, voxel, voxel, 1.0])
+    affine[:3, 3] = [x[0], x[0], z[0]]
+    with caplog.at_level("WARNING"):
+        surface = label_surface(volume, affine)
+    assert boundary_components(surface.triangles, len(surface.points)) == []
+    assert "edge of the image" not in caplog.text

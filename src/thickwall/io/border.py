@@ -7,29 +7,36 @@ organ ended there. Instead, the triangles that marching cubes lays on the edge p
 (half a voxel outside the last slice, where the padding meets the mask) are dropped, so
 the organ is open there like a cut surface, and its rim stays on that plane through the
 smoothing. The wall is then open at each such cut and names it (``END_k``), as for a
-cut triangle surface; ``--topology sphere`` closes the cuts again.
+cut triangle surface; ``--topology sphere`` closes the cuts again. An organ that only
+touches the edge over a few voxels (under :data:`MIN_CUT_AREA`) is not cut there.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["edge_planes", "drop_edge_caps", "pin_to_planes", "PLANE_TOLERANCE"]
+__all__ = ["edge_planes", "drop_edge_caps", "pin_to_planes", "PLANE_TOLERANCE", "MIN_CUT_AREA"]
 
 #: Vertices within this many voxels of an edge plane lie on it.
 PLANE_TOLERANCE = 0.05
+#: An organ cut by the edge of the image has a cross-section there of at least this (mm^2);
+#: a smaller patch on the edge (5 x 5 mm) is a touch, and the surface stays closed there.
+MIN_CUT_AREA = 25.0
 
 
-def edge_planes(mask: np.ndarray) -> list[tuple[int, float]]:
-    """The image edges the mask touches: (axis, plane's voxel index coordinate), -0.5 or n - 0.5."""
+def edge_planes(mask: np.ndarray, affine: np.ndarray | None = None) -> list[tuple[int, float]]:
+    """The image edges the mask is cut by: (axis, plane's voxel index coordinate), -0.5 or n - 0.5.
+
+    An edge the mask only touches, over less than :data:`MIN_CUT_AREA` (a few voxels of an
+    organ that reaches the edge of the scan by a hair), is no cut: it stays closed.
+    """
+    spacing = np.ones(3) if affine is None else np.linalg.norm(np.asarray(affine)[:3, :3], axis=0)
     planes = []
     for axis in range(3):
-        first = np.take(mask, 0, axis=axis)
-        last = np.take(mask, mask.shape[axis] - 1, axis=axis)
-        if first.any():
-            planes.append((axis, -0.5))
-        if last.any():
-            planes.append((axis, mask.shape[axis] - 0.5))
+        face = float(np.prod(np.delete(spacing, axis)))
+        for index, value in ((0, -0.5), (mask.shape[axis] - 1, mask.shape[axis] - 0.5)):
+            if np.count_nonzero(np.take(mask, index, axis=axis)) * face >= MIN_CUT_AREA:
+                planes.append((axis, value))
     return planes
 
 

@@ -296,7 +296,7 @@ def label_surface(volume, affine, label=None, largest: bool = True, iterations: 
     if enclosed_volume(points, faces) < 0:  # index-space winding combined with det(affine)
         faces = faces[:, ::-1].copy()
         log.debug("%s: flipped triangle winding (affine determinant %.3g)", name, np.linalg.det(affine[:3, :3]))
-    planes = edge_planes(mask)
+    planes = edge_planes(mask, affine)
     if planes:
         return _cut_label_surface(points, verts, faces, affine, planes, iterations, name, label, n_voxels)
     points = taubin_smooth(points, faces, iterations)
