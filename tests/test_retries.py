@@ -94,7 +94,7 @@ def test_a_collapsed_organ_as_points_is_walled_on_a_reconstructed_surface(caplog
     points = sample_surface(label_surface(*flattened_capsule_volume()), 20_000, seed=0)
     points = points + np.random.default_rng(1).normal(0.0, 0.1, points.shape)
     with caplog.at_level("WARNING"):
-        built = thickwall.build(points, 3.0, 2, spacing=2.0)
+        built = thickwall.build(points, 2.5, 2, spacing=2.0)
     assert "a surface reconstructed through the points" in caplog.text
     path = built.report["path"]
     assert path["used"] == "remesh" and path["surface"] == "screened Poisson"

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..mesh import LabelSurface
+from ..mesh.geometry import enclosed_volume
 from .border import drop_edge_caps, edge_planes, pin_to_planes
 from .labels import as_labels, check_voxel_budget, choose_label, label_table_names, parse_label, \
     totalsegmentator_classes
@@ -170,12 +171,6 @@ def read_volume(path) -> tuple[np.ndarray, np.ndarray]:
     if name.endswith((".mha", ".mhd")):
         return read_metaimage(path)
     raise InputError(f"{path}: not a label-volume file, expected one of {', '.join(VOLUME_SUFFIXES)}")
-
-
-def enclosed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
-    """Signed volume enclosed by a closed triangle mesh (divergence theorem), >0 if outward."""
-    p = points[triangles]
-    return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
 
 
 def _centroid(points, triangles) -> np.ndarray:

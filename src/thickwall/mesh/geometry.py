@@ -20,7 +20,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
 
-__all__ = ["closest_points", "closest_point_finder", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals"]
+__all__ = ["closest_points", "closest_point_finder", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals",
+           "enclosed_volume"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
 #: Leaf size of the k-d trees of triangle centres: queries far from the surface (inner
@@ -316,3 +317,21 @@ def vertex_normals(vertices, triangles) -> np.ndarray:
     """Angle-weighted unit vertex normals (p, 3); zero for vertices in no triangle."""
     v, t = _mesh(vertices, triangles)
     return _unit(_angle_weighted(v, t, triangle_normals(v, t)))
+
+
+def enclosed_volume(points, triangles) -> float:
+    """Signed volume enclosed by a closed triangle mesh, by the divergence theorem (mm^3).
+
+    Positive for an outward (counter-clockwise seen from outside) mesh, negative for an
+    inward one; taken relative to the mean point, for accuracy far from the origin.
+    Meaningless for an open mesh.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    triangles : (m, 3) int array
+    """
+    points = np.asarray(points, dtype=np.float64)
+    origin = points.mean(axis=0) if len(points) else np.zeros(3)
+    a, b, c = (points[np.asarray(triangles)[:, k]] - origin for k in range(3))
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)

@@ -22,6 +22,7 @@ import logging
 import numpy as np
 
 from ..errors import GeometryError
+from .geometry import enclosed_volume
 from .nesting import surface_pieces
 from .types import TriangleSurface
 
@@ -73,8 +74,6 @@ def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSO
         log.info("the reconstructed surface has %d pieces; kept the largest (%d of %d vertices)", len(pieces),
                  len(pieces[0].points), len(vertices))
     vertices, triangles = np.asarray(pieces[0].points), np.asarray(pieces[0].triangles)
-    corners = vertices[triangles]
-    volume = np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum() / 6.0
-    if volume < 0:
+    if enclosed_volume(vertices, triangles) < 0:
         triangles = triangles[:, ::-1]
     return TriangleSurface(vertices, np.ascontiguousarray(triangles))

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.special import roots_legendre
 
 from ..errors import InputError
-from ..mesh import Cloud, TriangleSurface
+from ..mesh import Cloud, TriangleSurface, geometry
 from ..mesh.sampling import sample_surface
 from .tubes import pinched_axes, rectum_axes, tube_mesh
 
@@ -101,9 +101,7 @@ def enclosed_volume(surface: TriangleSurface) -> float:
     surface : TriangleSurface
         Points (n, 3), triangles (m, 3).
     """
-    origin = surface.points.mean(axis=0) if len(surface.points) else np.zeros(3)
-    a, b, c = (x - origin for x in _corners(surface))
-    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+    return geometry.enclosed_volume(surface.points, surface.triangles)
 
 
 def _outward(points: np.ndarray, triangles: np.ndarray) -> TriangleSurface:

@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_point_finder, closest_points, triangle_normals, vertex_normals
+from ..mesh.geometry import closest_point_finder, closest_points, enclosed_volume, triangle_normals, vertex_normals
 from ..mesh.topology import boundary_edges, quad_boundary_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
@@ -189,11 +189,6 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     return x
 
 
-def _signed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
-    p = points[triangles]
-    return float(np.einsum("mk,mk->m", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
-
-
 def _orient_outward(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
     """``quads`` reversed if their right-hand normals point into the enclosed volume.
 
@@ -211,7 +206,7 @@ def _orient_outward(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
     centres = np.array([points[np.unique(rim[piece == k])].mean(axis=0) for k in range(len(pieces))]).reshape(-1, 3)
     p = np.concatenate([points, centres])
     fans = np.stack([rim[:, 1], rim[:, 0], n + piece.ravel()], axis=1)
-    volume = _signed_volume(p - p.mean(axis=0), np.concatenate([triangles, fans]))
+    volume = enclosed_volume(p, np.concatenate([triangles, fans]))
     return quads if volume >= 0 else quads[:, ::-1].copy()
 
 
