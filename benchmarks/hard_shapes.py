@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """The MSS wall on every hard shape at once: validity, minimum scaled Jacobian, thickness.
 
-Run ``python benchmarks/hard_shapes.py [CASE ...] [--options "tightening=0.5"]`` from the
-project root (``all`` or no case: every one). Each case's outer surface is made once, then
+Run ``python benchmarks/hard_shapes.py [CASE ...] [--options "tightening=0.5"] [--path P]``
+from the project root (``all`` or no case: every one). Each case's outer surface is made once, then
 walled with the default :class:`~thickwall.wall.offset.MSSOptions` (or the ones given, as
 Python keywords), and one line per case is printed: valid, inverted / overlapping cells,
 minimum scaled Jacobian, the shares within 10 % and 5 % of each node's target thickness,
@@ -20,8 +20,9 @@ Cases (no timing is asserted; the seconds are the wall alone):
   ``desc``, ``blad``), and the three colons moved and warped (``wseg0``...,
   :func:`thickwall.phantoms.corpus.moved_and_warped`, the digit its seed);
 * the corpus of :mod:`thickwall.phantoms.corpus` as closed triangle surfaces (``t...``,
-  remesh path), cut open at both ends (``c...``), as label volumes of 0.8 mm voxels
-  (``v...``, B-spline path, :func:`thickwall.phantoms.corpus.label_volume`) and as 40K-point
+  remesh path), cut open at both ends (``c...``), as label volumes of 0.8 mm voxels (1.5 mm,
+  TotalSegmentator's, for the whole colon; ``v...``, remesh path,
+  :func:`thickwall.phantoms.corpus.label_volume`) and as 40K-point
   noisy clouds (B-spline path, no prefix), with the J-shaped rectum, pinched rectum and
   bladder phantoms.
 """
@@ -49,18 +50,21 @@ from thickwall.wall.offset import MSSOptions  # noqa: E402
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 CLOUD = dict(n_points=40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1)
 COLON = (0.8, 0.8, 1.0)
+#: --path: the route every triangle surface and label volume is prepared with (clouds keep theirs)
+ROUTE = {"path": "auto"}
 
 
 def colon(name: str, seed: int | None = None):
     def make(spacing=2.0):
         surface = io.read(DATA / name)
         surface = TriangleSurface(surface.points * np.asarray(COLON), surface.triangles)
-        return fit_stage(prepare(surface if seed is None else corpus.moved_and_warped(surface, seed)), spacing), None
+        surface = surface if seed is None else corpus.moved_and_warped(surface, seed)
+        return fit_stage(prepare(surface, route=ROUTE["path"]), spacing), None
     return make
 
 
 def triangles(factory):
-    return lambda spacing=2.0: (fit_stage(prepare(factory()), spacing), None)
+    return lambda spacing=2.0: (fit_stage(prepare(factory(), route=ROUTE["path"]), spacing), None)
 
 
 def cloud(factory):
@@ -70,31 +74,33 @@ def cloud(factory):
     return make
 
 
-def volume(factory):
-    """A label volume of 0.8 mm voxels (corpus.label_volume), as io.read meshes one: B-spline path."""
+def volume(factory, voxel=0.8):
+    """A label volume of ``voxel`` mm voxels (corpus.label_volume), as io.read meshes one: remesh path."""
     def make(spacing=2.0):
         phantom = factory()
-        surface = label_surface(*corpus.label_volume(phantom.truth, 0.8))
-        return fit_stage(prepare(surface), spacing), phantom.truth
+        surface = label_surface(*corpus.label_volume(phantom.truth, voxel))
+        return fit_stage(prepare(surface, route=ROUTE["path"]), spacing), phantom.truth
     return make
 
 
 def cases() -> dict:
+    def bladder(spacing=2.0):
+        return fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1), route=ROUTE["path"]), spacing), None
+
     out = {"seg": (colon("colon_segment_open.vtk"), 2.5, 2),
            "spl": (colon("colon_splenic_flexure_open.vtk"), 2.5, 2),
            "desc": (colon("colon_descending_open.vtk"), 2.5, 2),
-           "blad": (lambda spacing=2.0: (fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1)), spacing),
-                                         None), 3.5, 2)}
+           "blad": (bladder, 3.5, 2)}
     for seed in range(3):
         out[f"wseg{seed}"] = (colon("colon_segment_open.vtk", seed), 2.5, 2)
         out[f"wspl{seed}"] = (colon("colon_splenic_flexure_open.vtk", seed), 2.5, 2)
         out[f"wdesc{seed}"] = (colon("colon_descending_open.vtk", seed), 2.5, 2)
     thickness = {"s_rectum": (5.5, 3), "tapered_tube": (2.5, 2), "winding_tube": (2.5, 2),
-                 "haustral_tube": (2.5, 2), "collapsed_rectum": (3.0, 2)}
+                 "haustral_tube": (2.5, 2), "collapsed_rectum": (3.0, 2), "whole_colon": (2.5, 2)}
     for name, (d, layers) in thickness.items():
         out["t" + name] = (triangles(lambda name=name: corpus.CORPUS[name]().truth), d, layers)
         out["c" + name] = (triangles(lambda name=name: corpus.cut(name)), d, layers)
-        out["v" + name] = (volume(corpus.CORPUS[name]), d, layers)
+        out["v" + name] = (volume(corpus.CORPUS[name], 1.5 if name == "whole_colon" else 0.8), d, layers)
         out[name] = (cloud(corpus.CORPUS[name]), d, layers)
     out["cup"] = (triangles(corpus.cup), 3.0, 2)
     for name, d in (("rectum", 5.5), ("pinched_rectum", 5.5), ("bladder", 3.5)):
@@ -129,7 +135,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", default=["all"])
     parser.add_argument("--options", default="", help="MSSOptions keywords, e.g. 'tightening=0.5'")
+    parser.add_argument("--path", choices=("auto", "bspline", "remesh"), default="auto",
+                        help="route of the triangle surfaces and label volumes (as build's --path; a given "
+                             "path is not switched by the retries; clouds keep the B-spline path)")
     args = parser.parse_args(argv)
+    ROUTE["path"] = args.path
     logging.disable(logging.WARNING)
     table = cases()
     names = list(table) if args.cases in ([], ["all"]) else args.cases
@@ -152,7 +162,7 @@ def main(argv=None) -> int:
                 line, wall = run(name + tag, again, truth, d, layers, options)
                 print(line, flush=True)
                 return again, wall
-            (_, wall), _ = better_wall((stage, wall), attempt)
+            (_, wall), _ = better_wall((stage, wall), attempt, switch_path=args.path == "auto")
             ok = meets(wall.report)
         except Exception as error:  # a benchmark reports every case
             print(f"{name:18s} FAILED {type(error).__name__}: {error}")

@@ -89,6 +89,28 @@ def test_winding_tube_is_long_and_turns_more_than_a_circle():
     assert gap.min() > 24.0
 
 
+def test_whole_colon_is_a_metre_long_narrowing_and_never_meets_itself():
+    """Caecum to rectum over a metre, radius 25 mm at the caecum, about 27 mm on the ascending
+    colon and 12 mm at the rectum; the sweep does not cross itself (the hepatic flexure bends on
+    a radius just above the tube's) and distant parts of the colon stay apart."""
+    from thickwall.mesh.intersect import self_intersections
+
+    p = built("whole_colon")
+    line, points = p.centreline, p.truth.points
+    s = arclength(line)
+    assert 1000.0 < s[-1] < 1200.0
+    owner = cKDTree(line).query(points)[1]
+    radius = np.linalg.norm(points - line[owner], axis=1)
+    for at, expected in ((30.0, 25.0), (s[-1] - 20.0, 12.0)):
+        assert abs(np.median(radius[np.abs(s[owner] - at) < 2.0]) - expected) < 0.5, at
+    # between two haustra (25 mm apart, 2 mm deep) at 10 % of the length
+    haustrum = radius[np.abs(s[owner] - 0.1 * s[-1]) < 12.5]
+    assert abs(haustrum.max() - 27.0) < 0.5 and 24.5 < haustrum.min() < 25.5
+    assert len(self_intersections(points, p.truth.triangles)) == 0
+    far = np.abs(s[:, None] - s[None, :]) > 150.0
+    assert np.linalg.norm(line[:, None] - line[None, :], axis=-1)[far].min() > 2 * 27.0
+
+
 def test_collapsed_rectum_lumen_nearly_closed():
     """Across the bending plane the organ is 4 mm thick on its collapsed part (60..80 mm)."""
     p = built("collapsed_rectum")
@@ -135,12 +157,14 @@ def test_cut_rejects_bad_requests():
 
 @pytest.mark.parametrize("name", list(corpus.CORPUS))
 def test_label_volume_holds_the_shape(name):
-    """The voxelised shape has the shape's volume (within 1 %, voxels of 0.8 mm), and a voxel
-    is labelled exactly when its centre is inside (probed against the true surface)."""
+    """The voxelised shape has the shape's volume (within 1 %, voxels of 0.8 mm; 1.5 mm, as
+    TotalSegmentator's, for the whole colon), and a voxel is labelled exactly when its centre
+    is inside (probed against the true surface)."""
     phantom = built(name)
-    volume, affine = corpus.label_volume(phantom.truth, 0.8)
-    assert volume.sum() * 0.8 ** 3 == pytest.approx(phantom.volume, rel=0.01)
-    centres = np.argwhere(np.ones(volume.shape, bool))[::997] * 0.8 + affine[:3, 3]
+    voxel = 1.5 if name == "whole_colon" else 0.8
+    volume, affine = corpus.label_volume(phantom.truth, voxel)
+    assert volume.sum() * voxel ** 3 == pytest.approx(phantom.volume, rel=0.01)
+    centres = np.argwhere(np.ones(volume.shape, bool))[::997] * voxel + affine[:3, 3]
     points, triangles = phantom.truth.points, phantom.truth.triangles
     tree = cKDTree(points[triangles].mean(axis=1))
     distance, nearest = tree.query(centres)

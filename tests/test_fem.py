@@ -136,13 +136,33 @@ class Solution:
         self.u = (nodal.ravel() - modes @ coeff).reshape(-1, 3)
 
 
+def trilinear_volumes(points, hexahedra):
+    """Volume of each VTK hexahedron as a trilinear cell (its faces need not be flat): the
+    integral of det J by 2-point Gauss in each direction, exact (det J has degree <= 2 in each
+    reference coordinate). Written here in VTK's node order, apart from skfem's."""
+    corners = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
+                        [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
+    p = np.asarray(points)[np.asarray(hexahedra)]                       # (m, 8, 3)
+    volume = np.zeros(len(p))
+    g = 1.0 / np.sqrt(3.0)
+    for xi in np.array(np.meshgrid([-g, g], [-g, g], [-g, g])).reshape(3, -1).T:
+        # d N_a / d xi_k at the Gauss point, N_a = prod_k (1 + c_ak xi_k) / 8
+        factors = 1.0 + corners * xi                                    # (8, 3)
+        dn = np.stack([corners[:, k] * np.prod(np.delete(factors, k, axis=1), axis=1) / 8.0 for k in range(3)], 1)
+        jac = np.einsum("mad,ak->mdk", p, dn)                           # (m, 3, 3)
+        volume += np.linalg.det(jac)                                    # Gauss weights 1
+    return volume
+
+
 def assert_skfem_orientation(sol, mesh):
     assert np.all(sol.reference_sign == sol.reference_sign.flat[0])
     assert np.all(sol.det * sol.reference_sign.flat[0] > 0), "cells inverted in skfem's node order"
-    exact = hex_volumes(mesh.points, mesh.hexahedra)
+    exact = trilinear_volumes(mesh.points, mesh.hexahedra)
     assert np.all(exact > 0)
-    np.testing.assert_allclose(sol.element_volumes, exact, rtol=2e-2)
-    assert sol.element_volumes.sum() == pytest.approx(exact.sum(), rel=1e-4)
+    np.testing.assert_allclose(sol.element_volumes, exact, rtol=1e-9)
+    # the six-tetrahedra volumes of the validity checks differ per cell where faces are not
+    # flat, but not in sum (the shared faces' bends cancel)
+    assert sol.element_volumes.sum() == pytest.approx(hex_volumes(mesh.points, mesh.hexahedra).sum(), rel=1e-4)
 
 
 def assert_lumen_and_skin(sol, mesh):

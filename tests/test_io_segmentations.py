@@ -320,7 +320,9 @@ def test_cli_label_by_name(files, tmp_path):
     out = tmp_path / "fit"
     assert run(["fit", files / "case", "--label", "urinary_bladder", "-o", out, "--spacing", "5", "-q"]) == 0
     outer = meshio.read(out / "outer.vtu").points
-    assert np.allclose(outer.mean(axis=0), BLADDER_CENTRE, atol=0.5)
+    # every outer node on the bladder's ball (the colon's and the tumour's are elsewhere)
+    distance = np.linalg.norm(outer - BLADDER_CENTRE, axis=1)
+    assert np.all(np.abs(distance - RADIUS * SPACING) < 1.5), (distance.min(), distance.max())
 
 
 @pytest.mark.parametrize("source", ["case", "total_ml.nii.gz", "case.seg.nrrd"])

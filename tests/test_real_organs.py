@@ -103,7 +103,7 @@ def test_bladder_label_volume():
     # wall = build_wall(stage, 3.5, 2): built once for this file and test_fem (shared_fits)
     assert shared_fits.BLADDER_MASK == _require("bladder_ct_mask.nii.gz")
     data, stage, wall = shared_fits.real_bladder()
-    assert stage.prepared.path == "bspline"
+    assert stage.prepared.path == "remesh"
     _acceptance(wall, stage, ends=0)
     distance = closest_points(data.points, stage.outer_reference.points, stage.outer_reference.triangles)[0]
     assert np.sqrt(np.mean(distance ** 2)) <= 0.3 and np.percentile(distance, 99) <= 1.5

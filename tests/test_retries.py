@@ -62,10 +62,11 @@ def flattened_capsule_volume(voxel=0.8):
 
 
 @pytest.mark.slow
-def test_a_collapsed_organ_from_a_label_volume_is_remeshed_when_its_bspline_wall_fails(tmp_path, caplog):
-    """A label volume takes the B-spline path; where the fit folds over at a collapsed section's
-    edges and the wall is invalid, build remeshes the volume's surface instead, and keeps that
-    valid wall (report.json ``path`` says so)."""
+def test_a_collapsed_organ_from_a_label_volume_is_remeshed_then_refined(tmp_path, caplog):
+    """A label volume's surface takes the remesh path (its B-spline wall inverts at the
+    collapsed section's edges: 2 inverted, 34 overlapping cells); at 2 mm its quads are as wide
+    as the section is thin and the wall overlaps, so build walls it again on quads of 1 mm,
+    valid (report.json ``path`` and ``spacing`` say so)."""
     import nibabel as nib
     import thickwall
 
@@ -73,13 +74,11 @@ def test_a_collapsed_organ_from_a_label_volume_is_remeshed_when_its_bspline_wall
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
     with caplog.at_level("WARNING"):
         built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
-    assert "building it again on the remesh path" in caplog.text
-    path = built.report["path"]
-    assert path["used"] == "remesh" and path["switched_from"] == "bspline"
-    assert "inverted" in path["because"] or "overlapping" in path["because"]
+    assert "building it again on quads of 1 mm" in caplog.text
+    assert built.report["path"] == {"used": "remesh"}
+    assert built.report["spacing"]["mm"] == 1.0 and built.report["spacing"]["refined_from_mm"] == 2.0
     assert built.report["valid"] and built.report["wall"]["scaled_jacobian"]["min"] >= 0.2
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
-
 
 
 @pytest.mark.slow

@@ -60,9 +60,9 @@ def add_input(p) -> None:
                    help="closed organ or segment cut at both ends (default: from the input's open "
                         "boundaries); sphere on a cut surface caps the cuts")
     p.add_argument("--path", dest="route", choices=PATHS, default="auto",
-                   help="outer surface: bspline (fit, the paper's; point clouds and label volumes) or remesh "
-                        "(unstructured quads on a triangle surface, cut ends left open; surface files); "
-                        "default auto")
+                   help="outer surface: bspline (fit, the paper's; point clouds, capped surfaces) or remesh "
+                        "(unstructured quads on a triangle surface, cut ends left open; surface files and label "
+                        "volumes); default auto")
 
 
 def add_output(p, default: str | None = None) -> None:

@@ -19,6 +19,10 @@ was tuned on. These shapes are the ones real anatomy adds, each one hard in its 
     A tube whose section flattens to semi-axes 18 x 2 mm over 20 mm: the lumen is nearly closed.
 ``cup``
     A slightly flattened tube with one round end, open at the other (an atlas rectum cup).
+``whole_colon``
+    A whole large intestine as a CT segmentation of the abdomen gives it (TotalSegmentator's
+    ``colon``): 1.1 m from caecum to rectum through both flexures and a sigmoid loop, in
+    three dimensions, its radius falling from 27 to 12 mm, with shallow haustra.
 
 Every shape is a sweep of an ellipse along a centreline
 (:func:`thickwall.phantoms.tubes.tube_mesh`), so :func:`cut` opens any of them at one end
@@ -45,7 +49,7 @@ from . import Phantom, _grid_min_radius, _outward
 from .tubes import _window, _window_integral, tube_mesh
 
 __all__ = ["CORPUS", "OPEN_CORPUS", "Shape", "SHAPES", "s_rectum", "tapered_tube", "winding_tube",
-           "haustral_tube", "collapsed_rectum", "cup", "cut", "moved_and_warped", "label_volume"]
+           "haustral_tube", "collapsed_rectum", "cup", "whole_colon", "cut", "moved_and_warped", "label_volume"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,21 @@ def _helix(start, stop, ramp, turns, pitch_angle):
     return tangent
 
 
+def _through(points):
+    """Tangent and length of the natural cubic spline through ``points`` (k, 3), by arclength."""
+    from scipy.interpolate import CubicSpline
+
+    spline = CubicSpline(np.linspace(0.0, 1.0, len(points)), np.asarray(points, float), bc_type="natural")
+    t = np.linspace(0.0, 1.0, 20001)
+    speed = np.linalg.norm(spline(t, 1), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
+
+    def tangent(s):
+        d = spline(np.interp(np.asarray(s, dtype=np.float64), arc, t), 1)
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return tangent, float(arc[-1])
+
+
 def _round(radius):
     def axes(s):
         return np.full_like(s, radius), np.full_like(s, radius)
@@ -160,6 +179,22 @@ def _cup_axes(s):
     return np.full_like(s, 22.0), 22.0 - 4.0 * flat
 
 
+# caecum, ascending colon, hepatic flexure, transverse (sagging), splenic flexure,
+# descending colon, sigmoid loop, rectum (mm; x left, y back, z up)
+_COLON_TANGENT, _COLON_LENGTH = _through(
+    [[0, 0, 0], [0, 5, 100], [20, 0, 180], [75, -10, 235], [150, 25, 210], [220, 15, 235], [285, -5, 250],
+     [330, 0, 185], [320, 10, 100], [300, 0, 20], [240, 40, -30], [170, 10, -10], [130, -25, -50], [130, -40, -130]])
+
+
+def _colon_axes(s):
+    length = _COLON_LENGTH
+    r = np.interp(s, [0.0, 40.0, 0.1 * length, 0.7 * length, 0.85 * length, length - 25.0, length],
+                  [25.0, 25.0, 27.0, 22.0, 14.0, 12.0, 12.0])
+    haustra = (1.0 - np.cos(2.0 * np.pi * (s - 40.0) / 25.0)) * ((s > 40.0) & (s < 0.8 * length))
+    r = r - 1.0 * haustra                                       # folds 2 mm deep every 25 mm
+    return r, r
+
+
 SHAPES: dict[str, Shape] = {shape.name: shape for shape in (
     Shape("s_rectum", "S-bent tube in the x-z plane, 140 mm tip to tip: bends of +90 degrees on "
           "15..65 mm and -90 degrees on 75..125 mm (C2 ramps of 15 mm, plateau radius 22.3 mm); "
@@ -189,6 +224,12 @@ SHAPES: dict[str, Shape] = {shape.name: shape for shape in (
     Shape("cup", "A cup: hemisphere of radius 22 mm and a tube 50 mm long, flattened to semi-axes 22 x 18 mm "
           "beyond 42 mm, bent by 30 degrees on 25..70 mm, open (cut square) at 72 mm",
           72.0, (22.0, 22.0), _bends((25.0, 70.0, 15.0, 30.0)), _cup_axes, 0.5, 160, (False, True)),
+    Shape("whole_colon", f"A whole colon, {_COLON_LENGTH:.0f} mm tip to tip along a natural cubic spline through "
+          "14 points (caecum, ascending, hepatic flexure, sagging transverse, splenic flexure, descending, "
+          "sigmoid loop, rectum; the hepatic flexure bends on a radius 1.12 times the tube's, so its inner side creases); round, of radius 25 mm at the caecum, 27 mm "
+          "at 10 %, 22 mm at 70 %, 14 mm at 85 % and 12 mm at the rectum, with haustra (folds 2 mm deep every "
+          "25 mm) up to 80 %; hemispherical caps",
+          _COLON_LENGTH, (25.0, 12.0), _COLON_TANGENT, _colon_axes, 1.0, 96),
 )}
 
 
@@ -224,6 +265,11 @@ def haustral_tube():
 def collapsed_rectum():
     """The tube collapsing to an 18 x 2 mm section (closed)."""
     return _phantom("collapsed_rectum")
+
+
+def whole_colon():
+    """The whole colon, caecum to rectum (closed; see :data:`SHAPES`)."""
+    return _phantom("whole_colon")
 
 
 def cut(name: str, ends: int = 2) -> TriangleSurface:
@@ -268,7 +314,7 @@ def _outward_open(vertices, triangles, line):
 #: closed shapes: name -> factory returning a Phantom
 CORPUS: dict[str, Callable] = {"s_rectum": s_rectum, "tapered_tube": tapered_tube,
                                "winding_tube": winding_tube, "haustral_tube": haustral_tube,
-                               "collapsed_rectum": collapsed_rectum}
+                               "collapsed_rectum": collapsed_rectum, "whole_colon": whole_colon}
 #: open shapes: name -> factory returning a TriangleSurface with boundary loops
 OPEN_CORPUS: dict[str, Callable] = {
     "cup": cup,

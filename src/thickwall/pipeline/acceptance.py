@@ -10,10 +10,9 @@ The retries, each at most once and only while the wall still misses:
 
 1. **Another path.** An input that took the B-spline path by itself is built again on the
    remesh path, at the same spacing (:func:`thickwall.pipeline.stages.on_remesh_path`): a
-   triangle surface (a label volume's, or a cut surface capped by ``topology="sphere"``)
-   is remeshed; a closed organ's point cloud is first reconstructed into a surface
-   (screened Poisson). A B-spline fitted to a collapsed section folds over at its edges;
-   the remeshed surface follows them.
+   cut surface capped by ``topology="sphere"`` is remeshed as capped; a closed organ's
+   point cloud is first reconstructed into a surface (screened Poisson). A B-spline fitted
+   to a collapsed section folds over at its edges; the remeshed surface follows them.
 2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
    as wide (organs with edges far sharper than the quads).
 """

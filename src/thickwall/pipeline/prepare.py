@@ -117,9 +117,8 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     """Points, topology and path from what a reader returned.
 
     A cloud is a closed organ (sphere topology) and takes the B-spline path. A triangle
-    surface from a file takes the remesh path unless ``route="bspline"`` (or
-    ``topology="sphere"`` caps its cuts; a label volume's surface keeps the B-spline
-    path too): closed, it is an organ;
+    surface (from a file or a label volume) takes the remesh path unless
+    ``route="bspline"`` or ``topology="sphere"`` caps its cuts: closed, it is an organ;
     open along two boundary loops, a segment cut at both ends (cylinder); open along one
     (a cup) or more than two, ``"open"`` (remesh path only; the B-spline path refuses
     it). ``topology="sphere"`` on a cut surface closes the cuts with caps.
@@ -146,12 +145,13 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
     if not isinstance(data, LabelSurface):
         data = repair_surface(data, largest)
     loops = boundary_components(data.triangles, len(data.points))
-    # Label volumes keep the B-spline path (on the bladder: min scaled Jacobian 0.61 against
-    # 0.45 remeshed, both within 10 % everywhere), and so do cut surfaces asked to be capped
-    # (the B-spline smooths the crease where the flat cap meets the organ).
-    # A label volume's organ cut by the image's edge is open there like a cut surface.
-    remesh = route == "remesh" or (route == "auto" and (not isinstance(data, LabelSurface) or bool(loops))
-                                  and not (topology == "sphere" and loops))
+    # A label volume's surface is a triangle surface like any other and is remeshed: on the
+    # corpus's label volumes and the bladder both paths give valid walls where either does,
+    # but on a whole colon (1.1 m, radius 27 -> 12 mm) the B-spline grid's fixed count of
+    # columns makes its narrow end one long polar cap and the wall inverts (141 s with the
+    # retry, 58 s remeshed; BENCHMARKS.md). Cut surfaces asked to be capped keep the
+    # B-spline path (it smooths the crease where the flat cap meets the organ).
+    remesh = route == "remesh" or (route == "auto" and not (topology == "sphere" and loops))
     where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
                       for loop in loops[:5])
     if topology is None:
