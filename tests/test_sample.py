@@ -258,3 +258,36 @@ def test_dense_samples_lie_on_the_surface(name):
     from scipy.spatial import cKDTree
     nodes = sample_quads(surface, 2.0).points
     assert cKDTree(points).query(nodes)[0].max() < 1.0
+
+
+def narrowing_capsule_surface():
+    """A closed spline, fitted at known parameters, of a straight tube 300 mm tip to tip whose
+    radius falls from 25 mm (on 0..60 mm) to 10 mm (from 240 mm), hemispherical caps."""
+    from thickwall.phantoms.tubes import tube_mesh
+
+    def axes(s):
+        r = np.interp(s, [0.0, 60.0, 240.0, 300.0], [25.0, 25.0, 10.0, 10.0])
+        return r, r
+
+    _, _, _, grid, line = tube_mesh(axes, 1.0, 96, tangent=lambda s: np.broadcast_to([0.0, 0.0, 1.0], np.shape(s) + (3,)),
+                                    length=300.0, radii=(25.0, 10.0))
+    meridian = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(grid, axis=0), axis=2).mean(axis=1))])
+    to_tips = [np.linalg.norm(grid[k] - line[k], axis=1).mean() for k in (0, -1)]
+    v = (meridian + to_tips[0]) / (meridian[-1] + sum(to_tips))
+    uu, vv = np.meshgrid(np.arange(grid.shape[1]) / grid.shape[1], v)
+    points = np.concatenate([grid.reshape(-1, 3), line[[0, -1]]])
+    uv = np.concatenate([np.stack([uu.ravel(), vv.ravel()], 1), [[0.0, 0.0], [0.0, 1.0]]])
+    return fit.fit_parameters(points, uv, 24, 60, "sphere")
+
+
+def test_a_narrowing_tube_keeps_square_quads_at_its_narrow_end():
+    """Columns are counted on the widest ring (25 mm); on the 10 mm end the quads are 0.4 as
+    wide. The rows come closer there and the south cap stops where the end turns into tube:
+    no corner under 40 degrees, no quad over 3 times longer than wide (before: the cap spread
+    over the whole narrow part, corners of 17 degrees and quads 8.5 times longer than wide)."""
+    outer = sample_quads(narrowing_capsule_surface(), 2.0)
+    assert len(topology.quad_boundary_edges(outer.quads)) == 0
+    p = outer.points[outer.quads]
+    edges = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
+    assert quad_angles(outer.points, outer.quads).min() > 40.0
+    assert (edges.max(axis=1) / edges.min(axis=1)).max() < 3.0

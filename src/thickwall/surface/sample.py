@@ -35,6 +35,11 @@ DEFAULT_SPACING = 2.0
 #: Most points one sampling of a surface may have (each costs about 100 bytes, more downstream).
 MAX_SAMPLES = 4_000_000
 CAP_CIRCUMFERENCE = 0.7  # a cap starts where a row's spacing would shrink below this share of the wanted one
+#: ... or, nearer its pole, where its rim's circumference falls below this share of a flat
+#: disc's (2 pi rho): past a hemisphere (0.64 at its equator) the end has become a tube.
+DISC = 0.25
+#: Rows never come closer than this share of the spacing (where the organ is narrow).
+NARROW = 0.5
 SQUARE = 0.55  # half-size of the middle block, as a share of the cap radius
 ROUNDING = 0.5  # 0: a square middle block, 1: a disc
 
@@ -68,11 +73,46 @@ def _check_count(arc, ring, spacing, what=None, advice="choose a coarser spacing
                             f"organ {arc[-1]:.0f} mm long, more than {MAX_SAMPLES:.2g}; {advice}")
 
 
-def _grid_rows(v_table, arc, v_start, v_end, spacing):
-    """v values of rows between v_start and v_end, uniform in arc length."""
-    s0, s1 = np.interp([v_start, v_end], v_table, arc)
-    count = max(1, int(round((s1 - s0) / spacing)))
-    return np.interp(np.linspace(s0, s1, count + 1), arc, v_table)
+def _grid_rows(v_table, arc, v_start, v_end, step):
+    """v values of rows between v_start and v_end, ``step`` (mm, a number or one per
+    ``v_table`` entry) apart along the mean meridian."""
+    step = np.broadcast_to(np.asarray(step, dtype=np.float64), np.shape(arc))
+    if np.all(step == step[0]):
+        w = arc / step[0]
+    else:   # rows uniform in w = integral of ds / step
+        w = np.concatenate([[0.0], np.cumsum(np.diff(arc) * 0.5 * (1.0 / step[1:] + 1.0 / step[:-1]))])
+    w0, w1 = np.interp([v_start, v_end], v_table, w)
+    count = max(1, int(round(w1 - w0)))
+    return np.interp(np.linspace(w0, w1, count + 1), w, v_table)
+
+
+def _row_steps(ring, n_u, spacing):
+    """Row spacing (mm) along the organ: ``spacing`` where a row's quads are at least
+    ``CAP_CIRCUMFERENCE`` of it wide, closer (down to ``NARROW`` of it) where they are
+    narrower, so that a tube whose radius falls (27 -> 12 mm along a colon) keeps quads of
+    an aspect near one on its narrow end."""
+    return spacing * np.clip(ring / (CAP_CIRCUMFERENCE * n_u * spacing), NARROW, 1.0)
+
+
+def _cap_rows(arc, ring, n_u, spacing):
+    """Indices into the profile where the north and the south caps end.
+
+    A cap ends at the first row (from its pole) whose quads are ``CAP_CIRCUMFERENCE`` of the
+    spacing wide, or, at least two quads from the pole, where its rim's circumference is
+    below ``DISC`` of a flat disc's: on an organ whose girth varies along it (a colon's
+    12 mm rectum against its 27 mm caecum) the narrow end never reaches the first width,
+    and a cap spread over hundreds of millimetres of tube folds the wall.
+    """
+    wide = ring >= CAP_CIRCUMFERENCE * n_u * spacing
+    ends = []
+    for rho in (arc, arc[-1] - arc):
+        tube = (ring < DISC * 2.0 * np.pi * rho) & (rho >= 2.0 * spacing)
+        ends.append(np.flatnonzero(wide | tube))
+    north, south = ends
+    if len(north) == 0 or len(south) == 0 or south[-1] <= north[0]:
+        i = int(np.argmax(ring))
+        return max(i - 1, 1), min(i + 1, len(arc) - 2)
+    return int(north[0]), int(south[-1])
 
 
 def _cap(k: int, n_layers: int, radius: float):
@@ -146,16 +186,12 @@ def sample_quads(surface: BSplineSurface, spacing: float = DEFAULT_SPACING) -> Q
     n_u = int(round(ring.max() / spacing))
     n_u = max(8, 4 * int(round(n_u / 4))) if closed else max(8, n_u)
     uv_parts, quad_parts, offset = [], [], 0
+    steps = _row_steps(ring, n_u, spacing)
     if closed:
-        wide = np.flatnonzero(ring >= CAP_CIRCUMFERENCE * n_u * spacing)
-        if len(wide) == 0:
-            wide = np.array([np.argmax(ring)])
-        v_north, v_south = v_table[wide[0]], v_table[wide[-1]]
-        if v_south - v_north < 1e-6:
-            v_north, v_south = v_table[max(wide[0] - 1, 1)], v_table[min(wide[0] + 1, len(v_table) - 2)]
-        rows = _grid_rows(v_table, arc, v_north, v_south, spacing)
+        north, south = _cap_rows(arc, ring, n_u, spacing)
+        rows = _grid_rows(v_table, arc, v_table[north], v_table[south], steps)
     else:
-        rows = _grid_rows(v_table, arc, 0.0, 1.0, spacing)
+        rows = _grid_rows(v_table, arc, 0.0, 1.0, steps)
     uu, vv = np.meshgrid(np.arange(n_u) / n_u, rows, indexing="ij")
     main_uv = np.stack([uu.T.ravel(), vv.T.ravel()], axis=1)  # row-major: row r, column j
     main_id = np.arange(len(main_uv)).reshape(len(rows), n_u)
