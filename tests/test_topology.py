@@ -58,3 +58,43 @@ def test_connected_components():
     assert labels.shape == (len(v) + 1,)
     assert len(np.unique(labels)) == 3
     assert len(np.unique(labels[:42])) == 1 and labels[0] != labels[42] and labels[-1] not in labels[:-1]
+
+
+# ------------------------------------------------------------------- fast np.unique(axis=0)
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.int64, st.tuples(st.integers(0, 60), st.just(2)), elements=st.integers(0, 12)))
+def test_unique_edges_is_numpys_unique_of_rows(edges):
+    expected = np.unique(edges, axis=0) if len(edges) else edges
+    assert np.array_equal(topology.unique_edges(edges), expected.reshape(-1, 2))
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.int64, st.tuples(st.integers(1, 60), st.integers(1, 4)), elements=st.integers(-3, 9)))
+def test_row_ids_are_numpys_inverse(rows):
+    assert np.array_equal(topology.row_ids(rows), np.unique(rows, axis=0, return_inverse=True)[1].ravel())
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.floats(-20, 20)),
+       st.floats(0.5, 8.0))
+def test_one_point_per_cell_is_numpys_first_of_each_row(points, cell):
+    """The MSS's collision sampling keeps the first point of each occupied cube, in the order of
+    np.unique over the cubes' integer keys."""
+    from thickwall.wall.offset.mss import _one_per_cell
+
+    keys = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+    assert np.array_equal(_one_per_cell(points, cell), np.unique(keys, axis=0, return_index=True)[1])
+
+
+def test_quad_boundary_edges_of_an_open_strip():
+    """Two quads side by side: the six edges used once, as each quad runs them; none on a closed cube."""
+    quads = np.array([[0, 1, 4, 3], [1, 2, 5, 4]])
+    edges = {tuple(e) for e in topology.quad_boundary_edges(quads)}
+    assert edges == {(0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0)}
+    cube = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+    assert len(topology.quad_boundary_edges(cube)) == 0

@@ -11,7 +11,7 @@ from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
            "connected_components", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
-           "row_ids"]
+           "row_ids", "unique_edges"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -27,8 +27,8 @@ def quad_boundary_edges(quads) -> np.ndarray:
     edges = np.concatenate([q[:, [0, 1]], q[:, [1, 2]], q[:, [2, 3]], q[:, [3, 0]]])
     if len(edges) == 0:
         return edges
-    _, ids, counts = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True, return_counts=True)
-    return edges[counts[ids.ravel()] == 1]
+    ids = row_ids(np.sort(edges, axis=1))
+    return edges[np.bincount(ids)[ids] == 1]
 
 
 def boundary_components(triangles, n_vertices, min_vertices: int = 3) -> list[np.ndarray]:
@@ -144,6 +144,20 @@ def hex_face_nodes(hexahedra, cells, faces, outward: bool = True) -> np.ndarray:
     if outward:
         local = local[:, [3, 2, 1, 0, 6, 5, 4, 7] if h.shape[1] == 20 else [3, 2, 1, 0]]
     return h[cells[:, None], local]
+
+
+def unique_edges(edges) -> np.ndarray:
+    """The distinct rows of an (e, 2) array of non-negative ints, sorted: (u, 2) int64 array.
+
+    ``np.unique(edges, axis=0)``, by one int64 key per row (a * (max b + 1) + b, ordered as
+    the rows are): several times faster on the edges of a large surface.
+    """
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(e) == 0:
+        return e
+    base = int(e[:, 1].max()) + 1
+    keys = np.unique(e[:, 0] * base + e[:, 1])
+    return np.stack([keys // base, keys % base], axis=1)
 
 
 def row_ids(rows) -> np.ndarray:

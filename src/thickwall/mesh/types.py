@@ -132,8 +132,10 @@ class QuadSurface:
     def edges(self) -> np.ndarray:
         """Unique undirected edges: (e, 2) int array, sorted per row."""
         q = self.quads
+        from .topology import unique_edges
+
         e = np.concatenate([q[:, [0, 1]], q[:, [1, 2]], q[:, [2, 3]], q[:, [3, 0]]])
-        return np.unique(np.sort(e, axis=1), axis=0)
+        return unique_edges(np.sort(e, axis=1))
 
     def with_points(self, points: np.ndarray, normals: np.ndarray) -> "QuadSurface":
         """A surface with the same connectivity and parameters, moved to ``points``."""

@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 
+from ..mesh.topology import unique_edges
+
 __all__ = ["optimise_quads", "corner_sines", "WORTH_MOVING"]
 
 #: Nodes move only while a corner of one of their quads has a sine below this (30 or 150 degrees).
@@ -94,7 +96,7 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
     pairs = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]],
                             quads[:, [0, 2]], quads[:, [1, 3]]])
     edges = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = unique_edges(np.sort(edges, axis=1))
     adjacency = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
                                                        np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
     valence = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1)

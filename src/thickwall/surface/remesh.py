@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
 from ..mesh.geometry import closest_point_finder, closest_points, enclosed_volume, triangle_normals, vertex_normals
-from ..mesh.topology import boundary_edges, quad_boundary_edges
+from ..mesh.topology import boundary_edges, quad_boundary_edges, unique_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
 
@@ -160,7 +160,7 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     same_side = _same_side(finder, source, 1.0)
     x = np.array(points, np.float64)
     n = len(x)
-    edges = np.unique(np.sort(_quad_edges(quads), axis=1), axis=0)
+    edges = unique_edges(np.sort(_quad_edges(quads), axis=1))
     adjacency = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
                                                        np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
     valence = np.asarray(adjacency.sum(axis=1)).ravel()

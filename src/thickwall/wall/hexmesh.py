@@ -15,6 +15,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import GeometryError
 from ..mesh import HexMesh, QuadSurface
+from ..mesh.topology import row_ids
 from .layers import MAX_LAYERS, LayerSpec
 
 __all__ = ["build_hexmesh", "end_labels", "MAX_LAYERS"]
@@ -92,15 +93,15 @@ def end_labels(mesh: HexMesh) -> np.ndarray:
     if len(cells) == 0:
         return labels
     faces = cells[:, _SIDE_FACES].reshape(-1, 4)                       # (4 m, 4) corner nodes
-    _, face_id, count = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
-    rim = count[face_id.ravel()] == 1
+    face_id = row_ids(np.sort(faces, axis=1))
+    rim = np.bincount(face_id)[face_id] == 1
     if not rim.any():
         return labels
     rim_faces = faces[rim]
     # Link rim faces that share an edge used by exactly two rim faces.
     edges = np.sort(np.stack([rim_faces, np.roll(rim_faces, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-    _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-    edge_id = edge_id.ravel()
+    edge_id = row_ids(edges)
+    edge_count = np.bincount(edge_id)
     owner = np.repeat(np.arange(len(rim_faces)), 4)
     shared = edge_count[edge_id] == 2
     order = np.argsort(edge_id[shared], kind="stable")

@@ -71,6 +71,7 @@ from scipy.spatial import cKDTree
 
 from ...errors import GeometryError
 from ...mesh import QuadSurface
+from ...mesh.topology import unique_edges
 from ..quality import scaled_jacobians
 from . import kernels
 from .common import column_directions, inner_normals, quad_normals, quads_keep_orientation
@@ -159,7 +160,7 @@ def lattice_springs(quads: np.ndarray) -> np.ndarray:
     """Unique springs of a quad lattice: the 4 edges and 2 diagonals of every quad, (e, 2) int."""
     pairs = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]],
                             quads[:, [0, 2]], quads[:, [1, 3]]])
-    return np.unique(np.sort(pairs, axis=1), axis=0)
+    return unique_edges(np.sort(pairs, axis=1))
 
 
 def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) -> np.ndarray:
@@ -206,7 +207,11 @@ def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jaco
 def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
     """Index of the first of ``points`` (n, 3) in each occupied cube of side ``cell``: (k,) int array."""
     keys = np.floor((points - points.min(axis=0)) / max(cell, 1e-12)).astype(np.int64)
-    return np.unique(keys, axis=0, return_index=True)[1].astype(np.int64)
+    # one int64 per cube, ordered as the rows of keys are lexicographically: the first point of
+    # each cube in the order np.unique(keys, axis=0, return_index=True) gives (stable sort)
+    size = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * size[1] + keys[:, 1]) * size[2] + keys[:, 2]
+    return np.unique(flat, return_index=True)[1].astype(np.int64)
 
 
 def _node_quads(quads: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
