@@ -78,3 +78,14 @@ def real_bladder():
     data = io.read(BLADDER_MASK, label=1)
     stage = fit_stage(prepare(data), 2.0)
     return data, stage, build_wall(stage, 3.5, 2)
+
+
+@lru_cache(maxsize=None)
+def real_bladder_bspline():
+    """:func:`real_bladder` on the B-spline path (``prepare(data, route="bspline")``): the wall
+    whose FE system test_fem solves with SuperLU. Its grid numbering keeps the factor small;
+    the remeshed wall's unstructured one took SuperLU 114 s (COLAMD, 161 M nonzeros in the
+    factors) to 460 s (MMD), and CalculiX solves remeshed walls in test_fe_calculix."""
+    data = io.read(BLADDER_MASK, label=1)
+    stage = fit_stage(prepare(data, route="bspline"), 2.0)
+    return data, stage, build_wall(stage, 3.5, 2)

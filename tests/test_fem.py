@@ -4,9 +4,11 @@
   a = 17 mm, 3 layers, mss): linear elasticity under internal pressure p; the mean
   radial displacement of the inner nodes within 2 % of Lame's thick-walled sphere,
   ``u(a) = p a^3 / (E (b^3 - a^3)) ((1 - 2 nu) a + (1 + nu) b^3 / (2 a^2))``.
-* The real bladder mask (shared/data/bladder_ct_mask.nii.gz): read, fit, mss wall of
-  3.5 mm in 2 layers; the wall is valid, lies where the mask is in world coordinates,
-  and its FE system under internal pressure solves (finite displacements, small residual).
+* The real bladder mask (shared/data/bladder_ct_mask.nii.gz): read, B-spline fit (on the
+  default remesh path's unstructured wall SuperLU's factors reach 161 M nonzeros, 114-460 s),
+  mss wall of 3.5 mm in 2 layers; the wall is valid, lies where the mask is in world
+  coordinates, and its FE system under internal pressure solves (finite displacements,
+  small residual).
 
 Node order: skfem's MeshHex1 numbers the corners of its reference cube (0,0,0), (0,0,1),
 (0,1,0), (1,0,0), (0,1,1), (1,0,1), (1,1,0), (1,1,1) (skfem/mesh/mesh_hex_1.py), VTK
@@ -257,10 +259,11 @@ def bladder():
         pytest.skip(f"{MASK} not found")
     nib = pytest.importorskip("nibabel")
     image = nib.load(str(MASK))
-    # io.read(MASK) (its only label, 1), pipeline.fit_stage(pipeline.prepare(data)) at the default 2 mm and
-    # pipeline.build_wall(stage, 3.5, layers=2): built once for this file and test_real_organs (shared_fits)
+    # io.read(MASK) (its only label, 1), pipeline.fit_stage(pipeline.prepare(data, route="bspline")) at the
+    # default 2 mm and pipeline.build_wall(stage, 3.5, layers=2) (shared_fits.real_bladder_bspline: SuperLU
+    # factors the B-spline grid's system in reasonable time, not the remeshed wall's)
     assert shared_fits.BLADDER_MASK == MASK
-    _, _, wall = shared_fits.real_bladder()
+    _, _, wall = shared_fits.real_bladder_bspline()
     return image, wall
 
 
