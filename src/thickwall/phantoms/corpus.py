@@ -226,9 +226,9 @@ SHAPES: dict[str, Shape] = {shape.name: shape for shape in (
           72.0, (22.0, 22.0), _bends((25.0, 70.0, 15.0, 30.0)), _cup_axes, 0.5, 160, (False, True)),
     Shape("whole_colon", f"A whole colon, {_COLON_LENGTH:.0f} mm tip to tip along a natural cubic spline through "
           "14 points (caecum, ascending, hepatic flexure, sagging transverse, splenic flexure, descending, "
-          "sigmoid loop, rectum; the hepatic flexure bends on a radius 1.12 times the tube's, so its inner side creases); round, of radius 25 mm at the caecum, 27 mm "
-          "at 10 %, 22 mm at 70 %, 14 mm at 85 % and 12 mm at the rectum, with haustra (folds 2 mm deep every "
-          "25 mm) up to 80 %; hemispherical caps",
+          "sigmoid loop, rectum; the hepatic flexure bends on a radius 1.12 times the tube's, so its inner "
+          "side creases); round, of radius 25 mm at the caecum, 27 mm at 10 %, 22 mm at 70 %, 14 mm at 85 % "
+          "and 12 mm at the rectum, with haustra (folds 2 mm deep every 25 mm) up to 80 %; hemispherical caps",
           _COLON_LENGTH, (25.0, 12.0), _COLON_TANGENT, _colon_axes, 1.0, 96),
 )}
 

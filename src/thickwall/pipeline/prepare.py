@@ -146,11 +146,11 @@ def prepare(data: Cloud | TriangleSurface, topology: str | None = None, seed: in
         data = repair_surface(data, largest)
     loops = boundary_components(data.triangles, len(data.points))
     # A label volume's surface is a triangle surface like any other and is remeshed: on the
-    # corpus's label volumes and the bladder both paths give valid walls where either does,
-    # but on a whole colon (1.1 m, radius 27 -> 12 mm) the B-spline grid's fixed count of
-    # columns makes its narrow end one long polar cap and the wall inverts (141 s with the
-    # retry, 58 s remeshed; BENCHMARKS.md). Cut surfaces asked to be capped keep the
-    # B-spline path (it smooths the crease where the flat cap meets the organ).
+    # corpus's label volumes and the bladder both paths give valid walls where either does;
+    # on a whole colon (1.1 m, radius 27 -> 12 mm) the remeshed wall is the better (min
+    # scaled Jacobian 0.48 against 0.32) and takes a third of the time (BENCHMARKS.md).
+    # Cut surfaces asked to be capped keep the B-spline path (it smooths the crease where
+    # the flat cap meets the organ).
     remesh = route == "remesh" or (route == "auto" and not (topology == "sphere" and loops))
     where = "; ".join(f"{len(loop)} vertices around ({', '.join(f'{c:.0f}' for c in data.points[loop].mean(0))})"
                       for loop in loops[:5])

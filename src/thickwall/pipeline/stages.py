@@ -178,8 +178,7 @@ def _remesh_stage(prepared: Prepared, spacing: float) -> FitStage:
 def on_remesh_path(stage: FitStage) -> Prepared:
     """The input of a B-spline-path ``stage`` made ready for the remesh path.
 
-    A triangle surface (a cut surface capped, or any surface fitted with ``route="bspline"``)
-    is its own; a closed
+    A triangle surface (a cut surface capped by ``topology="sphere"``) is its own; a closed
     organ's point cloud is reconstructed into one through its inlier points, oriented by
     the fitted spline's normals (:func:`thickwall.mesh.reconstruct.poisson_surface`).
 
