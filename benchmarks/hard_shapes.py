@@ -50,21 +50,19 @@ from thickwall.wall.offset import MSSOptions  # noqa: E402
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 CLOUD = dict(n_points=40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1)
 COLON = (0.8, 0.8, 1.0)
-#: --path: the route every triangle surface and label volume is prepared with (clouds keep theirs)
-ROUTE = {"path": "auto"}
 
 
-def colon(name: str, seed: int | None = None):
+def colon(name: str, route: str, seed: int | None = None):
     def make(spacing=2.0):
         surface = io.read(DATA / name)
         surface = TriangleSurface(surface.points * np.asarray(COLON), surface.triangles)
         surface = surface if seed is None else corpus.moved_and_warped(surface, seed)
-        return fit_stage(prepare(surface, route=ROUTE["path"]), spacing), None
+        return fit_stage(prepare(surface, route=route), spacing), None
     return make
 
 
-def triangles(factory):
-    return lambda spacing=2.0: (fit_stage(prepare(factory(), route=ROUTE["path"]), spacing), None)
+def triangles(factory, route: str):
+    return lambda spacing=2.0: (fit_stage(prepare(factory(), route=route), spacing), None)
 
 
 def cloud(factory):
@@ -74,35 +72,37 @@ def cloud(factory):
     return make
 
 
-def volume(factory, voxel=0.8):
-    """A label volume of ``voxel`` mm voxels (corpus.label_volume), as io.read meshes one: remesh path."""
+def volume(factory, route: str, voxel=0.8):
+    """A label volume of ``voxel`` mm voxels (corpus.label_volume), as io.read meshes one."""
     def make(spacing=2.0):
         phantom = factory()
         surface = label_surface(*corpus.label_volume(phantom.truth, voxel))
-        return fit_stage(prepare(surface, route=ROUTE["path"]), spacing), phantom.truth
+        return fit_stage(prepare(surface, route=route), spacing), phantom.truth
     return make
 
 
-def cases() -> dict:
+def cases(route: str = "auto") -> dict:
+    """Every case: name -> (factory(spacing) -> (stage, truth), d, layers); ``route`` is the path
+    the triangle surfaces and label volumes are prepared on (clouds keep the B-spline path)."""
     def bladder(spacing=2.0):
-        return fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1), route=ROUTE["path"]), spacing), None
+        return fit_stage(prepare(io.read(DATA / "bladder_ct_mask.nii.gz", label=1), route=route), spacing), None
 
-    out = {"seg": (colon("colon_segment_open.vtk"), 2.5, 2),
-           "spl": (colon("colon_splenic_flexure_open.vtk"), 2.5, 2),
-           "desc": (colon("colon_descending_open.vtk"), 2.5, 2),
+    out = {"seg": (colon("colon_segment_open.vtk", route), 2.5, 2),
+           "spl": (colon("colon_splenic_flexure_open.vtk", route), 2.5, 2),
+           "desc": (colon("colon_descending_open.vtk", route), 2.5, 2),
            "blad": (bladder, 3.5, 2)}
     for seed in range(3):
-        out[f"wseg{seed}"] = (colon("colon_segment_open.vtk", seed), 2.5, 2)
-        out[f"wspl{seed}"] = (colon("colon_splenic_flexure_open.vtk", seed), 2.5, 2)
-        out[f"wdesc{seed}"] = (colon("colon_descending_open.vtk", seed), 2.5, 2)
+        out[f"wseg{seed}"] = (colon("colon_segment_open.vtk", route, seed), 2.5, 2)
+        out[f"wspl{seed}"] = (colon("colon_splenic_flexure_open.vtk", route, seed), 2.5, 2)
+        out[f"wdesc{seed}"] = (colon("colon_descending_open.vtk", route, seed), 2.5, 2)
     thickness = {"s_rectum": (5.5, 3), "tapered_tube": (2.5, 2), "winding_tube": (2.5, 2),
                  "haustral_tube": (2.5, 2), "collapsed_rectum": (3.0, 2), "whole_colon": (2.5, 2)}
     for name, (d, layers) in thickness.items():
-        out["t" + name] = (triangles(lambda name=name: corpus.CORPUS[name]().truth), d, layers)
-        out["c" + name] = (triangles(lambda name=name: corpus.cut(name)), d, layers)
-        out["v" + name] = (volume(corpus.CORPUS[name], 1.5 if name == "whole_colon" else 0.8), d, layers)
+        out["t" + name] = (triangles(lambda name=name: corpus.CORPUS[name]().truth, route), d, layers)
+        out["c" + name] = (triangles(lambda name=name: corpus.cut(name), route), d, layers)
+        out["v" + name] = (volume(corpus.CORPUS[name], route, 1.5 if name == "whole_colon" else 0.8), d, layers)
         out[name] = (cloud(corpus.CORPUS[name]), d, layers)
-    out["cup"] = (triangles(corpus.cup), 3.0, 2)
+    out["cup"] = (triangles(corpus.cup, route), 3.0, 2)
     for name, d in (("rectum", 5.5), ("pinched_rectum", 5.5), ("bladder", 3.5)):
         out[name] = (cloud(phantoms.PHANTOMS[name]), d, 3)
     return out
@@ -139,9 +139,8 @@ def main(argv=None) -> int:
                         help="route of the triangle surfaces and label volumes (as build's --path; a given "
                              "path is not switched by the retries; clouds keep the B-spline path)")
     args = parser.parse_args(argv)
-    ROUTE["path"] = args.path
     logging.disable(logging.WARNING)
-    table = cases()
+    table = cases(args.path)
     names = list(table) if args.cases in ([], ["all"]) else args.cases
     unknown = [n for n in names if n not in table]
     if unknown:

@@ -98,3 +98,20 @@ def test_quad_boundary_edges_of_an_open_strip():
     assert edges == {(0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0)}
     cube = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
     assert len(topology.quad_boundary_edges(cube)) == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.int64, st.tuples(st.integers(1, 60), st.integers(1, 4)), elements=st.integers(0, 9)))
+def test_row_keys_order_rows_as_numpy_does(rows):
+    """Equal keys for equal rows, and np.unique of the keys gives np.unique(axis=0)'s rows, first
+    occurrences and inverse."""
+    unique, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    _, key_first, key_inverse = np.unique(topology.row_keys(rows), return_index=True, return_inverse=True)
+    assert np.array_equal(rows[key_first], unique)
+    assert np.array_equal(key_first, first) and np.array_equal(key_inverse.ravel(), inverse.ravel())
+
+
+def test_row_keys_fall_back_to_row_ids_where_the_radix_overflows():
+    rows = np.array([[2 ** 40, 5, 2 ** 30], [0, 0, 0], [2 ** 40, 5, 2 ** 30]])
+    keys = topology.row_keys(rows)
+    assert keys[0] == keys[2] != keys[1] and keys[1] < keys[0]

@@ -12,6 +12,8 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from .topology import row_keys
+
 __all__ = ["principal_axes", "graph_nodes", "pieces", "GRAPH_NODES"]
 
 GRAPH_NODES = 4000
@@ -60,11 +62,8 @@ def graph_nodes(points: np.ndarray, n_nodes: int = GRAPH_NODES,
     for _ in range(3):
         keys = np.floor(local / cell + 0.5).astype(np.int64)
         keys -= keys.min(axis=0)
-        # One integer per cell, ordered as the rows of keys are lexicographically (10x faster
-        # than np.unique(axis=0), same nodes in the same order).
-        size = keys.max(axis=0) + 1
-        flat = (keys[:, 0] * size[1] + keys[:, 1]) * size[2] + keys[:, 2]
-        _, owner, counts = np.unique(flat, return_inverse=True, return_counts=True)
+        # one integer per cell (10x faster than np.unique(axis=0), same nodes in the same order)
+        _, owner, counts = np.unique(row_keys(keys), return_inverse=True, return_counts=True)
         ratio = len(counts) / n_nodes
         if 0.7 < ratio < 1.4:
             break

@@ -11,7 +11,7 @@ from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
            "connected_components", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
-           "row_ids", "unique_edges"]
+           "row_ids", "row_keys", "unique_edges"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -146,18 +146,30 @@ def hex_face_nodes(hexahedra, cells, faces, outward: bool = True) -> np.ndarray:
     return h[cells[:, None], local]
 
 
-def unique_edges(edges) -> np.ndarray:
-    """The distinct rows of an (e, 2) array of non-negative ints, sorted: (u, 2) int64 array.
+def row_keys(rows) -> np.ndarray:
+    """One int64 per row of an (r, k) array of non-negative ints: equal for equal rows, and
+    ordered as the rows are lexicographically, so ``np.unique`` of the keys (1-D, several
+    times faster) stands for ``np.unique(rows, axis=0)``.
 
-    ``np.unique(edges, axis=0)``, by one int64 key per row (a * (max b + 1) + b, ordered as
-    the rows are): several times faster on the edges of a large surface.
+    Mixed radix (each column's maximum + 1); where that would overflow, :func:`row_ids`.
     """
+    r = np.asarray(rows, dtype=np.int64)
+    if r.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    size = r.max(axis=0) + 1
+    if float(np.prod(size.astype(float))) >= 2.0 ** 62:
+        return row_ids(r)
+    key = r[:, 0].copy()
+    for j in range(1, r.shape[1]):
+        key = key * size[j] + r[:, j]
+    return key
+
+
+def unique_edges(edges) -> np.ndarray:
+    """The distinct rows of an (e, 2) array of non-negative ints, sorted: (u, 2) int64 array
+    (``np.unique(edges, axis=0)`` by :func:`row_keys`)."""
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    if len(e) == 0:
-        return e
-    base = int(e[:, 1].max()) + 1
-    keys = np.unique(e[:, 0] * base + e[:, 1])
-    return np.stack([keys // base, keys % base], axis=1)
+    return e[np.unique(row_keys(e), return_index=True)[1]]
 
 
 def row_ids(rows) -> np.ndarray:

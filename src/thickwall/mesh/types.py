@@ -131,9 +131,9 @@ class QuadSurface:
 
     def edges(self) -> np.ndarray:
         """Unique undirected edges: (e, 2) int array, sorted per row."""
-        q = self.quads
         from .topology import unique_edges
 
+        q = self.quads
         e = np.concatenate([q[:, [0, 1]], q[:, [1, 2]], q[:, [2, 3]], q[:, [3, 0]]])
         return unique_edges(np.sort(e, axis=1))
 

@@ -71,7 +71,7 @@ from scipy.spatial import cKDTree
 
 from ...errors import GeometryError
 from ...mesh import QuadSurface
-from ...mesh.topology import unique_edges
+from ...mesh.topology import row_keys, unique_edges
 from ..quality import scaled_jacobians
 from . import kernels
 from .common import column_directions, inner_normals, quad_normals, quads_keep_orientation
@@ -207,11 +207,7 @@ def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jaco
 def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
     """Index of the first of ``points`` (n, 3) in each occupied cube of side ``cell``: (k,) int array."""
     keys = np.floor((points - points.min(axis=0)) / max(cell, 1e-12)).astype(np.int64)
-    # one int64 per cube, ordered as the rows of keys are lexicographically: the first point of
-    # each cube in the order np.unique(keys, axis=0, return_index=True) gives (stable sort)
-    size = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * size[1] + keys[:, 1]) * size[2] + keys[:, 2]
-    return np.unique(flat, return_index=True)[1].astype(np.int64)
+    return np.unique(row_keys(keys), return_index=True)[1].astype(np.int64)
 
 
 def _node_quads(quads: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
