@@ -186,3 +186,71 @@ def test_closest_points_rigid_motion_invariant(seed, shift, spread):
     np.testing.assert_allclose(x2, x @ rot.T + move, atol=1e-7 * (1 + abs(shift)))
     # never farther than the nearest vertex
     assert np.all(d <= np.linalg.norm(q[:, None] - v[None], axis=2).min(axis=1) + 1e-12)
+
+
+# ------------------------------------------------------------- the compiled kernel
+
+
+def _segment_distance(p, a, b):
+    e = b - a
+    s = np.clip(np.dot(p - a, e) / np.dot(e, e), 0, 1) if np.dot(e, e) > 0 else 0.0
+    return np.linalg.norm(p - a - s * e)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(["general", "needle", "collinear", "point", "edge"]),
+       scale=st.floats(1e-3, 1e3))
+def test_kernel_closest_on_triangle_matches_brute_force(seed, kind, scale):
+    """Weights form a point of the triangle (>= 0, sum 1) at the brute-force distance,
+    for sound triangles and for the degenerate ones (segments, points) the kernel takes
+    by its edges."""
+    from thickwall.mesh.kernels import closest_on_triangle
+
+    rng = np.random.default_rng(seed)
+    a, b, c = rng.normal(size=(3, 3)) * scale
+    if kind == "needle":
+        c = a + (b - a) * 0.5 + rng.normal(size=3) * scale * 1e-7
+    elif kind == "collinear":
+        c = a + (b - a) * rng.uniform(-1, 2)
+    elif kind == "point":
+        b = c = a.copy()
+    elif kind == "edge":
+        c = b.copy()
+    tri = np.array([a, b, c])
+    for p in np.concatenate([rng.normal(size=(20, 3)) * scale, tri + rng.normal(size=(3, 3)) * scale * 1e-6]):
+        w = np.array(closest_on_triangle(p, a, b, c))
+        assert np.all(w >= -1e-12) and abs(w.sum() - 1) < 1e-9
+        d = np.linalg.norm(w @ tri - p)
+        edges = min(_segment_distance(p, tri[i], tri[j]) for i, j in ((0, 1), (1, 2), (2, 0)))
+        assert d <= edges + 1e-12 * scale                     # never worse than the triangle's edges
+        if kind == "general":
+            assert abs(d - brute_distance(p[None], tri, np.array([[0, 1, 2]]))[0]) <= 1e-9 * scale
+        else:                                                 # within the sliver's height of them
+            height = np.linalg.norm(np.cross(b - a, c - a)) / max(np.linalg.norm(tri - np.roll(tri, 1, 0), axis=1).max(), 1e-300)
+            assert d >= edges - height - 1e-9 * scale
+
+
+def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
+    """best_triangles replaces a query's best only when strictly nearer; pruning by the
+    bounding disk gives the same answer as testing every pair."""
+    from thickwall.mesh.kernels import best_triangles
+
+    v, f = bumpy_sphere(2)
+    q = RNG.normal(size=(80, 3)) * 1.5
+    cent, rad, normals, _ = g._prepare_closest(v, f)
+    rows, cand = np.repeat(np.arange(len(q)), len(f)), np.tile(np.arange(len(f)), len(q))
+    out = []
+    for prune in (False, True):
+        dist, tri, w = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
+        best_triangles(q, v, f, rows, cand, cent, rad, normals, prune, dist, tri, w)
+        out.append((dist, tri))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    np.testing.assert_allclose(out[0][0], brute_distance(q, v, f), atol=1e-9)
+    # two copies of one triangle: the first listed is kept
+    v2, f2 = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2], [0, 1, 2]])
+    cent, rad, normals, _ = g._prepare_closest(v2, f2)
+    dist, tri, w = np.full(1, np.inf), np.zeros(1, np.int64), np.zeros((1, 3))
+    best_triangles(np.array([[0.2, 0.2, 1.0]]), v2, f2, np.array([0, 0]), np.array([1, 0]), cent, rad, normals,
+                   False, dist, tri, w)
+    assert tri[0] == 1 and abs(dist[0] - 1.0) < 1e-12

@@ -50,7 +50,7 @@ from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMES
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
            "write_html", "FIT_ERROR", "MIN_SHARE_ON_TARGET", "DEFAULT_SPACING", "MIN_SCALED_JACOBIAN",
-           "REMESH_ERROR"]
+           "REMESH_ERROR", "compile_notice"]
 
 log = logging.getLogger(__name__)
 
@@ -243,6 +243,7 @@ def _fit(source, spacing, progress, options: dict, later: tuple, again=None):
             read_options = {k: v for k, v in read_options.items()
                             if k not in prepare_options and k not in fit_options and v is not None}
         data, described = _as_data(source, read_options)
+        compile_notice("closest")
         prepared = prepare(data, **prepare_options)
     if prepared.path == "remesh":
         log.info("remeshing the surface (%s topology)", prepared.topology)
@@ -344,7 +345,7 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
     log.info("offsetting by %s: d = %s mm, %d layers", method,
              "mapped" if thickness is None else f"{thickness:g}", getattr(layers, "count", layers))
     if method == "mss":
-        _compile_notice()
+        compile_notice()
     wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)
     done = getattr(progress, "done", None)
     if done:
@@ -352,14 +353,20 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
     return fitted.stage, wall, described, fitted
 
 
-def _compile_notice() -> None:
-    """Say, before it happens, that numba compiles the mass-spring kernels: when the main
-    kernel's cache index (numba's own path for it, ``NUMBA_CACHE_DIR`` included) is not on disk yet."""
-    from .wall.offset import kernels
-    cache = getattr(kernels.mss_steps, "_cache", None)
+def compile_notice(kernel: str = "mss") -> None:
+    """Say, before it happens, that numba compiles a family of kernels ("mss": the mass-spring
+    offset's, "closest": the closest-point search's): when its main kernel's cache index
+    (numba's own path for it, ``NUMBA_CACHE_DIR`` included) is not on disk yet."""
+    if kernel == "mss":
+        from .wall.offset.kernels import mss_steps as main
+        what = "the mass-spring kernels once, about 40 s"
+    else:
+        from .mesh.kernels import best_triangles as main
+        what = "the closest-point kernel once, about 5 s"
+    cache = getattr(main, "_cache", None)
     index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
     if index and not os.path.exists(index):
-        log.info("compiling the mass-spring kernels once, about 15 s (numba caches them for the next runs)")
+        log.info("compiling %s (numba caches it for the next runs)", what)
 
 
 def write_html(directory, stage: FitStage, walls: dict, chosen: str, tables: dict, problems=(),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import time
 
-from ..api import fit_summary, wall_problems, write_html
+from ..api import compile_notice, fit_summary, wall_problems, write_html
 from ..errors import InvalidWallError
 from ..export import FORMATS
 from ..phantoms import rectum, sample_cloud
@@ -34,8 +34,10 @@ def run(args) -> int:
     cloud = sample_cloud(phantom, 40_000, noise=0.3, outliers=0.01, seed=args.seed)
     log.info("rectum phantom: %d points, sigma 0.3 mm, 1 %% erroneous; d = %g mm, %d layers",
              len(cloud.points), THICKNESS, LAYERS)
+    compile_notice("closest")
     stage = fit_stage(Prepared(cloud.points, "sphere"), 2.0, progress)
     progress.done()
+    compile_notice("mss")
     walls = compare_walls(stage, THICKNESS, LAYERS, progress, truth=phantom.truth)
     progress.done()
     wall = walls["mss"]

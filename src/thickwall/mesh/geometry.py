@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
+from .kernels import best_triangles
 
 __all__ = ["closest_points", "closest_point_finder", "signed_distances", "triangle_normals", "triangle_areas", "vertex_normals",
            "enclosed_volume"]
@@ -27,6 +28,8 @@ _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
 #: Leaf size of the k-d trees of triangle centres: queries far from the surface (inner
 #: wall nodes, probes inside the lumen) visit many small leaves; big ones answer 2x faster.
 _LEAF = 64
+#: Nearest triangle centres tested per query in the first rounds, before a ball search.
+_NEAREST = (12, 48)
 _BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
 _LOCAL_EDGES = np.array([[1, 2], [2, 0], [0, 1]])  # local edge k is opposite corner k, oriented
 
@@ -127,79 +130,36 @@ def _overlap_pairs(ca, ra, cb=None, rb=None):
     return np.sort(pairs, axis=1) if same else pairs
 
 
-def _closest_on_triangles(p, a, b, c):
-    """Barycentric weights (3, N) of the closest points to ``p`` on triangles ``abc``, all (3, N).
-
-    Ericson, *Real-Time Collision Detection*, 5.1.5, vectorised; degenerate triangles
-    fall back to their best edge.
-    """
-    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
-    d1, d2, d3, d4, d5, d6 = _dot(ab, ap), _dot(ac, ap), _dot(ab, bp), _dot(ac, bp), _dot(ab, cp), _dot(ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = va + vb + vc
-        u, v, w = va / denom, vb / denom, vc / denom              # face region
-        s_bc, s_ca, s_ab = (d4 - d3) / ((d4 - d3) + (d5 - d6)), d2 / (d2 - d6), d1 / (d1 - d3)
-    # Ericson's regions, from his last test to his first so that the first match wins
-    for m, (x, y, z) in (((va <= 0) & (d4 >= d3) & (d5 >= d6), (0.0, 1 - s_bc, s_bc)),   # edge BC
-                         ((vb <= 0) & (d2 >= 0) & (d6 <= 0), (1 - s_ca, 0.0, s_ca)),      # edge CA
-                         ((d6 >= 0) & (d5 <= d6), (0.0, 0.0, 1.0)),                       # vertex C
-                         ((vc <= 0) & (d1 >= 0) & (d3 <= 0), (1 - s_ab, s_ab, 0.0)),      # edge AB
-                         ((d3 >= 0) & (d4 <= d3), (0.0, 1.0, 0.0)),                       # vertex B
-                         ((d1 <= 0) & (d2 <= 0), (1.0, 0.0, 0.0))):                       # vertex A
-        u, v, w = np.where(m, x, u), np.where(m, y, v), np.where(m, z, w)
-    w = np.stack([u, v, w])
-    bad = np.flatnonzero(~np.all(np.isfinite(w), axis=0))
-    if len(bad):
-        corners, best = [x[:, bad] for x in (a, b, c)], np.full(len(bad), np.inf)
-        for i, j in _LOCAL_EDGES:
-            e, r = corners[j] - corners[i], p[:, bad] - corners[i]
-            s = np.clip(np.divide(_dot(r, e), _dot(e, e), out=np.zeros(len(bad)), where=_dot(e, e) > 0), 0, 1)
-            d = _dot(r - s * e, r - s * e)
-            m = d < best
-            best[m], w[:, bad[m]] = d[m], 0.0
-            w[i, bad[m]], w[j, bad[m]] = 1 - s[m], s[m]
-    return w
-
-
-def _exact(q, vt, t, rows, cand):
-    """Distances (N,) and weights (3, N) from queries ``q[rows]`` to triangles ``cand``."""
-    p = q[rows].T
-    a, b, c = (vt[:, t[cand, j]] for j in range(3))
-    w = _closest_on_triangles(p, a, b, c)
-    x = w[0] * a + w[1] * b + w[2] * c - p
-    return np.sqrt(_dot(x, x)), w
-
-
 def _prepare_closest(v, t):
     """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree."""
     cent, rad = _spheres(v, t)
-    return cent, rad, triangle_normals(v, t), v.T, cKDTree(cent, leafsize=_LEAF)
+    return cent, rad, triangle_normals(v, t), cKDTree(cent, leafsize=_LEAF)
 
 
 def _closest(q, v, t, prepared=None):
     """Distances (n,), closest points (n, 3), triangles (n,) and weights (n, 3).
 
-    Round 1 tests the 8 nearest bounding-sphere centres; it certifies a query when its
-    best distance is at most (distance to the 8th centre - largest radius).  Round 2
-    takes, per radius class, every triangle whose centre is within best + class radius,
-    drops those whose bounding disk in their plane is farther than best, tests the rest.
+    Round 1 tests the :data:`_NEAREST` nearest bounding-sphere centres; it certifies a
+    query when its best distance is at most (distance to the farthest of them - largest
+    radius).  Round 2 takes, per radius class, every triangle whose centre is within
+    best + class radius, drops those whose bounding disk in their plane is farther than
+    best, tests the rest.  The exact tests run in :func:`thickwall.mesh.kernels.best_triangles`.
     """
     if len(t) == 0:
         raise GeometryError("the mesh has no triangles")
-    n, m, k = len(q), len(t), min(8, len(t))
-    cent, rad, normals, vt, tree = prepared if prepared is not None else _prepare_closest(v, t)
+    n, m = len(q), len(t)
+    cent, rad, normals, tree = prepared if prepared is not None else _prepare_closest(v, t)
     dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
-    pending = [np.zeros(0, dtype=np.int64)]
-    for s in range(0, n, _BUDGET // k):
-        idx = np.arange(s, min(n, s + _BUDGET // k))
-        dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=-1))
-        d, w = _exact(q, vt, t, np.repeat(idx, k), ii.ravel())
-        flat = np.arange(len(idx)) * k + np.argmin(d.reshape(len(idx), k), axis=1)
-        dist[idx], tri[idx], weights[idx] = d[flat], ii.ravel()[flat], w[:, flat].T
-        if k < m:
-            pending.append(idx[dist[idx] > dd[:, -1] - rad.max()])
-    pending = np.concatenate(pending)
+    pending, largest = np.arange(n), rad.max()
+    for k in dict.fromkeys(min(x, m) for x in _NEAREST):   # rounds of nearest centres
+        left = [np.zeros(0, dtype=np.int64)]
+        for s in range(0, len(pending), _BUDGET // k):
+            idx = pending[s:s + _BUDGET // k]
+            dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=-1))
+            best_triangles(q, v, t, np.repeat(idx, k), ii.ravel(), cent, rad, normals, True, dist, tri, weights)
+            if k < m:
+                left.append(idx[dist[idx] > dd[:, -1] - largest])
+        pending = np.concatenate(left)
     for group in _radius_groups(rad) if len(pending) else []:
         gtree = tree if len(group) == m else cKDTree(cent[group], leafsize=_LEAF)
         radius = dist[pending] + rad[group].max()
@@ -208,18 +168,7 @@ def _closest(q, v, t, prepared=None):
             lists = gtree.query_ball_point(q[pending[idx]], radius[idx], workers=-1, return_sorted=False)
             rows = np.repeat(pending[idx], counts[idx])
             cand = group[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=counts[idx].sum())]
-            rel = q[rows] - cent[cand]
-            h, rr = np.einsum("ij,ij->i", rel, normals[cand]), np.einsum("ij,ij->i", rel, rel)
-            lateral = np.maximum(np.sqrt(np.maximum(rr - h * h, 0)) - rad[cand], 0)
-            keep = h * h + lateral * lateral <= dist[rows] ** 2 * (1 + 1e-9) + 1e-20 * rr  # + rounding
-            rows, cand = rows[keep], cand[keep]
-            for s in range(0, len(rows), _BUDGET):
-                r, c = rows[s:s + _BUDGET], cand[s:s + _BUDGET]
-                d, w = _exact(q, vt, t, r, c)
-                order = np.lexsort((d, r))
-                first = order[np.unique(r[order], return_index=True)[1]]   # best of each query
-                pick = first[d[first] < dist[r[first]]]
-                dist[r[pick]], tri[r[pick]], weights[r[pick]] = d[pick], c[pick], w[:, pick].T
+            best_triangles(q, v, t, rows, cand, cent, rad, normals, True, dist, tri, weights)
     points = np.einsum("nk,nkd->nd", weights, v[t[tri]])
     return np.linalg.norm(points - q, axis=1), points, tri, weights
 
