@@ -155,7 +155,7 @@ def deepest_reach(outer: QuadSurface, reference: TriangleSurface, length: np.nda
     def reach(nodes, fractions):
         probes = outer.points[nodes, None, :] - (length[nodes, None] * fractions)[:, :, None] \
             * outer.normals[nodes, None, :]
-        distance = tree.query(probes.reshape(-1, 3), distance_upper_bound=enough)[0]
+        distance = tree.query(probes.reshape(-1, 3), distance_upper_bound=enough, workers=-1)[0]
         return np.minimum(distance, enough).reshape(len(nodes), len(fractions)).max(axis=1)
 
     # Half-way down is the deepest point of an open lumen: most nodes are settled there.
@@ -243,7 +243,7 @@ def thin_sections(points: np.ndarray, normals: np.ndarray, reference: TriangleSu
     tree = tree or cKDTree(reference.points)
     fractions = (np.arange(samples) + 1) / samples
     probes = points[:, None, :] - (length[:, None] * fractions)[:, :, None] * normals[:, None, :]
-    distance = tree.query(probes.reshape(-1, 3))[0]
+    distance = tree.query(probes.reshape(-1, 3), workers=-1)[0]
     pick = np.arange(len(points)) * samples + distance.reshape(len(points), samples).argmax(axis=1)
     depth = distance[pick]
     two_sided = np.zeros(len(points), bool)

@@ -258,7 +258,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     tree = cKDTree(reference_points)
     # Between full nearest-sample searches each particle walks downhill on the samples'
     # neighbour graph: it moves a small share of the thickness per step.
-    gaps, neighbours = tree.query(reference_points, k=min(9, len(reference_points)))
+    gaps, neighbours = tree.query(reference_points, k=min(9, len(reference_points)), workers=-1)
     neighbours = neighbours[:, 1:].astype(np.int64)
     # The global search for particles deep below the surface: far from every sample, so
     # slow in a k-d tree (it visits every leaf within the depth); one sample per cell of
@@ -329,7 +329,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
 
     lattice, constants = step_constants()
     pairs, x_searched = contact_candidates()
-    nearest = tree.query(x)[1].astype(np.int64)
+    nearest = tree.query(x, workers=-1)[1].astype(np.int64)
     walked_at, slack = x.copy(), np.zeros(n_nodes)       # where each particle last walked, how far it may go
     depth = np.zeros(n_nodes)
     steps, converged = 0, False
@@ -349,7 +349,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         if steps % options.projection_every == 0:
             # The walk downhill finds the nearest sample of a moving particle; this global
             # search makes sure it is not a local one.
-            start = coarse[coarse_tree.query(x)[1]].astype(np.int64)
+            start = coarse[coarse_tree.query(x, workers=-1)[1]].astype(np.int64)
             kernels.track_nearest(x, start, reference_points, neighbours)
             closer = np.sum((reference_points[start] - x) ** 2, axis=1) \
                 < np.sum((reference_points[nearest] - x) ** 2, axis=1)
