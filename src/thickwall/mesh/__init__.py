@@ -1,7 +1,8 @@
 """Plain mesh data and the utilities every stage shares.
 
 :mod:`.types` holds the frozen dataclasses (``Cloud``, ``TriangleSurface``, ``QuadSurface``,
-``HexMesh``); :mod:`.geometry` (normals, closest points, curvature), :mod:`.intersect`
+``HexMesh``); :mod:`.geometry` (normals, closest points, curvature; its exact point-triangle
+tests compiled in :mod:`.kernels`), :mod:`.intersect`
 (rays, self-intersections), :mod:`.topology` (boundary loops, components),
 :mod:`.repair` (small holes), :mod:`.validate` (manifold checks of input surfaces),
 :mod:`.sampling` (area-uniform points), :mod:`.cloud` (principal axes, voxel nodes,

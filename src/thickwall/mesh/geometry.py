@@ -7,8 +7,9 @@ bounding-sphere search defined here.
 Every function takes plain row-major arrays: ``vertices`` (p, 3) floats and
 ``triangles`` (m, 3) integer indices, counter-clockwise seen from outside for closed
 surfaces.  Candidates are pruned with :class:`scipy.spatial.cKDTree` over the
-triangles' bounding spheres and every candidate is then tested exactly, so pruning
-never changes a result.  Work is done in chunks to bound memory.
+triangles' bounding spheres and every candidate is then tested exactly (compiled:
+:func:`thickwall.mesh.kernels.best_triangles`), so pruning never changes a result.  Work
+is done in chunks to bound memory.
 """
 
 from __future__ import annotations
