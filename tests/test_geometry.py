@@ -254,3 +254,14 @@ def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
     best_triangles(np.array([[0.2, 0.2, 1.0]]), v2, f2, np.array([0, 0]), np.array([1, 0]), cent, rad, normals,
                    False, dist, tri, w)
     assert tri[0] == 1 and abs(dist[0] - 1.0) < 1e-12
+
+
+@pytest.mark.parametrize("m", [1, 5, 12, 13, 47, 48, 49, 200])
+def test_closest_points_whatever_the_triangle_count_against_the_rounds(m):
+    """Meshes smaller than, equal to and just over each round of nearest centres (12, 48):
+    the rounds shrink to the mesh and the ball search finds what they leave."""
+    rng = np.random.default_rng(m)
+    v = rng.normal(size=(3 * m, 3))
+    f = np.arange(3 * m).reshape(m, 3)
+    q = rng.normal(size=(60, 3)) * 2
+    np.testing.assert_allclose(g.closest_points(q, v, f)[0], brute_distance(q, v, f), atol=1e-12)
