@@ -219,6 +219,7 @@ def test_mss_strictly_better_on_the_rectum(walls, method):
     dict(damping_ratio=-1.0), dict(stiffening=0.0), dict(max_stiffening=-2.0), dict(tolerance=0.0),
     dict(min_ratio=0.0), dict(min_ratio=1.5), dict(min_ratio=float("nan")), dict(pretension=-0.1),
     dict(pretension=0.5), dict(spread=0.0), dict(spread=1.0), dict(floor_jacobian=-0.1),
+    dict(crease_ratio=-0.1), dict(crease_ratio=1.5), dict(crease_jacobian=1.0), dict(crease_jacobian=float("nan")),
 ], ids=lambda bad: ",".join(f"{k}={v}" for k, v in bad.items()))
 def test_mss_options_reject_bad_values(bad):
     with pytest.raises(GeometryError):
@@ -255,6 +256,31 @@ def test_guard_keeps_cells_above_the_floor_unless_they_start_near_it():
     assert 0.24 < start < 0.45 and held == pytest.approx(0.22)     # not half of its start
     start, held = results[8.0]
     assert start < 0.2 and held == pytest.approx(0.9 * start)      # starts near the floor: just below its start
+
+
+@pytest.mark.parametrize("radius, expected", [(1.5, True), (2.4, True), (4.0, False), (1e6, False)])
+def test_crease_cells_are_those_over_edges_sharper_than_the_wall(radius, expected):
+    """On a cylinder of radius r with its normals as columns, a wall of t = 1.5 ends on
+    (r - t) / r of each quad's area: under 0.6 (a crease of the inner level set, or none
+    left at all) for r < 3.75, over it beyond; a plane (r -> infinity) has none."""
+    from thickwall.wall.offset.mss import crease_cells
+    from thickwall.wall.offset.common import quad_normals
+
+    n_u, n_v = 24, 6
+    theta = 2 * np.pi * np.arange(n_u) / n_u
+    z = np.arange(n_v, dtype=float)
+    points = np.stack([radius * np.cos(theta)[:, None] + 0 * z, radius * np.sin(theta)[:, None] + 0 * z,
+                       0 * theta[:, None] + z], axis=2).reshape(-1, 3)
+    normals = np.stack([np.cos(theta)[:, None] + 0 * z, np.sin(theta)[:, None] + 0 * z, 0 * theta[:, None] + 0 * z],
+                       axis=2).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n_u), np.arange(n_v - 1), indexing="ij")
+    a = (i * n_v + j).ravel()
+    b = (((i + 1) % n_u) * n_v + j).ravel()
+    quads = np.stack([a, b, b + 1, a + 1], axis=1)              # outward: u then z
+    reference = quad_normals(points, quads)
+    assert np.all(np.einsum("mk,mk->m", reference, normals[quads].mean(axis=1)) > 0)
+    crease = crease_cells(points, normals, np.full(len(points), 1.5), quads, reference, 0.6)
+    assert np.all(crease == expected)
 
 
 def test_mss_options_defaults_accepted():

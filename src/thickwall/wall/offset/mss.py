@@ -33,7 +33,12 @@ normal field is smoothed there until it converges no faster than to a focus at d
 ``t / focus`` (:func:`column_directions`; ``focus`` 0.5 keeps the inner quads at least
 half as wide as the outer ones): the columns lean towards the crease of the inner level
 set, which is at depth ``t``, and reach it with unfolded cells. The lattice's rest lengths
-follow the columns' convergence.
+follow the columns' convergence. Reaching the crease narrows those cells' inner faces, and
+on unstructured (remeshed) quads the guard then held 6 % of the S-bent rectum's wall 10-40 %
+short; the cells whose straight columns end on less than ``crease_ratio`` of their outer
+area (:func:`crease_cells`) are guarded at ``crease_jacobian`` (0.25) instead of
+``min_jacobian`` (0.32), which brings its remeshed walls from 93.7-95.4 % to 96.0-97.6 % within
+10 % of d and leaves walls without such edges as they were.
 
 Integration is symplectic Euler with a time step below the Gershgorin bound of the
 mass-scaled stiffness and damping matrices. Every step is guarded: a particle whose
@@ -78,7 +83,7 @@ from .common import column_directions, inner_normals, quad_normals, quads_keep_o
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MSSOptions", "MSSReport", "offset_mss", "lattice_springs", "column_directions"]
+__all__ = ["MSSOptions", "MSSReport", "offset_mss", "lattice_springs", "column_directions", "crease_cells"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +118,8 @@ class MSSOptions:
     start_depth: float = 0.02
     focus: float = 0.5
     floor_jacobian: float = 0.22
+    crease_ratio: float = 0.6
+    crease_jacobian: float = 0.25
 
     def __post_init__(self):
         for name in ("lattice", "external", "damping_ratio", "stiffening", "max_stiffening", "tolerance",
@@ -120,7 +127,8 @@ class MSSOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise GeometryError(f"MSS option {name} must be a positive number, got {value!r}")
-        for name in ("orthogonal", "min_corner_angle", "min_jacobian", "start_depth", "tightening", "floor_jacobian"):
+        for name in ("orthogonal", "min_corner_angle", "min_jacobian", "start_depth", "tightening", "floor_jacobian",
+                     "crease_ratio", "crease_jacobian"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise GeometryError(f"MSS option {name} must not be negative, got {value!r}")
@@ -134,6 +142,8 @@ class MSSOptions:
             raise GeometryError("MSS options min_ratio, pretension or spread out of range")
         if self.min_jacobian >= 1 or self.min_corner_angle >= 90:
             raise GeometryError("MSS options min_jacobian (< 1) or min_corner_angle (< 90) out of range")
+        if self.crease_ratio > 1 or self.crease_jacobian >= 1:
+            raise GeometryError("MSS options crease_ratio (<= 1) or crease_jacobian (< 1) out of range")
 
 
 @dataclass(frozen=True)
@@ -154,6 +164,7 @@ class MSSReport:
     step_seconds: float
     particle_updates_per_second: float
     options: dict = field(default_factory=dict)
+    crease_cells: int = 0
 
 
 def lattice_springs(quads: np.ndarray) -> np.ndarray:
@@ -177,7 +188,8 @@ def _spread(values: np.ndarray, springs: np.ndarray, factor: float, depth: int) 
 
 
 def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jacobian, floor=0.0):
-    """Each cell's guard thresholds: the options', or less where the cell starts below them.
+    """Each cell's guard thresholds: the options' (``min_jacobian`` a float or one per cell),
+    or less where the cell starts below them.
 
     A sheared outer quad (a corner under asin(min_jacobian), 19 degrees by default) never
     reaches ``min_jacobian``, however tall its column grows; it is held to half its
@@ -202,6 +214,24 @@ def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jaco
     min_jacobians = np.where(guarded, np.minimum(min_jacobian, kept), -np.inf)
     min_sines = np.where(guarded, np.minimum(min_sine, 0.5 * sine), 0.0)
     return min_sines, min_jacobians
+
+
+def crease_cells(outer: np.ndarray, columns: np.ndarray, thickness: np.ndarray, quads: np.ndarray,
+                 reference_normals: np.ndarray, ratio: float) -> np.ndarray:
+    """(m,) bool: the cells over a crease of the inner level set.
+
+    Their columns, followed straight down to the full thickness, bound an inner quad of
+    less than ``ratio`` times the outer quad's area (projected on its normal): the organ
+    is sharper than the wall there (convex edges under about ``t``; ``focus`` lets columns
+    converge at most to half the width each way). The inner surface that reaches depth
+    ``t`` narrows towards the crease, so such cells are guarded at ``crease_jacobian``
+    instead of ``min_jacobian``.
+    """
+    def area(points):
+        q = points[quads]
+        return 0.5 * np.einsum("mk,mk->m", np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]), reference_normals)
+
+    return area(outer - thickness[:, None] * columns) < ratio * area(outer)
 
 
 def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
@@ -309,8 +339,10 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     x = o - options.start_depth * t[:, None] * columns
     x_checked = x.copy()
     v = np.zeros_like(x)
+    crease = crease_cells(o, columns, t, quads, reference_quad_normals, options.crease_ratio)
+    guard_jacobian = np.where(crease, min(options.crease_jacobian, options.min_jacobian), options.min_jacobian)
     cells = kernels.Cells(quads, reference_quad_normals,
-                          *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, options.min_jacobian,
+                          *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, guard_jacobian,
                                             options.floor_jacobian),
                           *_node_quads(quads, n_nodes))
 
@@ -387,6 +419,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     if not converged:
         log.warning("MSS stopped after %d steps without converging (%d inverted quads)", steps, n_inverted)
     report = MSSReport(steps, converged, n_inverted, int(np.sum(multiplier > 1)), float(dt), seconds,
-                       step_seconds, n_nodes * steps / max(step_seconds, 1e-9), asdict(options))
+                       step_seconds, n_nodes * steps / max(step_seconds, 1e-9), asdict(options),
+                       int(np.sum(crease)))
     log.info("MSS: %d particles, %d steps, %.2f s, %d inverted quads", n_nodes, steps, seconds, n_inverted)
     return outer.with_points(x, inner_normals(x, quads, n)), report
