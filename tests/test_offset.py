@@ -352,3 +352,20 @@ def test_fitted_sphere_sampling_is_the_default(sphere_stage):
     ref = sample_quads(sphere_stage.surface, 2.0)
     np.testing.assert_array_equal(ref.points, sphere_stage.outer.points)
     assert fit.surface_volume(sphere_stage.surface) == pytest.approx(4 / 3 * math.pi * R_OUT**3, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_crease_guard_serves_remeshed_quads_only():
+    """The S-bent rectum phantom's surface, remeshed (no ``uv``), has crease cells guarded at
+    0.25 over its 4.3 mm edges; its B-spline grid (``uv`` known) keeps 0.32 everywhere."""
+    from thickwall.phantoms import corpus
+    from thickwall.pipeline import fit_stage, prepare
+
+    remeshed = fit_stage(prepare(corpus.s_rectum().truth), 2.0)
+    assert remeshed.outer.uv is None
+    wall = build_wall(remeshed, 5.5, 3)
+    assert wall.report["offset"]["crease_cells"] > 0 and wall.report["valid"]
+    assert wall.report["scaled_jacobian"]["min"] >= 0.25 - 1e-6
+    grid = shared_fits.phantom_stage("rectum")
+    assert grid.outer.uv is not None
+    assert build_wall(grid, 5.5, 3).report["offset"]["crease_cells"] == 0

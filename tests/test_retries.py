@@ -81,39 +81,19 @@ def test_a_collapsed_organ_from_a_label_volume_is_remeshed_then_refined(tmp_path
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
 
 
-def _capsule_cloud():
+@pytest.mark.slow
+def test_a_collapsed_organ_as_points_is_walled_on_a_reconstructed_surface(caplog):
+    """A cloud of the same capsule: its B-spline fit folds over at the collapsed edges and the
+    wall is invalid; build reconstructs a surface through the points (screened Poisson) and
+    walls it on the remesh path, valid."""
+    import thickwall
     from thickwall.io.volumes import label_surface
     from thickwall.mesh.sampling import sample_surface
 
     points = sample_surface(label_surface(*flattened_capsule_volume()), 20_000, seed=0)
-    return points + np.random.default_rng(1).normal(0.0, 0.1, points.shape)
-
-
-@pytest.mark.slow
-def test_a_collapsed_organ_as_points_gets_a_valid_bspline_wall_with_the_crease_guard(caplog):
-    """The capsule's cloud by default: the cells over its collapsed edges (sharper than the
-    wall) are guarded at 0.25, and its B-spline wall is valid at once, without a retry."""
-    import thickwall
-
+    points = points + np.random.default_rng(1).normal(0.0, 0.1, points.shape)
     with caplog.at_level("WARNING"):
-        built = thickwall.build(_capsule_cloud(), 2.5, 2, spacing=2.0)
-    assert "building it again" not in caplog.text
-    assert built.report["path"] == {"used": "bspline"} and built.report["valid"]
-    assert built.report["wall"]["scaled_jacobian"]["min"] >= 0.2
-    assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
-    assert built.wall.report["offset"]["crease_cells"] > 0
-
-
-@pytest.mark.slow
-def test_a_collapsed_organ_as_points_is_walled_on_a_reconstructed_surface(caplog):
-    """A cloud of the same capsule with the crease cells guarded as every cell (0.32): its
-    B-spline wall overlaps at the collapsed edges (16 cells); build reconstructs a surface
-    through the points (screened Poisson) and walls it on the remesh path, valid."""
-    import thickwall
-    from thickwall.wall.offset import MSSOptions
-
-    with caplog.at_level("WARNING"):
-        built = thickwall.build(_capsule_cloud(), 2.5, 2, spacing=2.0, options=MSSOptions(crease_jacobian=0.32))
+        built = thickwall.build(points, 2.5, 2, spacing=2.0)
     assert "a surface reconstructed through the points" in caplog.text
     path = built.report["path"]
     assert path["used"] == "remesh" and path["surface"] == "screened Poisson"

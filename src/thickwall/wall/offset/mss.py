@@ -35,10 +35,11 @@ half as wide as the outer ones): the columns lean towards the crease of the inne
 set, which is at depth ``t``, and reach it with unfolded cells. The lattice's rest lengths
 follow the columns' convergence. Reaching the crease narrows those cells' inner faces, and
 on unstructured (remeshed) quads the guard then held 6 % of the S-bent rectum's wall 10-40 %
-short; the cells whose straight columns end on less than ``crease_ratio`` of their outer
-area (:func:`crease_cells`) are guarded at ``crease_jacobian`` (0.25) instead of
+short; there, the cells whose straight columns end on less than ``crease_ratio`` of their
+outer area (:func:`crease_cells`) are guarded at ``crease_jacobian`` (0.25) instead of
 ``min_jacobian`` (0.32), which brings its remeshed walls from 93.7-95.4 % to 96.0-97.6 % within
-10 % of d and leaves walls without such edges as they were.
+10 % of d and leaves walls without such edges as they were. B-spline grids, whose rows
+follow the edges, reach the crease without it and keep ``min_jacobian`` everywhere.
 
 Integration is symplectic Euler with a time step below the Gershgorin bound of the
 mass-scaled stiffness and damping matrices. Every step is guarded: a particle whose
@@ -339,7 +340,12 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
     x = o - options.start_depth * t[:, None] * columns
     x_checked = x.copy()
     v = np.zeros_like(x)
-    crease = crease_cells(o, columns, t, quads, reference_quad_normals, options.crease_ratio)
+    # On a B-spline grid (``uv`` known) the rows run along the organ's edges and the guard
+    # at min_jacobian reaches the crease already (the demo rectum: 99.9 % of its wall within
+    # 5 % of d, min SJ 0.38; with the crease guard 99.4 % and 0.30): it serves unstructured
+    # (remeshed) quads only.
+    crease = crease_cells(o, columns, t, quads, reference_quad_normals, options.crease_ratio) \
+        if outer.uv is None else np.zeros(len(quads), bool)
     guard_jacobian = np.where(crease, min(options.crease_jacobian, options.min_jacobian), options.min_jacobian)
     cells = kernels.Cells(quads, reference_quad_normals,
                           *_guard_thresholds(x, o, quads, reference_quad_normals, min_sine, guard_jacobian,
