@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["inner_normals", "quad_normals", "quads_keep_orientation", "column_directions"]
+__all__ = ["inner_normals", "quad_normals", "quads_keep_orientation", "column_directions", "crease_cells"]
 
 
 def quad_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -110,3 +110,21 @@ def column_directions(points: np.ndarray, normals: np.ndarray, springs: np.ndarr
         moved = total[nodes] / total_weight[nodes, None]
         m[nodes] = moved / np.linalg.norm(moved, axis=1, keepdims=True)
     return m
+
+
+def crease_cells(outer: np.ndarray, columns: np.ndarray, thickness: np.ndarray, quads: np.ndarray,
+                 reference_normals: np.ndarray, ratio: float) -> np.ndarray:
+    """(m,) bool: the cells over a crease of the inner level set.
+
+    Their columns, followed straight down to the full thickness, bound an inner quad of
+    less than ``ratio`` times the outer quad's area (projected on its normal): the organ
+    is sharper than the wall there (convex edges under about ``t``; ``focus`` lets columns
+    converge at most to half the width each way). The inner surface that reaches depth
+    ``t`` narrows towards the crease, so such cells are guarded at ``crease_jacobian``
+    instead of ``min_jacobian``.
+    """
+    def area(points):
+        q = points[quads]
+        return 0.5 * np.einsum("mk,mk->m", np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]), reference_normals)
+
+    return area(outer - thickness[:, None] * columns) < ratio * area(outer)

@@ -36,7 +36,7 @@ set, which is at depth ``t``, and reach it with unfolded cells. The lattice's re
 follow the columns' convergence. Reaching the crease narrows those cells' inner faces, and
 on unstructured (remeshed) quads the guard then held 6 % of the S-bent rectum's wall 10-40 %
 short; there, the cells whose straight columns end on less than ``crease_ratio`` of their
-outer area (:func:`crease_cells`) are guarded at ``crease_jacobian`` (0.25) instead of
+outer area (:func:`.common.crease_cells`) are guarded at ``crease_jacobian`` (0.25) instead of
 ``min_jacobian`` (0.32), which brings its remeshed walls from 93.7-95.4 % to 96.0-97.6 % within
 10 % of d and leaves walls without such edges as they were. B-spline grids, whose rows
 follow the edges, reach the crease without it and keep ``min_jacobian`` everywhere.
@@ -80,7 +80,7 @@ from ...mesh import QuadSurface
 from ...mesh.topology import row_keys, unique_edges
 from ..quality import scaled_jacobians
 from . import kernels
-from .common import column_directions, inner_normals, quad_normals, quads_keep_orientation
+from .common import column_directions, crease_cells, inner_normals, quad_normals, quads_keep_orientation
 
 log = logging.getLogger(__name__)
 
@@ -215,24 +215,6 @@ def _guard_thresholds(inner, outer, quads, reference_normals, min_sine, min_jaco
     min_jacobians = np.where(guarded, np.minimum(min_jacobian, kept), -np.inf)
     min_sines = np.where(guarded, np.minimum(min_sine, 0.5 * sine), 0.0)
     return min_sines, min_jacobians
-
-
-def crease_cells(outer: np.ndarray, columns: np.ndarray, thickness: np.ndarray, quads: np.ndarray,
-                 reference_normals: np.ndarray, ratio: float) -> np.ndarray:
-    """(m,) bool: the cells over a crease of the inner level set.
-
-    Their columns, followed straight down to the full thickness, bound an inner quad of
-    less than ``ratio`` times the outer quad's area (projected on its normal): the organ
-    is sharper than the wall there (convex edges under about ``t``; ``focus`` lets columns
-    converge at most to half the width each way). The inner surface that reaches depth
-    ``t`` narrows towards the crease, so such cells are guarded at ``crease_jacobian``
-    instead of ``min_jacobian``.
-    """
-    def area(points):
-        q = points[quads]
-        return 0.5 * np.einsum("mk,mk->m", np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]), reference_normals)
-
-    return area(outer - thickness[:, None] * columns) < ratio * area(outer)
 
 
 def _one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
