@@ -140,11 +140,12 @@ def _prepare_closest(v, t):
 def _closest(q, v, t, prepared=None):
     """Distances (n,), closest points (n, 3), triangles (n,) and weights (n, 3).
 
-    Round 1 tests the :data:`_NEAREST` nearest bounding-sphere centres; it certifies a
-    query when its best distance is at most (distance to the farthest of them - largest
-    radius).  Round 2 takes, per radius class, every triangle whose centre is within
-    best + class radius, drops those whose bounding disk in their plane is farther than
-    best, tests the rest.  The exact tests run in :func:`thickwall.mesh.kernels.best_triangles`.
+    Each round of :data:`_NEAREST` tests the k nearest bounding-sphere centres of the
+    queries still pending; it certifies a query when its best distance is at most (distance
+    to the farthest of them - largest radius).  The last step takes, for the queries left,
+    per radius class, every triangle whose centre is within best + class radius.  In every
+    step a triangle whose bounding disk in its plane is farther than the best so far is
+    skipped; the rest are tested exactly (:func:`thickwall.mesh.kernels.best_triangles`).
     """
     if len(t) == 0:
         raise GeometryError("the mesh has no triangles")

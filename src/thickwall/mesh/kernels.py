@@ -73,6 +73,8 @@ def closest_on_triangle(p, a, b, c):
     if d3 >= 0.0 and d4 <= d3:
         return 0.0, 1.0, 0.0                                      # corner B
     vc = d1 * d4 - d3 * d2
+    # Past the sliver test every ratio below has a positive denominator in exact arithmetic;
+    # the checks catch its rounding to zero for queries ~1e16 times the triangle's size away.
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:                     # edge AB
         s = d1 / (d1 - d3) if d1 != d3 else np.nan
         return (1.0 - s, s, 0.0) if np.isfinite(s) else _edge_fallback(p, a, b, c)
