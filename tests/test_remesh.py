@@ -233,3 +233,26 @@ def test_a_spacing_far_too_fine_is_refused_before_remeshing():
     big = TriangleSurface(surface.points * 1e3, surface.triangles)     # 60 m across
     with pytest.raises(GeometryError, match="would take about"):
         fit_stage(prepare(big), 2.0)
+
+
+def test_optimisation_untangles_quads_folded_over_a_node():
+    """A node pushed past its neighbour folds two quads; their own normals fold with them, so
+    the corners are judged about the surface's normal and the fold is undone."""
+    from thickwall.mesh.geometry import closest_point_finder
+    from thickwall.surface.remesh import _optimise
+
+    n = 9
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    plane = np.stack([i.ravel(), j.ravel(), np.zeros(n * n)], axis=1) * 1.0
+    cells = (i[:-1, :-1] * n + j[:-1, :-1]).ravel()
+    quads = np.stack([cells, cells + n, cells + n + 1, cells + 1], axis=1)     # counter-clockwise about +z
+    source = TriangleSurface(plane, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+    points = plane.copy()
+    middle = 4 * n + 4
+    points[middle, 0] += 1.4                                    # past its neighbour at x = 5
+    up = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    assert corner_sines(points, quads, up).min() < 0            # folded
+    finder = closest_point_finder(source.points, source.triangles, weights=True)
+    fixed = _optimise(points, quads, source, finder)
+    assert corner_sines(fixed, quads, up).min() > 0.3
+    assert np.abs(fixed[:, 2]).max() < 1e-9                     # still on the plane

@@ -118,3 +118,24 @@ def test_poisson_surface_of_a_sphere_cloud_is_closed_outward_and_on_the_sphere()
     assert enclosed_volume(surface) == pytest.approx(4 / 3 * np.pi * 20.0 ** 3, rel=0.02)
     again = poisson_surface(points, normals, depth=6)
     assert np.array_equal(again.points, surface.points) and np.array_equal(again.triangles, surface.triangles)
+
+
+@pytest.mark.slow
+def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
+    """The corpus's collapsed rectum (a 4 mm thick section on its middle) as a 0.8 mm label
+    volume: the marching-cubes rims there are about 0.2 mm round, and the isotropic remesh
+    leaves a triangle folded over one; the quads' own normals fold with it, so the quad
+    optimisation judges corners about the input's normals and undoes the fold.  At 2 mm the
+    wall is too coarse for the section and build walls it again at 1 mm: valid."""
+    import nibabel as nib
+    import thickwall
+    from thickwall.phantoms import corpus
+
+    volume, affine = corpus.label_volume(corpus.CORPUS["collapsed_rectum"]().truth, 0.8)
+    nib.save(nib.Nifti1Image(volume, affine), tmp_path / "rectum.nii.gz")
+    built = thickwall.build(tmp_path / "rectum.nii.gz", 3.0, 2)
+    assert built.report["path"]["used"] == "remesh"
+    wall = built.report["wall"]
+    assert (wall["inverted_cells"], wall["degenerate_cells"], wall["overlapping_cells"]) == (0, 0, 0)
+    assert wall["scaled_jacobian"]["min"] >= 0.2
+    assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9

@@ -196,12 +196,19 @@ def closest_points(queries, vertices, triangles) -> tuple[np.ndarray, np.ndarray
     return d, x, tri
 
 
-def closest_point_finder(vertices, triangles):
+def closest_point_finder(vertices, triangles, weights: bool = False):
     """:func:`closest_points` on one mesh for many query sets: the mesh's search structure built once.
+
+    Parameters
+    ----------
+    vertices : (p, 3) float array
+    triangles : (m, 3) int array
+    weights : bool
+        Also return the closest points' barycentric weights in their triangles.
 
     Returns
     -------
-    callable((n, 3) float array) -> (distances, points, triangle)
+    callable((n, 3) float array) -> (distances, points, triangle[, weights (n, 3)])
     """
     v, t = _mesh(vertices, triangles)
     if len(t) == 0:
@@ -209,8 +216,8 @@ def closest_point_finder(vertices, triangles):
     prepared = _prepare_closest(v, t)
 
     def find(queries):
-        d, x, tri, _ = _closest(_points(queries, "queries"), v, t, prepared)
-        return d, x, tri
+        d, x, tri, w = _closest(_points(queries, "queries"), v, t, prepared)
+        return (d, x, tri, w) if weights else (d, x, tri)
 
     return find
 

@@ -19,7 +19,13 @@ so on this path nothing is fitted; its triangles are remeshed into good quads in
    split makes and removes valence-induced slivers;
 4. **outward orientation and normals**: the quads are turned so that their right-hand
    normals point out of the volume the surface encloses once its cut ends are closed by
-   fans; node normals are the angle-weighted normals of the quads' triangles.
+   fans; node normals are the angle-weighted normals of the quads' triangles;
+5. **corner optimisation** (:func:`thickwall.surface.quadsmooth.optimise_quads`): each
+   node moves where the worst corner of its quads is best, measured about its normal, or
+   about the input's own normal where quads fold over the node (a triangle the isotropic
+   remesh left folded over a rim of a collapsed section sharper than a quad, say: the
+   quads' normals fold with it and would hide the fold); rim quads still folded, or with a
+   corner under about 10 degrees, are cut off and the rest optimised again.
 
 The result keeps every node on the input surface (rim nodes on the input rims), so the
 outer wall is the organ, up to the chord error of quads of the asked spacing.
@@ -216,7 +222,10 @@ def quad_node_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
 
 
 def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, finder) -> np.ndarray:
-    """:func:`thickwall.surface.quadsmooth.optimise_quads` on the source surface, rims along the rims."""
+    """:func:`thickwall.surface.quadsmooth.optimise_quads` on the source surface, rims along the rims.
+
+    ``finder`` is ``closest_point_finder(source.points, source.triangles, weights=True)``.
+    """
     n = len(points)
     rim, role = _rim_structure(quads, n)
     tangent = np.zeros((n, 3))
@@ -231,9 +240,23 @@ def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, fi
     def on_rim(p):
         return _closest_on_segments(p, sp[source_rim[:, 0]], sp[source_rim[:, 1]])
 
+    _, _, tri, weights = finder(points)
+    faces = triangle_normals(sp, st)[tri]
     normals = quad_node_normals(points, quads)
-    facing = triangle_normals(sp, st)[finder(points)[2]]
-    sign = 1.0 if np.einsum("nk,nk->", normals, facing) >= 0 else -1.0
+    sign = 1.0 if np.einsum("nk,nk->", normals, faces) >= 0 else -1.0
+    # Where a quad folds over (it faces away from a corner's normal, or across it), the normals
+    # of its corners fold with it and its folded corners would look good: its nodes are
+    # measured about the source's own normal (its vertex normals interpolated; the face's where
+    # even those cancel, on the edge of a knife-edge rim). Rim quads that fold are trimmed instead.
+    p = points[quads]
+    across = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    facing = np.einsum("mcd,md->mc", normals[quads], across)
+    folded = np.zeros(n, bool)
+    folded[quads[(facing <= 0).any(axis=1) & (role[quads] == 0).all(axis=1)]] = True
+    if folded.any():
+        surface = np.einsum("nk,nkd->nd", weights[folded], vertex_normals(sp, st)[st[tri[folded]]])
+        size = np.linalg.norm(surface, axis=1, keepdims=True)
+        normals[folded] = sign * np.where(size > 0.1, surface / np.maximum(size, 1e-300), faces[folded])
     return optimise_quads(points, quads, normals, _same_side(finder, source, sign), role == 2, tangent,
                           on_rim if len(source_rim) else None)
 
@@ -249,7 +272,7 @@ def _same_side(finder, source: TriangleSurface, sign: float):
     facing = triangle_normals(source.points, source.triangles)
 
     def project(points, normals):
-        _, foot, tri = finder(points)
+        _, foot, tri, *_ = finder(points)
         ok = sign * np.einsum("nk,nk->n", facing[tri], normals) > SAME_SIDE
         return np.where(ok[:, None], foot, np.nan)
 
@@ -320,7 +343,7 @@ def remesh_quads(surface: TriangleSurface, spacing: float, iterations: int = REL
                             "choose a finer --spacing")
     paired, single = pair_triangles(triangles.points, triangles.triangles)
     points, quads = split_faces(triangles.points, [single, paired])
-    finder = closest_point_finder(surface.points, surface.triangles)
+    finder = closest_point_finder(surface.points, surface.triangles, weights=True)
     points = relax(points, quads, surface, iterations, finder=finder)
     quads = _orient_outward(points, quads)
     points = _optimise(points, quads, surface, finder)
