@@ -256,3 +256,20 @@ def test_optimisation_untangles_quads_folded_over_a_node():
     fixed = _optimise(points, quads, source, finder)
     assert corner_sines(fixed, quads, up).min() > 0.3
     assert np.abs(fixed[:, 2]).max() < 1e-9                     # still on the plane
+
+
+def test_isotropic_remesh_ignores_other_pymeshlab_calls_in_the_process():
+    """pymeshlab takes a filter's last values as the defaults of its next call: the remesh
+    passes all of them, so a user's own call with other values changes nothing."""
+    import pymeshlab
+
+    from thickwall.surface.remesh import isotropic_remesh
+
+    surface = cup(3, 20.0)
+    before = isotropic_remesh(surface, 6.0)
+    other = pymeshlab.MeshSet()
+    other.add_mesh(pymeshlab.Mesh(surface.points, surface.triangles.astype(np.int32)))
+    other.meshing_isotropic_explicit_remeshing(iterations=1, adaptive=True, checksurfdist=False, reprojectflag=False,
+                                               smoothflag=False, swapflag=False)
+    after = isotropic_remesh(surface, 6.0)
+    assert np.array_equal(before.triangles, after.triangles) and np.allclose(before.points, after.points)

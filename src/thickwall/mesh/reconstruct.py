@@ -64,7 +64,11 @@ def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSO
         raise GeometryError(f"expected (n, 3) points and normals, got {points.shape} and {normals.shape}")
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
-    meshes.generate_surface_reconstruction_screened_poisson(depth=depth, preclean=True, threads=1)
+    # Every parameter is given: pymeshlab takes a filter's last values in the process as the
+    # defaults of its next call (the rest are pymeshlab's own defaults).
+    meshes.generate_surface_reconstruction_screened_poisson(visiblelayer=False, depth=depth, fulldepth=5, cgdepth=0,
+                                                            scale=1.1, samplespernode=1.5, pointweight=4.0, iters=8,
+                                                            confidence=False, preclean=True, threads=1)
     mesh = meshes.current_mesh()
     vertices, triangles = np.asarray(mesh.vertex_matrix(), float), np.asarray(mesh.face_matrix(), np.int64)
     if len(triangles) == 0:

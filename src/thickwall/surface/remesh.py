@@ -105,8 +105,12 @@ def isotropic_remesh(surface: TriangleSurface, edge: float, iterations: int = 8)
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)))
     value = getattr(pymeshlab, "PureValue", None) or pymeshlab.AbsoluteValue
-    meshes.meshing_isotropic_explicit_remeshing(iterations=iterations, targetlen=value(float(edge)),
-                                                maxsurfdist=value(0.25 * float(edge)), featuredeg=180.0)
+    # Every parameter is given: pymeshlab takes a filter's last values in the process as the
+    # defaults of its next call.
+    meshes.meshing_isotropic_explicit_remeshing(iterations=iterations, adaptive=False, selectedonly=False,
+                                                targetlen=value(float(edge)), featuredeg=180.0, checksurfdist=True,
+                                                maxsurfdist=value(0.25 * float(edge)), splitflag=True,
+                                                collapseflag=True, swapflag=True, smoothflag=True, reprojectflag=True)
     meshes.meshing_remove_unreferenced_vertices()
     mesh = meshes.current_mesh()
     return TriangleSurface(mesh.vertex_matrix(), mesh.face_matrix())
