@@ -225,6 +225,17 @@ def quad_node_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
     return vertex_normals(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
 
 
+def _corner_facing(points: np.ndarray, quads: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Cosine of each corner's normal with its quad's (the cross product of its diagonals): (m, 4).
+
+    Negative where the quad folds over that corner; 0 for a quad with no area.
+    """
+    p = points[quads]
+    face = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-300)
+    return np.einsum("mcd,md->mc", normals[quads], face)
+
+
 def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, finder) -> np.ndarray:
     """:func:`thickwall.surface.quadsmooth.optimise_quads` on the source surface, rims along the rims.
 
@@ -252,11 +263,8 @@ def _optimise(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, fi
     # of its corners fold with it and its folded corners would look good: its nodes are
     # measured about the source's own normal (its vertex normals interpolated; the face's where
     # even those cancel, on the edge of a knife-edge rim). Rim quads that fold are trimmed instead.
-    p = points[quads]
-    across = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    facing = np.einsum("mcd,md->mc", normals[quads], across)
     folded = np.zeros(n, bool)
-    folded[quads[(facing <= 0).any(axis=1) & (role[quads] == 0).all(axis=1)]] = True
+    folded[quads[(_corner_facing(points, quads, normals) <= 0).any(axis=1) & (role[quads] == 0).all(axis=1)]] = True
     if folded.any():
         surface = np.einsum("nk,nkd->nd", weights[folded], vertex_normals(sp, st)[st[tri[folded]]])
         size = np.linalg.norm(surface, axis=1, keepdims=True)
@@ -293,10 +301,7 @@ def _rim_quads_to_keep(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
     rim, role = _rim_structure(quads, n)
     on_rim = (role[quads] > 0).any(axis=1)
     normals = quad_node_normals(points, quads)
-    p = points[quads]
-    face = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-300)
-    agree = np.einsum("mcd,md->mc", normals[quads], face).min(axis=1)
+    agree = _corner_facing(points, quads, normals).min(axis=1)
     sines = corner_sines(points, quads, normals).min(axis=1)
     rim_keys = np.sort(rim, axis=1) @ np.array([n, 1])
     rim_edges_per_quad = sum(np.isin(np.sort(quads[:, [k, (k + 1) % 4]], axis=1) @ np.array([n, 1]), rim_keys)
