@@ -15,7 +15,8 @@ from ..mesh.geometry import closest_points
 from ..mesh import QuadSurface, TriangleSurface
 from ..surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, dense_samples, sample_quads
 from ..surface.project import project as project_on_spline
-from ..surface.remesh import Remeshed, project_onto_quads, quad_samples, remesh_quads
+from ..surface.quadsample import project_onto_quads, quad_samples
+from ..surface.remesh import Remeshed, remesh_quads
 from ..mesh.reconstruct import poisson_surface
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects

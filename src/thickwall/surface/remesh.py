@@ -43,15 +43,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_point_finder, closest_points, enclosed_volume, triangle_normals, vertex_normals
+from ..mesh.geometry import closest_point_finder, enclosed_volume, triangle_normals, vertex_normals
 from ..mesh.topology import boundary_edges, quad_boundary_edges, unique_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "relax", "quad_samples",
-           "project_onto_quads", "TRIANGLE_EDGE", "RELAX_ITERATIONS"]
+__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "relax", "TRIANGLE_EDGE", "RELAX_ITERATIONS"]
 
 #: Edge of the remeshed triangles over the wanted quad spacing: two triangles of edge h
 #: paired into a quad and split in four give quads of side h / 2.
@@ -368,58 +367,3 @@ def remesh_quads(surface: TriangleSurface, spacing: float, iterations: int = REL
     reference = TriangleSurface(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
     log.info("remeshed %d triangles into %d quads of about %.2g mm", len(surface.triangles), len(quads), spacing)
     return Remeshed(outer, reference, surface)
-
-
-def quad_samples(outer: QuadSurface, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Samples of a quad surface about ``spacing`` apart: bilinear points and normals inside each quad.
-
-    Each quad gets ``k x k`` samples at the centres of a ``k x k`` split of its
-    parameter square, ``k`` from its longest edge; normals are the bilinear mean of the
-    corner normals, normalised.
-
-    Returns
-    -------
-    points, normals : (r, 3) float arrays
-    """
-    p = outer.points[outer.quads]                                   # (m, 4, 3)
-    nrm = outer.normals[outer.quads]
-    longest = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2).max(axis=1)
-    ks = np.maximum(1, np.ceil(longest / spacing)).astype(np.int64)
-    points, normals = [], []
-    for k in np.unique(ks):
-        rows = ks == k
-        s = (np.arange(k) + 0.5) / k
-        u, v = (a.ravel() for a in np.meshgrid(s, s, indexing="ij"))
-        w = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)   # (k^2, 4)
-        points.append(np.einsum("sc,mcd->msd", w, p[rows]).reshape(-1, 3))
-        normals.append(np.einsum("sc,mcd->msd", w, nrm[rows]).reshape(-1, 3))
-    points, normals = np.concatenate(points), np.concatenate(normals)
-    return points, normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-
-
-def project_onto_quads(outer: QuadSurface, reference: TriangleSurface, points: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Closest points on the outer surface, and the normals there (barycentric means of node normals).
-
-    Parameters
-    ----------
-    outer : QuadSurface
-    reference : TriangleSurface
-        ``outer`` split into triangles (same points).
-    points : (n, 3) float array
-
-    Returns
-    -------
-    closest, normals : (n, 3) float arrays
-    """
-    _, closest, tri = closest_points(points, reference.points, reference.triangles)
-    corners = reference.triangles[tri]
-    a, b, c = (reference.points[corners[:, k]] for k in range(3))
-    v0, v1, v2 = b - a, c - a, closest - a
-    d00, d01, d11 = (np.einsum("nk,nk->n", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
-    d20, d21 = np.einsum("nk,nk->n", v2, v0), np.einsum("nk,nk->n", v2, v1)
-    den = np.maximum(d00 * d11 - d01 ** 2, 1e-300)
-    wb, wc = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
-    w = np.stack([1 - wb - wc, wb, wc], axis=1)
-    normals = np.einsum("nc,ncd->nd", w, outer.normals[corners])
-    return closest, normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
