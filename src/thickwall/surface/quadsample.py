@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_points
+from ..mesh.geometry import closest_point_finder
 
 __all__ = ["quad_samples", "project_onto_quads"]
 
@@ -57,14 +57,6 @@ def project_onto_quads(outer: QuadSurface, reference: TriangleSurface, points: n
     -------
     closest, normals : (n, 3) float arrays
     """
-    _, closest, tri = closest_points(points, reference.points, reference.triangles)
-    corners = reference.triangles[tri]
-    a, b, c = (reference.points[corners[:, k]] for k in range(3))
-    v0, v1, v2 = b - a, c - a, closest - a
-    d00, d01, d11 = (np.einsum("nk,nk->n", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
-    d20, d21 = np.einsum("nk,nk->n", v2, v0), np.einsum("nk,nk->n", v2, v1)
-    den = np.maximum(d00 * d11 - d01 ** 2, 1e-300)
-    wb, wc = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
-    w = np.stack([1 - wb - wc, wb, wc], axis=1)
-    normals = np.einsum("nc,ncd->nd", w, outer.normals[corners])
+    _, closest, tri, w = closest_point_finder(reference.points, reference.triangles, weights=True)(points)
+    normals = np.einsum("nc,ncd->nd", w, outer.normals[reference.triangles[tri]])
     return closest, normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
