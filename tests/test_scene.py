@@ -236,9 +236,8 @@ def test_the_scene_msh_opens_in_gmsh_with_a_group_per_organ_layer_side_and_obsta
         gmsh.finalize()
 
 
-def test_every_piece_of_an_organ_is_walled_and_specks_are_dropped(tmp_path, caplog):
+def _two_piece_colon(tmp_path):
     import nibabel
-    from thickwall.scene import build_scene
     x, y, z = np.meshgrid(np.arange(-40, 41, 3.0), np.arange(-20, 21, 3.0), np.arange(-20, 21, 3.0), indexing="ij")
     organ = ((x + 20) ** 2 + y ** 2 + z ** 2 <= 13 ** 2) | ((x - 22) ** 2 + y ** 2 + z ** 2 <= 11 ** 2)
     organ |= (np.abs(x) <= 1) & (np.abs(y - 15) <= 1) & (np.abs(z) <= 1)      # a speck of 1 voxel between them
@@ -246,6 +245,11 @@ def test_every_piece_of_an_organ_is_walled_and_specks_are_dropped(tmp_path, capl
     affine[:3, 3] = (-40, -20, -20)
     (tmp_path / "seg").mkdir()
     nibabel.save(nibabel.Nifti1Image(organ.astype(np.uint8), affine), tmp_path / "seg" / "colon.nii.gz")
+
+
+def test_every_piece_of_an_organ_is_walled_and_specks_are_dropped(tmp_path, caplog):
+    from thickwall.scene import build_scene
+    _two_piece_colon(tmp_path)
     with caplog.at_level("WARNING"):
         scene = build_scene(tmp_path / "seg", {"colon": 2.0}, layers=1, spacing=4)
     assert scene.report["pieces"] == {"colon": ["colon", "colon_2"]}
@@ -253,3 +257,26 @@ def test_every_piece_of_an_organ_is_walled_and_specks_are_dropped(tmp_path, capl
     big, small = (scene.organs[n].fit.stage.outer.points.mean(axis=0)[0] for n in ("colon", "colon_2"))
     assert big == pytest.approx(-20, abs=1.5) and small == pytest.approx(22, abs=1.5)   # the larger first
     assert all(b.report["valid"] for b in scene.organs.values())
+
+
+def test_one_wall_vtu_holds_all_of_an_organs_pieces_each_piece_in_its_own_folder(tmp_path):
+    _two_piece_colon(tmp_path)
+    done = subprocess.run([sys.executable, "-m", "thickwall", "scene", "seg", "--organ", "colon=2", "-l", "1",
+                           "--spacing", "4", "--no-report", "-o", "out", "-q"], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = tmp_path / "out"
+    report = json.loads((out / "scene.json").read_text())
+    assert [(o["name"], o["piece_of"], o["folder"]) for o in report["organs"]] == [
+        ("colon", "colon", "colon/piece_1"), ("colon_2", "colon", "colon/piece_2")]
+    pieces = [meshio.read(out / "colon" / f"piece_{k}" / "wall.vtu") for k in (1, 2)]
+    whole = meshio.read(out / "colon" / "wall.vtu")
+    assert len(whole.points) == sum(len(p.points) for p in pieces)
+    assert np.array_equal(np.bincount(whole.cell_data["piece"][0]), [0, len(pieces[0].cells[0].data),
+                                                                     len(pieces[1].cells[0].data)])
+    # the second piece's cells index its own nodes, its nodes where its own file has them
+    second = whole.cell_data["piece"][0] == 2
+    assert np.allclose(whole.points[whole.cells[0].data[second]], pieces[1].points[pieces[1].cells[0].data])
+    assert np.array_equal(whole.cell_data["layer"][0][second], pieces[1].cell_data["layer"][0])
+    assert np.array_equal(whole.point_data["surface"], np.concatenate([p.point_data["surface"] for p in pieces]))
+    assert "colon/wall.vtu" in report["files"] and "colon/piece_2/report.json" in report["files"]

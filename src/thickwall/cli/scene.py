@@ -1,7 +1,9 @@
 """``thickwall scene SEG -o DIR --organ NAME=MM ... [--obstacle NAME ...]``: organs walled together, apart.
 
 Writes ``DIR/<organ>/`` (what ``thickwall build --no-report`` writes: outer.vtu, inner.vtu,
-wall.<format> for each ``--export``, report.json), ``DIR/scene.vtu`` (every organ, cell data
+wall.<format> for each ``--export``, report.json; an organ of several pieces gets each piece's in
+``DIR/<organ>/piece_<k>/``, largest first, and one ``DIR/<organ>/wall.vtu`` holding them all, cell
+and point data ``piece``), ``DIR/scene.vtu`` (every organ, cell data
 ``organ`` and ``layer``), ``DIR/obstacles/<name>.vtu``, with ``--export inp`` ``DIR/scene.inp``
 (one CalculiX deck: every organ, the obstacles as shells, the contact pairs), with ``--export
 feb`` ``DIR/scene.feb`` (one FEBio model: rigid obstacles, a SurfacePair and a sliding-elastic
@@ -60,7 +62,7 @@ def run(args) -> int:
     from ..report.scene import write_scene_report
     from ..wall.layers import parse_list
     from ..scene import build_scene, parse_organs
-    from ..scene.export import write_obstacles, write_scene_vtu
+    from ..scene.export import write_obstacles, write_pieces_vtu, write_scene_vtu
     from .common import write_wall_files
     exports = parse_exports(args.export)
     organs = parse_organs(args.organ)
@@ -82,24 +84,31 @@ def run(args) -> int:
     scene = build_scene(args.input, organs, args.obstacle, layers, args.gap, args.contact_distance,
                         progress=Progress(not args.quiet), allow_invalid=args.allow_invalid, **options)
     piece_of = {piece: organ for organ, pieces in scene.report["pieces"].items() for piece in pieces}
+    # an organ of one piece is written to <organ>/, one of several to <organ>/piece_<k>/ and <organ>/wall.vtu
+    folder_of = {piece: (organ if len(pieces) == 1 else f"{organ}/piece_{k}")
+                 for organ, pieces in scene.report["pieces"].items() for k, piece in enumerate(pieces, start=1)}
     report = {"thickwall": __version__, "command": "scene", "input": str(args.input), "units": "mm",
               "organs": [{"name": name, "piece_of": piece_of[name], "thickness_mm": organs[piece_of[name]],
                           "cells": b.report["wall"]["cells"],
                           "valid": b.report["valid"], "problems": b.problems,
                           "scaled_jacobian_min": b.report["wall"]["scaled_jacobian"]["min"],
                           "share_within_10pct_of_target": b.report["thickness_vs_target"]["share_within_10pct"],
-                          "folder": name} for name, b in scene.organs.items()],
+                          "folder": folder_of[name]} for name, b in scene.organs.items()],
               "obstacles": list(scene.obstacles), **scene.report}
     pairs = [tuple(pair.split("/")) for pair in scene.report["contact_pairs"]]
     walls = {name: b.mesh for name, b in scene.organs.items()}
     with output_directory(args.output, args.overwrite) as tmp, final_names(tmp, args.output):
         files = []
         for name, build in scene.organs.items():
-            folder = tmp / name
-            folder.mkdir()
+            folder = tmp / folder_of[name]
+            folder.mkdir(parents=True)
             names = write_wall_files(folder, build.fit.stage, build.wall, exports)
             write_json(folder / "report.json", {**build.report, "files": names})
-            files += [f"{name}/{n}" for n in (*names, "report.json")]
+            files += [f"{folder_of[name]}/{n}" for n in (*names, "report.json")]
+        for organ, pieces in scene.report["pieces"].items():
+            if len(pieces) > 1:
+                write_pieces_vtu(tmp / organ / "wall.vtu", [scene.organs[piece].mesh for piece in pieces])
+                files.append(f"{organ}/wall.vtu")
         write_scene_vtu(tmp / "scene.vtu", scene)
         files += ["scene.vtu", *write_obstacles(tmp / "obstacles", scene)]
         if "inp" in exports:
