@@ -219,3 +219,25 @@ def test_a_stalled_streamline_goes_straight_on_to_the_inner_surface():
     np.testing.assert_allclose(np.linalg.norm(done[1], axis=1), 13.5, atol=1e-9)        # levels by fraction
     np.testing.assert_array_equal(done[0], start)
     np.testing.assert_array_equal(done[1, 2:4], columns[1, 2:4])                         # reached: kept
+
+
+def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
+    from thickwall.wall.offset.geometric import _cell_jacobians, _optimise_layers
+    # A 6 x 6 grid of 1 mm quads, a wall 2 mm deep in two layers; one layer node pushed 0.8 mm aside.
+    i, j = np.meshgrid(np.arange(6.0), np.arange(6.0), indexing="ij")
+    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(36)])
+    idx = np.arange(36).reshape(6, 6)
+    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (36, 1)))
+    columns = np.stack([v, v - [0, 0, 1.0], v - [0, 0, 2.0]])
+    columns[1, idx[2, 3]] += [0.8, 0.3, 0.0]
+    before = _cell_jacobians(columns, q)
+    assert before.min() < 0.3
+    done, moved = _optimise_layers(outer, columns, goal=0.3, rounds=8)
+    after = _cell_jacobians(done, q)
+    assert moved >= 1 and after.min() > 0.5 > 0.3 > before.min()             # past the goal, then it stops
+    np.testing.assert_array_equal(done[[0, 2]], columns[[0, 2]])          # outer and inner sides stay
+    rim = np.concatenate([idx[0], idx[-1], idx[:, 0], idx[:, -1]])
+    np.testing.assert_array_equal(done[1, rim], columns[1, rim])            # so do the rims
+    # One layer: nothing to move.
+    assert _optimise_layers(outer, columns[[0, 2]], 0.3, 8)[1] == 0

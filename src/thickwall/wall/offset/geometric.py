@@ -385,6 +385,94 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     return columns, int(moved.sum())
 
 
+#: Unit directions of the trial moves of a layer node inside the wall (axes and cube diagonals).
+_MOVES = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, -1, 1], [-1, 1, 1], [1, 1, -1]], float)
+_MOVES = np.concatenate([_MOVES, -_MOVES]) / np.linalg.norm(np.concatenate([_MOVES, -_MOVES]), axis=1,
+                                                               keepdims=True)
+
+
+def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, rounds: int) -> tuple[np.ndarray, int]:
+    """Move the layer nodes (between the outer and inner sides) of poor cells to raise their worst cell.
+
+    The outer and inner nodes stay where they are (on the organ and on the inner surface);
+    a layer node bounds the cells of two layers only, and nothing asks it to lie on a level
+    set but the layer fractions, which small moves barely change. For each layer node of a
+    column of cells whose worst scaled Jacobian is under ``goal``, 42 moves (14 directions,
+    0.05, 0.15 and 0.3 of the node's mean edge in its level) are tried; the one that raises the
+    worst of its own cells (the two layers it bounds) most is kept. Nodes of one level that
+    share no quad move together; rim nodes stay. Like :func:`_optimise`, a monotone
+    optimisation of the minimum: no cell of a moved node gets worse than that node's worst was.
+
+    Returns
+    -------
+    columns : (L + 1, n, 3) float array
+    moved : int
+        Layer nodes moved.
+    """
+    count = columns.shape[0] - 1
+    if count < 2:
+        return columns, 0
+    quads = outer.quads
+    n = len(outer.points)
+    flat = quads.ravel()
+    order = np.argsort(flat, kind="stable")
+    start = np.searchsorted(flat[order], np.arange(n + 1))
+    edges = outer.edges()
+    rim = np.zeros(n, bool)
+    boundary = quad_boundary_edges(quads)
+    if len(boundary):
+        rim[boundary.ravel()] = True
+    columns = columns.copy()
+    moved = 0
+    steps = np.array([0.05, 0.15, 0.3])
+    for _ in range(rounds):
+        worst = _cell_jacobians(columns, quads)
+        poor = np.flatnonzero(worst < goal)
+        if len(poor) == 0:
+            break
+        candidates = np.unique(quads[poor])
+        candidates = candidates[~rim[candidates]]
+        improved = False
+        for level in range(1, count):
+            for group in _independent_sets(quads, candidates, n):
+                own = np.concatenate([order[start[k]:start[k + 1]] // 4 for k in group])
+                holder = np.repeat(group, [start[k + 1] - start[k] for k in group])
+                at = np.full(n, -1)
+                at[group] = np.arange(len(group))
+                cells = np.concatenate([np.concatenate([quads[own] + (l + 1) * n, quads[own] + l * n], axis=1)
+                                        for l in (level - 1, level)])
+                hold = np.concatenate([holder, holder])
+                points = columns[level]
+                length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+                mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
+                    / np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
+
+                def score(shift):
+                    trial = columns.copy()
+                    trial[level, group] += shift
+                    sj = scaled_jacobians(trial.reshape(-1, 3), cells)
+                    out = np.full(len(group), np.inf)
+                    np.minimum.at(out, at[hold], sj)
+                    return out
+
+                base = score(np.zeros((len(group), 3)))
+                best, choice = base.copy(), np.zeros((len(group), 3))
+                for step in steps:
+                    for direction in _MOVES:
+                        shift = (step * mean_edge[group])[:, None] * direction[None]
+                        value = score(shift)
+                        better = value > best + 1e-9
+                        best[better], choice[better] = value[better], shift[better]
+                go = best > base + 1e-9
+                if go.any():
+                    columns[level, group[go]] += choice[go]
+                    moved += int(go.sum())
+                    improved = True
+        if not improved:
+            break
+    return columns, moved
+
+
 def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.ndarray, h: float,
              options: GeometricOptions):
     """Streamlines from the outer nodes to the inner surface, snapped onto it, rims kept, relaxed.
@@ -414,9 +502,15 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
 
     columns, relaxed = _relax(outer, columns, levels, snap, options.relax_goal, options.relax_rounds)
     columns, optimised = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
+    columns, layered = _optimise_layers(outer, columns, options.optimise_goal, options.optimise_rounds)
+    if layered:
+        # the inner nodes again, now that the layer nodes have given them room
+        columns, more = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
+        optimised += more
     columns = _planar_rims(outer, columns, planes)
     inner = outer.with_points(columns[-1], inner_normals(columns[-1], outer.quads, outer.normals))
     stats = {"stalled_streamlines": int(stalled.sum()), "relaxed_nodes": relaxed, "optimised_nodes": optimised,
+             "optimised_layer_nodes": layered,
              "level_error_mm": {"max": float(np.abs(off).max()), "rms": float(np.sqrt(np.mean(off ** 2)))}}
     return columns, inner, stats
 
