@@ -276,14 +276,24 @@ def _relax(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, go
     return columns, int(moved.sum())
 
 
+def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Node -> quads incidence (CSR): the quads of node ``k`` are ``order[start[k]:start[k + 1]] // 4``."""
+    flat = quads.ravel()
+    order = np.argsort(flat, kind="stable")
+    return order, np.searchsorted(flat[order], np.arange(n + 1))
+
+
+def _poor_nodes(columns: np.ndarray, quads: np.ndarray, goal: float) -> np.ndarray:
+    """The nodes of the quads whose column of cells has a scaled Jacobian under ``goal``."""
+    return np.unique(quads[_cell_jacobians(columns, quads) < goal])
+
+
 def _independent_sets(quads: np.ndarray, nodes: np.ndarray, n: int) -> list[np.ndarray]:
     """``nodes`` split greedily into sets of which no two share a quad."""
     sets = []
     left = np.array(nodes)
     # Quads of each node, via a node -> quads incidence (CSR).
-    flat = quads.ravel()
-    order = np.argsort(flat, kind="stable")
-    start = np.searchsorted(flat[order], np.arange(n + 1))
+    order, start = _quads_of(quads, n)
     while len(left):
         taken = np.zeros(n, bool)                  # nodes blocked for this set
         chosen = []
@@ -320,21 +330,18 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     n = len(outer.points)
     count = columns.shape[0] - 1
     cells_of = lambda q: np.concatenate([np.concatenate([q + (l + 1) * n, q + l * n], axis=1) for l in range(count)])
-    flat = quads.ravel()
-    order = np.argsort(flat, kind="stable")
-    start = np.searchsorted(flat[order], np.arange(n + 1))
+    order, start = _quads_of(quads, n)
     edges = outer.edges()
     moved = np.zeros(n, bool)
     columns = columns.copy()
     angles = np.arange(8) * np.pi / 4
     steps = np.array([0.1, 0.25, 0.5])
     for _ in range(rounds):
-        worst = _cell_jacobians(columns, quads)
-        poor = np.flatnonzero(worst < goal)
+        poor = _poor_nodes(columns, quads, goal)
         if len(poor) == 0:
             break
         improved = False
-        for group in _independent_sets(quads, np.unique(quads[poor]), n):
+        for group in _independent_sets(quads, poor, n):
             inner = columns[-1]
             length = np.linalg.norm(inner[edges[:, 0]] - inner[edges[:, 1]], axis=1)
             mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
@@ -414,9 +421,7 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
         return columns, 0
     quads = outer.quads
     n = len(outer.points)
-    flat = quads.ravel()
-    order = np.argsort(flat, kind="stable")
-    start = np.searchsorted(flat[order], np.arange(n + 1))
+    order, start = _quads_of(quads, n)
     edges = outer.edges()
     rim = np.zeros(n, bool)
     boundary = quad_boundary_edges(quads)
@@ -426,12 +431,10 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
     moved = 0
     steps = np.array([0.05, 0.15, 0.3])
     for _ in range(rounds):
-        worst = _cell_jacobians(columns, quads)
-        poor = np.flatnonzero(worst < goal)
-        if len(poor) == 0:
-            break
-        candidates = np.unique(quads[poor])
+        candidates = _poor_nodes(columns, quads, goal)
         candidates = candidates[~rim[candidates]]
+        if len(candidates) == 0:
+            break
         improved = False
         for level in range(1, count):
             for group in _independent_sets(quads, candidates, n):
