@@ -237,7 +237,7 @@ def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
 
     v, f = bumpy_sphere(2)
     q = RNG.normal(size=(80, 3)) * 1.5
-    cent, rad, normals, _ = g._prepare_closest(v, f)
+    cent, rad, normals = g._prepare_closest(v, f)[:3]
     rows, cand = np.repeat(np.arange(len(q)), len(f)), np.tile(np.arange(len(f)), len(q))
     out = []
     for prune in (False, True):
@@ -249,7 +249,7 @@ def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
     np.testing.assert_allclose(out[0][0], brute_distance(q, v, f), atol=1e-9)
     # two copies of one triangle: the first listed is kept
     v2, f2 = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2], [0, 1, 2]])
-    cent, rad, normals, _ = g._prepare_closest(v2, f2)
+    cent, rad, normals = g._prepare_closest(v2, f2)[:3]
     dist, tri, w = np.full(1, np.inf), np.zeros(1, np.int64), np.zeros((1, 3))
     best_triangles(np.array([[0.2, 0.2, 1.0]]), v2, f2, np.array([0, 0]), np.array([1, 0]), cent, rad, normals,
                    False, dist, tri, w)

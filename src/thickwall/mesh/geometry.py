@@ -133,9 +133,18 @@ def _overlap_pairs(ca, ra, cb=None, rb=None):
 
 
 def _prepare_closest(v, t):
-    """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree."""
+    """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree, and a
+    cache for the radius classes' trees (built on first need, then kept with the finder)."""
     cent, rad = _spheres(v, t)
-    return cent, rad, triangle_normals(v, t), cKDTree(cent, leafsize=_LEAF)
+    return cent, rad, triangle_normals(v, t), cKDTree(cent, leafsize=_LEAF), {}
+
+
+def _group_trees(cent, rad, tree, cache):
+    """Each radius class of triangles and the k-d tree of its centres (the whole tree for one class)."""
+    if "groups" not in cache:
+        groups = _radius_groups(rad)
+        cache["groups"] = [(g, tree if len(g) == len(rad) else cKDTree(cent[g], leafsize=_LEAF)) for g in groups]
+    return cache["groups"]
 
 
 def _closest(q, v, t, prepared=None):
@@ -151,7 +160,7 @@ def _closest(q, v, t, prepared=None):
     if len(t) == 0:
         raise GeometryError("the mesh has no triangles")
     n, m = len(q), len(t)
-    cent, rad, normals, tree = prepared if prepared is not None else _prepare_closest(v, t)
+    cent, rad, normals, tree, cache = prepared if prepared is not None else _prepare_closest(v, t)
     dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
     pending, largest = np.arange(n), rad.max()
     for k in dict.fromkeys(min(x, m) for x in _NEAREST):   # rounds of nearest centres
@@ -163,8 +172,7 @@ def _closest(q, v, t, prepared=None):
             if k < m:
                 left.append(idx[dist[idx] > dd[:, -1] - largest])
         pending = np.concatenate(left)
-    for group in _radius_groups(rad) if len(pending) else []:
-        gtree = tree if len(group) == m else cKDTree(cent[group], leafsize=_LEAF)
+    for group, gtree in _group_trees(cent, rad, tree, cache) if len(pending) else []:
         radius = dist[pending] + rad[group].max()
         counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=-1)
         for idx in _chunks(counts, 4 * _BUDGET):

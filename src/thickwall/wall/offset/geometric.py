@@ -46,6 +46,9 @@ from .rims import MIN_JACOBIAN
 
 log = logging.getLogger(__name__)
 
+#: An end this close to the inner surface's exact level (mm) is on it: it takes no more Newton steps.
+SNAPPED = 1e-6
+
 __all__ = ["GeometricOptions", "GeometricResult", "offset_geometric", "offset_to_lumen", "column_lengths"]
 
 
@@ -140,12 +143,15 @@ def _snap(points: np.ndarray, field, level_at, h: float, rounds: int,
         g = g - np.einsum("nd,nd->n", g, planes)[:, None] * planes
     g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
     x = np.array(points, dtype=np.float64)
-    for k in range(rounds + 1):
-        value, gradient = level_at(x)
-        if k == rounds:
+    value, gradient = level_at(x)
+    for _ in range(rounds):
+        # Only the ends not yet on the inner surface take another step (and another query).
+        go = np.flatnonzero(np.abs(value) > SNAPPED)
+        if len(go) == 0:
             break
-        slope = np.maximum(np.einsum("nd,nd->n", gradient, g), 0.3)
-        x = x + np.clip(-value / slope, -h, h)[:, None] * g
+        slope = np.maximum(np.einsum("nd,nd->n", gradient[go], g[go]), 0.3)
+        x[go] += np.clip(-value[go] / slope, -h, h)[:, None] * g[go]
+        value[go], gradient[go] = level_at(x[go])
     return x, -value
 
 
