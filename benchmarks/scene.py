@@ -18,7 +18,9 @@ then reads what it wrote and judges it:
 
 Cases: the pelvis phantom of :mod:`thickwall.phantoms.pelvis` (bladder 3.5 mm, rectum 4 mm,
 uterus 3 mm; hip bones and sacrum as obstacles) as masks of 3 mm and of 1 mm, and the shared
-TotalSegmentator folder's five touching hollow organs (liver and spleen as obstacles). The
+TotalSegmentator folder's five touching hollow organs (liver and spleen as obstacles); held
+out, three pelvises of other seeds (sizes, places, bends, a turn and a warp of their own:
+``pelvis_layout``), two at 3 mm and one at 1 mm, never built while developing. The
 targets (issue 23's) are fixed before the first run: every wall valid with min SJ >= 0.2, the
 bladder >= 90 % within 10 % of d, no wall node inside another organ, gap >= half of ``--gap``,
 no node over 1 mm inside an obstacle; the 3 mm pelvis within 180 s and 4 GB.
@@ -44,9 +46,13 @@ from heldout import DATA, DEGENERATE_SJ, SOURCE, machine, run_child, scaled_jaco
 MIN_SJ, BLADDER_SHARE, GAP = 0.2, 0.90, 1.0
 MAX_SECONDS, MAX_GB = 180.0, 4.0           # the 3 mm pelvis
 CASES = {
-    "pelvis_3mm": ("pelvis", 3.0, True),
-    "pelvis_1mm": ("pelvis", 1.0, False),
-    "totalsegmentator": ("ts", None, False),
+    "pelvis_3mm": ("pelvis", 3.0, True, None),
+    "pelvis_1mm": ("pelvis", 1.0, False, None),
+    "totalsegmentator": ("ts", None, False, None),
+    # held out: pelvises of other seeds (thickwall.phantoms.pelvis.pelvis_layout), never built while developing
+    "pelvis_seed101_3mm": ("pelvis", 3.0, True, 101),
+    "pelvis_seed102_3mm": ("pelvis", 3.0, True, 102),
+    "pelvis_seed103_1mm": ("pelvis", 1.0, False, 103),
 }
 PELVIS = {"organs": {"urinary_bladder": 3.5, "rectum": 4.0, "uterus": 3.0},
           "obstacles": ["hip_left", "hip_right", "sacrum"]}
@@ -137,9 +143,9 @@ def main(argv=None) -> int:
           f"reference workload {info['reference_workload_s']:.2f} s; {info.get('commit')}", flush=True)
     rows = {}
     for case in chosen:
-        kind, voxel, timed = CASES[case]
+        kind, voxel, timed, seed = CASES[case]
         if kind == "pelvis":
-            source, spec = write_pelvis_folder(work / case / "input", voxel), PELVIS
+            source, spec = write_pelvis_folder(work / case / "input", voxel, seed), PELVIS
         else:
             source, spec = DATA / "abdomen_totalsegmentator", TS
         out = work / case / "out"

@@ -68,6 +68,21 @@ def test_the_pelvis_phantom_touches_where_it_presses():
     assert masks["rectum"][:, :, -1].any()                      # cut by the image's top
 
 
+def test_a_seeded_pelvis_is_another_of_its_kind_whose_organs_still_press_on_each_other():
+    canonical, _ = pelvis_masks(3.0)
+    for seed in (1, 2):
+        masks, _ = pelvis_masks(3.0, seed)
+        assert sum(m.astype(int) for m in masks.values()).max() == 1          # disjoint
+        assert not np.array_equal(masks["urinary_bladder"], canonical["urinary_bladder"])
+        for a, b in (("urinary_bladder", "rectum"), ("urinary_bladder", "uterus"), ("rectum", "uterus")):
+            grown = masks[a] | np.roll(masks[a], 1, 1) | np.roll(masks[a], -1, 1) | np.roll(masks[a], 1, 2) \
+                | np.roll(masks[a], -1, 2)
+            assert (grown & masks[b]).sum() > 15, (seed, a, b)
+        assert masks["rectum"][:, :, -1].any()
+    again, _ = pelvis_masks(3.0, 1)
+    assert all(np.array_equal(again[k], pelvis_masks(3.0, 1)[0][k]) for k in again)     # reproducible
+
+
 @pytest.fixture(scope="module")
 def scene_out(tmp_path_factory):
     folder = tmp_path_factory.mktemp("scene")
