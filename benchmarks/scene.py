@@ -68,12 +68,13 @@ def judge(out: Path, spec: dict) -> dict:
     result = {"organs": {}, "pairs": {}, "obstacles": {}}
     scene = json.loads((out / "scene.json").read_text())
     organs = [o["name"] for o in scene["organs"]]            # every piece of every organ
+    folder = {o["name"]: out / o.get("folder", o["name"]) for o in scene["organs"]}
     for name in organs:
-        wall = meshio.read(out / name / "wall.vtu")
+        wall = meshio.read(folder[name] / "wall.vtu")
         points, cells = wall.points, wall.cells_dict.get("hexahedron")
         sj = scaled_jacobian(points, cells)
-        report = json.loads((out / name / "report.json").read_text())
-        outer = meshio.read(out / name / "outer.vtu")
+        report = json.loads((folder[name] / "report.json").read_text())
+        outer = meshio.read(folder[name] / "outer.vtu")
         quads = outer.cells_dict["quad"]
         sides[name] = (outer.points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
         walls[name] = points
@@ -91,6 +92,13 @@ def judge(out: Path, spec: dict) -> dict:
             mesh = meshio.read(out / "obstacles" / f"{obstacle}.vtu")
             deep = int(np.sum(signed_distances(walls[a], mesh.points, mesh.cells_dict["triangle"]) < -1.0))
             result["obstacles"][f"{a}/{obstacle}"] = deep
+    # an organ of several pieces: one <organ>/wall.vtu holds them all
+    result["organ_walls"] = {}
+    for organ, pieces in scene["pieces"].items():
+        if len(pieces) > 1:
+            whole = meshio.read(out / organ / "wall.vtu")
+            result["organ_walls"][organ] = {"cells": len(whole.cells_dict["hexahedron"]),
+                                            "pieces_cells": sum(result["organs"][p]["cells"] for p in pieces)}
     result["contact_pairs"] = len(scene["contact_pairs"])
     inp = (out / "scene.inp").read_text()
     feb = (out / "scene.feb").read_text()
@@ -119,6 +127,9 @@ def misses(case: str, run: dict, j: dict | None, timed: bool) -> list[str]:
             failed.append(f"{pair}: {p['nodes_inside']} nodes inside")
         if p["gap_mm"] < GAP / 2 and p["gap_mm"] < 5:
             failed.append(f"{pair}: gap {p['gap_mm']:.2f} mm")
+    for organ, w in j.get("organ_walls", {}).items():
+        if w["cells"] != w["pieces_cells"]:
+            failed.append(f"{organ}/wall.vtu: {w['cells']} cells, its pieces {w['pieces_cells']}")
     for pair, deep in j["obstacles"].items():
         if deep:
             failed.append(f"{pair}: {deep} nodes > 1 mm inside")
