@@ -163,15 +163,27 @@ def _closest(q, v, t, prepared=None):
     cent, rad, normals, tree, cache = prepared if prepared is not None else _prepare_closest(v, t)
     dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
     pending, largest = np.arange(n), rad.max()
-    for k in dict.fromkeys(min(x, m) for x in _NEAREST):   # rounds of nearest centres
+    rounds = list(dict.fromkeys(min(x, m) for x in _NEAREST))
+    hopeless = [np.zeros(0, dtype=np.int64)]
+    for r, k in enumerate(rounds):                           # rounds of nearest centres
         left = [np.zeros(0, dtype=np.int64)]
         for s in range(0, len(pending), _BUDGET // k):
             idx = pending[s:s + _BUDGET // k]
             dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=-1))
             best_triangles(q, v, t, np.repeat(idx, k), ii.ravel(), cent, rad, normals, True, dist, tri, weights)
             if k < m:
-                left.append(idx[dist[idx] > dd[:, -1] - largest])
+                undecided = dist[idx] > dd[:, -1] - largest
+                if r + 1 < len(rounds):
+                    # A query far from the surface compared with its nearest centres' spread
+                    # (one wall deep) would not be decided by the next round either (its
+                    # centres spread ~sqrt(k'/k) times as far): straight to the ball search.
+                    spread2 = np.maximum(dd[:, -1] ** 2 - dist[idx] ** 2, 0.0) * (rounds[r + 1] / k)
+                    far = undecided & (np.sqrt(dist[idx] ** 2 + spread2) - largest < dist[idx])
+                    hopeless.append(idx[far])
+                    undecided &= ~far
+                left.append(idx[undecided])
         pending = np.concatenate(left)
+    pending = np.concatenate([pending, *hopeless])
     for group, gtree in _group_trees(cent, rad, tree, cache) if len(pending) else []:
         radius = dist[pending] + rad[group].max()
         counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=-1)
