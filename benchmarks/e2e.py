@@ -99,6 +99,11 @@ def measure(work: Path) -> dict:
     rows["report"] = best(2, *build, "-o", work / "full")
     offset = json.loads((work / "full" / "report.json").read_text())["wall"]["offset"]
     rows["mss_updates_per_s"] = offset.get("particle_updates_per_second")
+    if rows["mss_updates_per_s"] is None:
+        # the default method is not the MSS: its rate from a build that asks for it
+        rows["mss"] = best(2, *build, "-o", work / "mss", "--no-report", "--method", "mss")
+        offset = json.loads((work / "mss" / "report.json").read_text())["wall"]["offset"]
+        rows["mss_updates_per_s"] = offset.get("particle_updates_per_second")
     if BLADDER.is_file():
         rows["real"] = thickwall("build", BLADDER, "--label", "1", "-t", "3.5", "-l", "2", "-o", work / "bladder",
                                  "-q")
@@ -121,11 +126,16 @@ def markdown(rows: dict) -> str:
              "report": "`thickwall build rectum.xyz -t 5.5 -l 3` (40K points, with report.html)",
              "no_report": "the same with `--no-report`",
              "real": "real CT organ: `thickwall build ../shared/data/bladder_ct_mask.nii.gz --label 1 -t 3.5 -l 2`"}
+    if "mss" in rows:
+        names["mss"] = "the same with `--no-report --method mss` (the paper's mass-spring offset)"
     for key, name in names.items():
         if key not in rows:
             lines.append(f"| {name} | skipped (no {BLADDER.name}) | | <= {TARGETS[key]}x | |")
             continue
         ratio = rows[key] / ref
+        if key not in TARGETS:                       # timed for the rate below, no target of its own
+            lines.append(f"| {name} | {rows[key]:.2f} | {ratio:.2f} | (its update rate below) | |")
+            continue
         lines.append(f"| {name} | {rows[key]:.2f} | {ratio:.2f} | <= {TARGETS[key]}x | {verdict(ratio, TARGETS[key])} |")
     pups = rows.get("mss_updates_per_s")
     if pups:
