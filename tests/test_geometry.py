@@ -78,6 +78,25 @@ def test_distance_to_fine_sphere():
     np.testing.assert_allclose(g.closest_points(np.zeros((1, 3)), v, f)[0], 10.0 - sag, rtol=1e-3)
 
 
+def test_queries_a_wall_deep_are_exact_and_a_finder_answers_alike_each_time():
+    # A fine bumpy sphere (5120 triangles of edge 0.6 mm, radius 4.4 to 10) and queries 1 to 8 mm
+    # from its centre, mostly several triangles deep as the geometric offset's inner nodes are:
+    # the k-nearest rounds cannot decide these, which go straight to the ball search (and its
+    # radius classes' trees).
+    v, f = bumpy_sphere(4)
+    v = v * (10.0 / np.linalg.norm(v, axis=1).max())
+    dirs = RNG.normal(size=(300, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    q = dirs * RNG.uniform(1.0, 8.0, len(dirs))[:, None]
+    expected = brute_distance(q, v, f)
+    np.testing.assert_allclose(g.closest_points(q, v, f)[0], expected, rtol=0, atol=1e-9)
+    find = g.closest_point_finder(v, f, weights=True)
+    first = find(q)
+    again = find(q[::-1])
+    np.testing.assert_allclose(first[0], expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(again[0][::-1], first[0], rtol=0, atol=1e-12)
+
+
 # ------------------------------------------------------------------ signed distances
 
 
