@@ -277,8 +277,7 @@ def test_every_piece_of_an_organ_is_walled_and_specks_are_dropped(tmp_path, capl
 def test_one_wall_vtu_holds_all_of_an_organs_pieces_each_piece_in_its_own_folder(tmp_path):
     _two_piece_colon(tmp_path)
     done = subprocess.run([sys.executable, "-m", "thickwall", "scene", "seg", "--organ", "colon=2", "-l", "1",
-                           "--spacing", "4", "--no-report", "-o", "out", "-q"], capture_output=True, text=True,
-                          cwd=tmp_path)
+                           "--spacing", "4", "-o", "out", "-q"], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     out = tmp_path / "out"
     report = json.loads((out / "scene.json").read_text())
@@ -295,3 +294,5 @@ def test_one_wall_vtu_holds_all_of_an_organs_pieces_each_piece_in_its_own_folder
     assert np.array_equal(whole.cell_data["layer"][0][second], pieces[1].cell_data["layer"][0])
     assert np.array_equal(whole.point_data["surface"], np.concatenate([p.point_data["surface"] for p in pieces]))
     assert "colon/wall.vtu" in report["files"] and "colon/piece_2/report.json" in report["files"]
+    page = (out / "report.html").read_text(encoding="utf-8")                  # the report says where each is
+    assert "<td>colon/piece_1</td>" in page and "<td>colon/piece_2</td>" in page

@@ -61,7 +61,7 @@ def run(args) -> int:
     from ..export.gmsh import write_scene_msh
     from ..report.scene import write_scene_report
     from ..wall.layers import parse_list
-    from ..scene import build_scene, parse_organs
+    from ..scene import build_scene, parse_organs, wall_folders
     from ..scene.export import write_obstacles, write_pieces_vtu, write_scene_vtu
     from .common import write_wall_files
     exports = parse_exports(args.export)
@@ -84,9 +84,7 @@ def run(args) -> int:
     scene = build_scene(args.input, organs, args.obstacle, layers, args.gap, args.contact_distance,
                         progress=Progress(not args.quiet), allow_invalid=args.allow_invalid, **options)
     piece_of = {piece: organ for organ, pieces in scene.report["pieces"].items() for piece in pieces}
-    # an organ of one piece is written to <organ>/, one of several to <organ>/piece_<k>/ and <organ>/wall.vtu
-    folder_of = {piece: (organ if len(pieces) == 1 else f"{organ}/piece_{k}")
-                 for organ, pieces in scene.report["pieces"].items() for k, piece in enumerate(pieces, start=1)}
+    folder_of = wall_folders(scene.report["pieces"])
     report = {"thickwall": __version__, "command": "scene", "input": str(args.input), "units": "mm",
               "organs": [{"name": name, "piece_of": piece_of[name], "thickness_mm": organs[piece_of[name]],
                           "cells": b.report["wall"]["cells"],

@@ -71,10 +71,12 @@ def write_scene_report(directory, scene, title: str | None = None) -> Path:
         least = f"; least gap between two walls {min(gaps):.2f} mm" if gaps else ""
         banner = (f'<div class="banner good">Every wall valid and apart: no wall node inside another organ or '
                   f'more than 1 mm inside an obstacle{html.escape(least)} (asked: {report["gap_mm"]:g} mm).</div>')
+    from ..scene.build import wall_folders
+    folders = wall_folders(report["pieces"]) if "pieces" in report else {}
     organs = []
     for name, build in scene.organs.items():
         wall, t = build.report["wall"], build.report["thickness"]
-        organs.append([name, wall["cells"], wall["inverted_cells"], wall["overlapping_cells"],
+        organs.append([name, folders.get(name, name), wall["cells"], wall["inverted_cells"], wall["overlapping_cells"],
                        wall["scaled_jacobian"]["min"], 100 * build.report["thickness_vs_target"]["share_within_10pct"],
                        f"{t['mean']:.3g} ± {t['std']:.2g}", "; ".join(build.problems) or "valid"])
     pairs = [[pair, "obstacle" if p["obstacle"] else "organ", p["gap_mm"], p["nodes_inside"],
@@ -92,7 +94,7 @@ def write_scene_report(directory, scene, title: str | None = None) -> Path:
             "<h2>3D view</h2><p>Each organ's outer side; obstacles grey. Drag to turn, scroll to zoom, click a "
             "name to hide it.</p>" + scene_view_html(scene)
             + "<h2>Organs</h2>" + _table("Each organ's wall (its own report.json in its folder)",
-                                         ["organ", "cells", "inverted", "overlapping", "min scaled Jacobian",
+                                         ["organ", "folder", "cells", "inverted", "overlapping", "min scaled Jacobian",
                                           "within 10 % of target (%)", "thickness (mm)", "problems"], organs)
             + "<h2>Pairs</h2>" + _table(f"Walls within {report['contact_mm']:g} mm of each other or of an obstacle",
                                         ["pair", "with", "least gap (mm)", "nodes inside", "contact pair",

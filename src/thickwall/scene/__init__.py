@@ -10,11 +10,12 @@ The scene's solver files with its contact pairs are :func:`thickwall.export.abaq
 and :func:`thickwall.export.febio.write_scene_feb`, its Gmsh mesh
 :func:`thickwall.export.gmsh.write_scene_msh`, its report
 :func:`thickwall.report.scene.write_scene_report`. An organ of several pieces is walled piece by
-piece (:func:`~thickwall.scene.build.organ_pieces`), each its own member of the scene.
+piece (:func:`~thickwall.scene.build.organ_pieces`), each its own member of the scene, in its own
+folder (:func:`~thickwall.scene.build.wall_folders`).
 """
 
-from .build import CONTACT_MARGIN, DEFAULT_GAP, Scene, build_scene, measure_walls, parse_organs
+from .build import CONTACT_MARGIN, DEFAULT_GAP, Scene, build_scene, measure_walls, parse_organs, wall_folders
 from .separate import separate_surfaces, surface_gap
 
 __all__ = ["Scene", "build_scene", "measure_walls", "parse_organs", "separate_surfaces", "surface_gap",
-           "DEFAULT_GAP", "CONTACT_MARGIN"]
+           "wall_folders", "DEFAULT_GAP", "CONTACT_MARGIN"]

@@ -26,8 +26,8 @@ from ..mesh import TriangleSurface
 from ..mesh.geometry import signed_distance_finder, triangle_areas
 from .separate import boxes_near, separate_surfaces
 
-__all__ = ["Scene", "build_scene", "measure_walls", "organ_pieces", "parse_organs", "DEFAULT_GAP", "CONTACT_MARGIN",
-           "PIECE_SHARE", "MIN_PIECE_VOXELS"]
+__all__ = ["Scene", "build_scene", "measure_walls", "organ_pieces", "parse_organs", "wall_folders", "DEFAULT_GAP",
+           "CONTACT_MARGIN", "PIECE_SHARE", "MIN_PIECE_VOXELS"]
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +86,14 @@ def parse_organs(items) -> dict[str, float]:
     if not organs:
         raise InputError("give at least one organ: --organ NAME=THICKNESS")
     return organs
+
+
+def wall_folders(pieces: dict) -> dict[str, str]:
+    """Each wall's folder in a scene's output, by its piece name: ``<organ>`` for an organ of one
+    piece, ``<organ>/piece_<k>`` (largest first) for one of several, whose ``<organ>/wall.vtu``
+    then holds them all. ``pieces``: organ -> its piece names, as ``Scene.report["pieces"]``."""
+    return {piece: (organ if len(names) == 1 else f"{organ}/piece_{k}")
+            for organ, names in pieces.items() for k, piece in enumerate(names, start=1)}
 
 
 def organ_pieces(path: Path, labels: list, scale=None) -> dict[str, dict[str, TriangleSurface]]:
