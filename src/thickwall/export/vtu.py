@@ -24,7 +24,7 @@ from ..mesh import HexMesh, QuadSurface
 from . import atomic_path
 from .sets import layer_names, mesh_ends
 
-__all__ = ["write_vtu", "write_surface_vtu", "to_meshio"]
+__all__ = ["write_vtu", "write_surface_vtu", "to_meshio", "write_grid"]
 
 log = logging.getLogger(__name__)
 
@@ -81,13 +81,20 @@ def write_vtu(path, mesh: HexMesh) -> Path:
     -------
     Path
     """
+    path = write_grid(path, to_meshio(mesh), layer_names(mesh))
+    log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
+    return path
+
+
+def write_grid(path, grid, names: list[str]) -> Path:
+    """Write a :class:`meshio.Mesh` of hexahedra (as :func:`to_meshio` makes them) to ``path``, atomically,
+    with field data naming its layers (``names``, outermost first)."""
     import meshio
 
     path = Path(path)
     with atomic_path(path) as tmp:
-        meshio.write(tmp, to_meshio(mesh), file_format="vtu")
-        _add_field_data(tmp, layer_names(mesh))
-    log.info("wrote %d nodes, %d hexahedra to %s", len(mesh.points), len(mesh.hexahedra), path)
+        meshio.write(tmp, grid, file_format="vtu")
+        _add_field_data(tmp, names)
     return path
 
 

@@ -93,14 +93,9 @@ def pieces_meshio(meshes):
 
 def write_pieces_vtu(path, meshes) -> Path:
     """``path`` (``<organ>/wall.vtu``): every piece of one organ, see :func:`pieces_meshio`."""
-    import meshio
-    from ..export import atomic_path
     from ..export.sets import layer_names
-    from ..export.vtu import _add_field_data
-    path = Path(path)
+    from ..export.vtu import write_grid
     grid = pieces_meshio(meshes)
-    with atomic_path(path) as tmp:
-        meshio.write(tmp, grid, file_format="vtu")
-        _add_field_data(tmp, layer_names(meshes[0]))
+    path = write_grid(path, grid, layer_names(meshes[0]))
     log.info("wrote %d pieces, %d hexahedra to %s", len(meshes), len(grid.cells[0].data), path)
     return path

@@ -456,10 +456,13 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
                 mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
                     / np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
 
+                here = columns[level, group].copy()
+                flat = columns.reshape(-1, 3)                 # a view: the trial moves are made in place
+
                 def score(shift):
-                    trial = columns.copy()
-                    trial[level, group] += shift
-                    sj = scaled_jacobians(trial.reshape(-1, 3), cells)
+                    columns[level, group] = here + shift
+                    sj = scaled_jacobians(flat, cells)
+                    columns[level, group] = here
                     out = np.full(len(group), np.inf)
                     np.minimum.at(out, at[hold], sj)
                     return out
@@ -474,7 +477,7 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
                         best[better], choice[better] = value[better], shift[better]
                 go = best > base + 1e-9
                 if go.any():
-                    columns[level, group[go]] += choice[go]
+                    columns[level, group[go]] = here[go] + choice[go]
                     moved += int(go.sum())
                     improved = True
         if not improved:
