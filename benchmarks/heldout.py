@@ -35,7 +35,8 @@ surface, a cloud and two label volumes, the three colons and the rectum moved an
 seeds 11-13, the body atlas's two colons, a real TotalSegmentator folder, two corpus shapes
 warped with seed 21), ``--set heldout2`` (8 cases, added after the first set's run: the three
 colons, the rectum and four corpus shapes moved and warped with seeds 31-34, never built
-before that set's run) and ``--set dev`` (6 cases: the README's commands). Run
+before that set's run), ``--set heldout3`` (8 cases, added before the third run: the same
+sources moved and warped with seeds 41-44, never built before that set's run) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -578,6 +579,30 @@ def phantom_rectum(case, inputs):
     return save_truth(inputs, case, mesh.points, mesh.cells_dict["triangle"], "phantoms.rectum().truth")
 
 
+def warped_set(name: str, seed: int) -> list:
+    """A held-out set of eight warps with seeds ``seed`` .. ``seed + 3``: the three colons, the
+    rectum and four corpus shapes (the second set's sources, each with its seed's new warp)."""
+    s = lambda k: seed + k  # noqa: E731
+    return [
+        Case(f"w{s(0)}_segment", name, "surface", f"colon segment, moved and warped (seed {s(0)})",
+             f"colon_segment_w{s(0)}.vtk", [], 2.5, 2, warped(shared_source("colon_segment_open.vtk"), s(0))),
+        Case(f"w{s(1)}_splenic", name, "surface", f"splenic flexure, moved and warped (seed {s(1)})",
+             f"colon_splenic_w{s(1)}.vtk", [], 2.5, 2, warped(shared_source("colon_splenic_flexure_open.vtk"), s(1))),
+        Case(f"w{s(2)}_descending", name, "surface", f"descending colon, moved and warped (seed {s(2)})",
+             f"colon_descending_w{s(2)}.vtk", [], 2.5, 2, warped(shared_source("colon_descending_open.vtk"), s(2))),
+        Case(f"w{s(0)}_rectum", name, "surface", f"the rectum, moved and warped (seed {s(0)})",
+             f"rectum_w{s(0)}.stl", [], 4.0, 2, warped(shared_source("rectum_sigmoid_open.vtk"), s(0))),
+        Case(f"w{s(0)}_s_rectum", name, "surface", f"corpus S-rectum (closed), moved and warped (seed {s(0)})",
+             f"s_rectum_w{s(0)}.ply", [], 5.5, 3, warped(corpus_source("s_rectum"), s(0))),
+        Case(f"w{s(1)}_haustral_cut", name, "surface", f"corpus haustral tube cut at both ends, warped (seed {s(1)})",
+             f"haustral_cut2_w{s(1)}.obj", [], 2.5, 2, warped(corpus_source("haustral_tube", 2), s(1))),
+        Case(f"w{s(2)}_winding", name, "surface", f"corpus winding tube (closed), moved and warped (seed {s(2)})",
+             f"winding_w{s(2)}.ply", [], 2.5, 2, warped(corpus_source("winding_tube"), s(2))),
+        Case(f"w{s(3)}_tapered_cut", name, "surface", f"corpus tapered tube cut at both ends, warped (seed {s(3)})",
+             f"tapered_cut2_w{s(3)}.obj", [], 2.5, 2, warped(corpus_source("tapered_tube", 2), s(3))),
+    ]
+
+
 def cases() -> dict:
     """Every case of both sets, by name."""
     ts = DATA / "abdomen_totalsegmentator"
@@ -615,22 +640,9 @@ def cases() -> dict:
         Case("w21_haustral_cut", "heldout", "surface", "corpus haustral tube cut at both ends, warped (seed 21)",
              "haustral_cut2_w21.obj", [], 2.5, 2, warped(corpus_source("haustral_tube", 2), 21)),
         # held out, second set (2026-12-23): new warps with seeds 31-34, never built before its run
-        Case("w31_segment", "heldout2", "surface", "colon segment, moved and warped (seed 31)",
-             "colon_segment_w31.vtk", [], 2.5, 2, warped(shared_source("colon_segment_open.vtk"), 31)),
-        Case("w32_splenic", "heldout2", "surface", "splenic flexure, moved and warped (seed 32)",
-             "colon_splenic_w32.vtk", [], 2.5, 2, warped(shared_source("colon_splenic_flexure_open.vtk"), 32)),
-        Case("w33_descending", "heldout2", "surface", "descending colon, moved and warped (seed 33)",
-             "colon_descending_w33.vtk", [], 2.5, 2, warped(shared_source("colon_descending_open.vtk"), 33)),
-        Case("w31_rectum", "heldout2", "surface", "the rectum, moved and warped (seed 31)",
-             "rectum_w31.stl", [], 4.0, 2, warped(shared_source("rectum_sigmoid_open.vtk"), 31)),
-        Case("w31_s_rectum", "heldout2", "surface", "corpus S-rectum (closed), moved and warped (seed 31)",
-             "s_rectum_w31.ply", [], 5.5, 3, warped(corpus_source("s_rectum"), 31)),
-        Case("w32_haustral_cut", "heldout2", "surface", "corpus haustral tube cut at both ends, warped (seed 32)",
-             "haustral_cut2_w32.obj", [], 2.5, 2, warped(corpus_source("haustral_tube", 2), 32)),
-        Case("w33_winding", "heldout2", "surface", "corpus winding tube (closed), moved and warped (seed 33)",
-             "winding_w33.ply", [], 2.5, 2, warped(corpus_source("winding_tube"), 33)),
-        Case("w34_tapered_cut", "heldout2", "surface", "corpus tapered tube cut at both ends, warped (seed 34)",
-             "tapered_cut2_w34.obj", [], 2.5, 2, warped(corpus_source("tapered_tube", 2), 34)),
+        *warped_set("heldout2", 31),
+        # held out, third set (2026-12-23, written before any build of it): new warps with seeds 41-44
+        *warped_set("heldout3", 41),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -805,7 +817,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--set", choices=("heldout", "heldout2", "dev"), default="heldout")
+    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
@@ -896,7 +908,7 @@ def main(argv=None) -> int:
     print(f"# thickwall {info.get('commit')} ({info.get('branch')}{', dirty' if info.get('dirty') else ''}) from "
           f"{SOURCE}; --method {args.method}; {info['utc']} UTC; nproc {info['nproc']}; load average "
           f"{load[0]:.2f}; reference workload {info['reference_workload_s']:.2f} s", flush=True)
-    if args.set in ("heldout", "heldout2") and not args.judge_only:
+    if args.set.startswith("heldout") and not args.judge_only:
         log_heldout_run(work, info)
     if not args.judge_only and not args.no_warmup:
         info["warmup"] = warmup(work, args.method, args.timeout)
