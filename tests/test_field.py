@@ -17,7 +17,7 @@ from thickwall.errors import GeometryError
 from thickwall.mesh import QuadSurface, TriangleSurface
 from thickwall.mesh.geometry import closest_points, star_closest_finder
 from thickwall.pipeline import build_wall, fit_stage, prepare
-from thickwall.wall.field import BandGrid, distance_band, harmonic_field, trace
+from thickwall.wall.field import BandGrid, DistanceBand, distance_band, harmonic_field, slope_limited, trace
 from thickwall.wall.hexmesh import build_hexmesh, end_labels
 from thickwall.wall.offset import GeometricOptions, offset_geometric
 from thickwall.wall.offset.common import inner_normals
@@ -241,3 +241,51 @@ def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     np.testing.assert_array_equal(done[1, rim], columns[1, rim])            # so do the rims
     # One layer: nothing to move.
     assert _optimise_layers(outer, columns[[0, 2]], 0.3, 8)[1] == 0
+
+
+def _box_band(phi: np.ndarray, h: float = 0.5) -> DistanceBand:
+    """A band holding every node of a box grid, with the given ``phi`` (shape of the box)."""
+    shape = np.array(phi.shape)
+    n = phi.size
+    grid = BandGrid(np.zeros(3), h, shape, np.arange(n, dtype=np.int64))
+    return DistanceBand(grid, phi.ravel().astype(float), np.zeros((n, 3)), np.zeros(n, np.int64),
+                        np.full((n, 3), 1 / 3), np.zeros(n, bool))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_slope_limited_is_the_min_plus_transform_along_axis_paths(seed):
+    rng = np.random.default_rng(seed)
+    band = _box_band(np.ones((6, 5, 4)))
+    values = rng.uniform(1.0, 5.0, band.grid.size)
+    slope = rng.uniform(0.2, 1.5)
+    limited = slope_limited(band, values, slope)
+    ijk = band.grid.ijk(band.grid.index)
+    # Every node is inside: the shortest axis path is the L1 distance.
+    l1 = np.abs(ijk[:, None, :] - ijk[None, :, :]).sum(axis=2) * band.grid.h
+    np.testing.assert_allclose(limited, (values[None, :] + slope * l1).min(axis=1), rtol=0, atol=1e-9)
+    assert np.all(limited <= values + 1e-12)
+    for axis in range(3):
+        j = band.grid.neighbour(np.arange(band.grid.size), axis, 1)
+        ok = j >= 0
+        assert np.all(np.abs(limited[ok] - limited[j[ok]]) <= slope * band.grid.h + 1e-9)
+
+
+def test_slope_limited_passes_nothing_across_the_outside():
+    # Two slabs of organ with a layer of outside between them: a low value in one does not
+    # lower the other, however close; a uniform field is returned as it is.
+    phi = np.ones((7, 3, 3))
+    phi[3] = -0.2
+    band = _box_band(phi)
+    values = np.full(band.grid.size, 4.0)
+    np.testing.assert_array_equal(slope_limited(band, values, 0.5), values)
+    low = band.grid.linear(np.array([[2, 1, 1]]))[0]
+    values[low] = 1.0
+    limited = slope_limited(band, values, 0.5)
+    ijk = band.grid.ijk(band.grid.index)
+    assert limited[low] == 1.0
+    # the outside node next to it is lowered (it borders the organ), the slab beyond it is not
+    assert limited[band.grid.linear(np.array([[3, 1, 1]]))[0]] == pytest.approx(1.25)
+    np.testing.assert_array_equal(limited[ijk[:, 0] >= 4], 4.0)
+    assert np.all(limited[ijk[:, 0] <= 2] < 4.0)
+    with pytest.raises(GeometryError):
+        slope_limited(band, values, 0.0)

@@ -7,8 +7,8 @@
   and a level set, and its streamlines (columns that cannot cross).
 """
 
-from .distance import DistanceBand, ascent_values, distance_band
+from .distance import DistanceBand, ascent_values, distance_band, slope_limited
 from .grid import BandGrid
 from .harmonic import HarmonicField, harmonic_field, trace
 
-__all__ = ["BandGrid", "DistanceBand", "distance_band", "ascent_values", "HarmonicField", "harmonic_field", "trace"]
+__all__ = ["BandGrid", "DistanceBand", "distance_band", "ascent_values", "slope_limited", "HarmonicField", "harmonic_field", "trace"]

@@ -25,6 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 
 from ...errors import GeometryError
 from ...mesh import TriangleSurface
@@ -32,7 +34,7 @@ from ...mesh.geometry import star_closest_finder, vertex_normals
 from ...mesh.topology import boundary_edges
 from .grid import NEIGHBOURS, BandGrid
 
-__all__ = ["DistanceBand", "distance_band", "ascent_values", "MAX_BAND_NODES", "BEYOND_SINE"]
+__all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE"]
 
 #: Band nodes at most (each costs a closest-point query and about 200 bytes).
 MAX_BAND_NODES = 12_000_000
@@ -193,6 +195,56 @@ def ascent_values(band: DistanceBand) -> np.ndarray:
             break
         up = nxt
     return phi[up]
+
+
+def slope_limited(band: DistanceBand, values: np.ndarray, slope: float) -> np.ndarray:
+    """The largest field under ``values`` that rises by at most ``slope`` per mm between band nodes.
+
+    ``min_j (values_j + slope * d(i, j))``, ``d`` the shortest path along the grid's axis edges
+    through the organ (a value passes along an edge from a node inside, ``phi > 0`` and not past
+    a cut rim, only: nodes outside take values but pass none on, so nothing is passed across the
+    outside, however close two parts of the surface come there). It is continuous by construction, wherever ``values`` jumps: a
+    target taken from each point's foot jumps across the organ's medial surface where the two
+    sides' targets differ, and its level set would then have a step there that no streamline
+    can end on. One Dijkstra run from a virtual source joined to every node ``j`` by an edge of
+    length ``values_j`` (a min-plus distance transform).
+
+    Parameters
+    ----------
+    band : DistanceBand
+    values : (b,) float array, > 0
+    slope : float
+        mm per mm, > 0.
+
+    Returns
+    -------
+    (b,) float array, <= ``values``
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if not slope > 0:
+        raise GeometryError("the slope limit must be positive")
+    if len(values) == 0 or values.max() - values.min() <= 1e-12 * max(abs(values.max()), 1.0):
+        return values.copy()
+    grid = band.grid
+    inside = (band.phi > 0) & ~band.beyond
+    nodes = np.arange(grid.size)
+    start, end = [], []
+    for axis in range(3):
+        j = grid.neighbour(nodes, axis, 1)
+        ok = j >= 0
+        a, b = nodes[ok], j[ok]
+        # an edge passes a value on from a node inside only: outside nodes take, never give
+        start += [a[inside[a]], b[inside[b]]]
+        end += [b[inside[a]], a[inside[b]]]
+    start, end = np.concatenate(start), np.concatenate(end)
+    n = grid.size
+    low = values - values.min() + 1e-9 * grid.h          # the source's edges must be positive
+    rows = np.concatenate([start + 1, np.zeros(n, np.int64)])
+    cols = np.concatenate([end + 1, nodes + 1])
+    weights = np.concatenate([np.full(len(start), slope * grid.h), low])
+    graph = sp.csr_matrix((weights, (rows, cols)), shape=(n + 1, n + 1))
+    reach = dijkstra(graph, directed=True, indices=0)[1:]
+    return np.minimum(values, reach + values.min() - 1e-9 * grid.h)
 
 
 def _length(ijk, up, grid):

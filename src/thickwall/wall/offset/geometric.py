@@ -8,7 +8,11 @@ method builds the wall from two fields and no tuned force:
    ``phi = T``, ``T`` each point's target thickness (``d``, a thickness map, or the cap
    where the lumen is narrower than two walls): every inner node lies exactly ``T`` from
    the outer surface, and the level set cannot cross itself or the outer surface; where the
-   organ is more convex than the wall is thick it creases, with no fold.
+   organ is more convex than the wall is thick it creases, with no fold. ``T`` at a point is
+   its foot's target, limited to rise at most ``slope`` mm per mm through the organ
+   (:func:`~thickwall.wall.field.slope_limited`): a foot's target alone jumps across a
+   medial surface whose two sides' targets differ (a section capped on one side more than on
+   the other), and the level set would have a step there that no streamline can end on.
 2. ``u``, the harmonic field in the wall between them (0 on the outer surface, 1 on the
    inner; :func:`~thickwall.wall.field.harmonic_field`). Each outer node's column is the
    streamline of ``grad u`` from it to the inner surface, and its layer nodes are where
@@ -37,7 +41,7 @@ from scipy.spatial import cKDTree
 from ...errors import GeometryError
 from ...mesh import QuadSurface, TriangleSurface
 from ...mesh.geometry import closest_point_finder, star_closest_finder, vertex_normals
-from ..field import ascent_values, distance_band, harmonic_field, trace
+from ..field import ascent_values, distance_band, harmonic_field, slope_limited, trace
 from ..thickness import DEFAULT_SLOPE, gradient_limited
 from ..quality import scaled_jacobians
 from ...mesh.topology import quad_boundary_edges
@@ -676,6 +680,8 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
         is that depth less half the gap, then limited to ``slope`` mm per mm along the
         surface. None: no such cap.
     slope : float
+        The targets' rise limit (mm per mm): of the cap along the surface, and of ``T`` through
+        the organ (between the band's nodes).
 
     Returns
     -------
@@ -710,6 +716,9 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     vertex_target = np.einsum("nk,nk->n", w, thickness[near]) / w.sum(axis=1)
     t1 = time.perf_counter()
     target = np.einsum("nk,nk->n", band.weights, vertex_target[reference.triangles[band.triangle]])
+    # Each node's target is its foot's, which jumps across a medial surface whose two sides'
+    # targets differ: limited to rise at most ``slope`` per mm through the organ, it is continuous.
+    target = slope_limited(band, target, slope)
     if gap is not None:
         thin = ascent < target + 0.5 * gap + h          # nodes in sections capped by their depth
     field = harmonic_field(band, target, thin=thin, gap=gap or 0.0)
@@ -717,11 +726,21 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     find = closest_point_finder(reference.points, reference.triangles, weights=True)
     normals = vertex_normals(reference.points, reference.triangles)
 
+    stacked = np.stack([target, np.ones_like(target)], axis=1)
+
     def level_at(x):
         phi, gradient, tri, wt = _signed(find, normals, reference.triangles, x)
-        return phi - np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]]), gradient
+        # the band's (continuous) target, interpolated; the foot's where no band node is near
+        local, _ = band.grid.interpolate(stacked, x)
+        foot = np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])
+        return phi - np.where(local[:, 1] > 0.5, local[:, 0], foot), gradient
 
     columns, inner, stats = _columns(outer, field, levels, level_at, thickness, h, options)
+    # Each node's target is its inner node's, where the (limited) target may be lower than its own.
+    ends = band.grid.interpolate(stacked, columns[-1])[0]
+    asked = np.asarray(thickness, dtype=np.float64)
+    thickness = np.minimum(thickness, np.where(ends[:, 1] > 0.5, ends[:, 0], np.inf))
+    sections = max(sections, int(np.sum(thickness < asked * (1 - 1e-6))))
     t3 = time.perf_counter()
     report = {"grid_mm": h, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
               "solver_iterations": field.iterations, "solver_residual": field.residual,
