@@ -221,6 +221,28 @@ def test_a_stalled_streamline_goes_straight_on_to_the_inner_surface():
     np.testing.assert_array_equal(done[1, 2:4], columns[1, 2:4])                         # reached: kept
 
 
+def test_a_streamline_that_wandered_off_goes_straight_on_from_its_last_level():
+    # One that reached the middle level radially, then slid 8 mm sideways (along a slit thinner
+    # than the grid, say) before it stopped: finished along its chord to that level, not to the stop.
+    from thickwall.wall.offset.geometric import _finish_stalled
+    n = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    levels = np.array([0.0, 0.5, 1.0])
+    columns = np.stack([15.0 * n, 13.5 * n, 13.2 * n + np.array([[8.0, 0.0, 0.0], [0.0, 8.0, 0.0]])])
+
+    def level_at(x):
+        r = np.linalg.norm(x, axis=1)
+        return 12.0 - r, -x / r[:, None]
+
+    done = _finish_stalled(columns, n, levels, level_at, np.full(2, 3.0), 0.5, 4)
+    np.testing.assert_allclose(done[-1], 12.0 * n, atol=1e-9)
+    np.testing.assert_array_equal(done[1], columns[1])
+    # one that stopped near its last level keeps its own chord, as before
+    near = columns.copy()
+    near[2] = 13.0 * n
+    np.testing.assert_allclose(_finish_stalled(near, n, levels, level_at, np.full(2, 3.0), 0.5, 4)[-1], 12.0 * n,
+                               atol=1e-9)
+
+
 def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     from thickwall.wall.offset.geometric import _cell_jacobians, _optimise_layers
     # A 6 x 6 grid of 1 mm quads, a wall 2 mm deep in two layers; one layer node pushed 0.8 mm aside.

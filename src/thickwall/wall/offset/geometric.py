@@ -541,21 +541,31 @@ def _finish_stalled(columns: np.ndarray, normals: np.ndarray, levels: np.ndarray
     inward normal if it did not move) and ends where ``level_at`` (the inner surface's exact
     level function, grid-free) is zero, found by Newton steps of at most ``h`` along that
     line, starting ``depth`` along it if the stop is too close to the outer node to say;
-    the levels not reached are spread along it by their fractions.
+    the levels not reached are spread along it by their fractions. A streamline that wandered
+    on from its last level farther than the rest of its column could be long (twice the
+    remaining share of ``depth``, and two steps of ``h``: one that slid along a slit thinner
+    than the grid, say) counts as stopped at that level: its chord is the one to that level,
+    and it starts the rest of ``depth`` beyond it.
     """
     columns = np.array(columns, dtype=np.float64)
-    start, stop = columns[0], columns[-1]
+    start, stop = columns[0], columns[-1].copy()
+    # The last level each column reached: the last point before the repeated stop.
+    moved = np.linalg.norm(np.diff(columns, axis=0), axis=2) > 1e-12          # (L, k)
+    reached = np.where(moved.any(axis=0), levels.size - 2 - np.argmax(moved[::-1], axis=0), 0)
+    last = columns[reached, np.arange(columns.shape[1])]
+    rest = (1.0 - levels[reached]) * depth
+    wandered = np.linalg.norm(stop - last, axis=1) > 2 * rest + 2 * h
+    stop[wandered] = last[wandered]
     chord = stop - start
     length = np.linalg.norm(chord, axis=1)
-    direction = np.where((length > 0.1 * h)[:, None], chord / np.maximum(length, 1e-300)[:, None], -normals)
-    x = np.where((length > 0.1 * h)[:, None], stop, start + depth[:, None] * direction)
+    along = length > 0.1 * h
+    direction = np.where(along[:, None], chord / np.maximum(length, 1e-300)[:, None], -normals)
+    x = np.where(along[:, None], stop, start + depth[:, None] * direction)
+    x[wandered & along] += rest[wandered & along, None] * direction[wandered & along]
     for _ in range(2 * rounds + 1):
         value, gradient = level_at(x)
         slope = np.maximum(np.einsum("nd,nd->n", gradient, direction), 0.3)
         x = x + np.clip(-value / slope, -h, h)[:, None] * direction
-    # The last level each column reached: the last point before the repeated stop.
-    moved = np.linalg.norm(np.diff(columns, axis=0), axis=2) > 1e-12          # (L, k)
-    reached = np.where(moved.any(axis=0), levels.size - 2 - np.argmax(moved[::-1], axis=0), 0)
     for j in range(columns.shape[1]):
         r = int(reached[j])
         base, a = columns[r, j], levels[r]
