@@ -265,6 +265,34 @@ def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     assert _optimise_layers(outer, columns[[0, 2]], 0.3, 8)[1] == 0
 
 
+# Shakes under which keeping a move by the worst cell alone inverted more cells (60 -> 73, ...).
+@pytest.mark.parametrize("scale, seed", [(0.45, 12), (0.45, 22), (0.45, 39), (0.6, 10), (0.6, 21), (0.3, 0)])
+def test_the_layer_optimiser_never_inverts_more_cells_nor_lowers_the_worst(scale, seed):
+    from thickwall.wall.offset.geometric import _optimise_layers
+    from thickwall.wall.quality import scaled_jacobians
+    # Layer nodes of a 3-layer wall on a 7 x 7 grid shaken hard enough to invert some cells.
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(7.0), np.arange(7.0), indexing="ij")
+    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(49)])
+    idx = np.arange(49).reshape(7, 7)
+    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (49, 1)))
+    columns = np.stack([v - [0, 0, d] for d in (0.0, 1.0, 2.0, 3.0)])
+    columns[1:3] += rng.normal(scale=scale, size=(2, 49, 3))
+
+    def cells(c):
+        return scaled_jacobians(c.reshape(-1, 3), np.concatenate(
+            [np.concatenate([q + (l + 1) * 49, q + l * 49], axis=1) for l in range(3)]))
+
+    before = cells(columns)
+    assert np.sum(before <= 0) > 0
+    done, moved = _optimise_layers(outer, columns, goal=0.3, rounds=8)
+    after = cells(done)
+    assert moved > 0
+    assert np.sum(after <= 0) <= np.sum(before <= 0)
+    assert after.min() >= before.min() - 1e-12
+
+
 def _box_band(phi: np.ndarray, h: float = 0.5) -> DistanceBand:
     """A band holding every node of a box grid, with the given ``phi`` (shape of the box)."""
     shape = np.array(phi.shape)

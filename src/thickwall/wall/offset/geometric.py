@@ -318,6 +318,14 @@ def _independent_sets(quads: np.ndarray, nodes: np.ndarray, n: int) -> list[np.n
     return sets
 
 
+def _rank(worst: np.ndarray, inverted: np.ndarray, worst_now: np.ndarray, inverted_now: np.ndarray) -> np.ndarray:
+    """How good each node's trial move is, (k,) float: its worst cell, less 2 for each of its
+    inverted cells (fewer inverted cells first, then the worst one), and ``-inf`` for a move that
+    lowers the worst cell or inverts more cells than now (no move may do either)."""
+    allowed = (inverted <= inverted_now) & (worst >= worst_now - 1e-12)
+    return np.where(allowed, worst - 2.0 * inverted, -np.inf)
+
+
 def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, goal: float,
               rounds: int) -> tuple[np.ndarray, int]:
     """Move inner nodes of poor cells along their level set to raise their worst cell.
@@ -325,8 +333,9 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     For each inner node of a column of cells whose worst scaled Jacobian is under ``goal``,
     24 moves in the level set's tangent plane (8 directions, 0.1, 0.25 and 0.5 of the
     node's mean inner edge) are tried with its layer nodes moving by their levels' shares;
-    the move that raises the worst of the node's own cells most is snapped back onto the
-    level set and kept if it still does. Nodes that share no quad move together (greedy
+    the best move (:func:`_rank`: fewer of the node's own cells inverted, then a higher worst
+    one; never more inverted, never a lower worst) is snapped back onto the level set and kept if
+    it still is better. Nodes that share no quad move together (greedy
     independent sets), so each round can only raise every node's worst cell: a local,
     monotone optimisation of the minimum, as Knupp's for hexahedra.
 
@@ -371,18 +380,19 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             def score(shift):
                 trial = columns.copy()
                 trial[:, group] += levels[:, None, None] * shift[None]
-                sj = scaled_jacobians(trial.reshape(-1, 3), cells_of(quads[own])).reshape(count, len(own)).min(axis=0)
+                cells = scaled_jacobians(trial.reshape(-1, 3), cells_of(quads[own])).reshape(count, len(own))
                 out = np.full(len(group), np.inf)
-                np.minimum.at(out, at[holder], sj)
-                return out
+                np.minimum.at(out, at[holder], cells.min(axis=0))
+                return out, np.bincount(at[holder], (cells <= 0).sum(axis=0), minlength=len(group))
 
-            best = score(np.zeros((len(group), 3)))
-            base = best.copy()
+            worst, inverted = score(np.zeros((len(group), 3)))
+            base = _rank(worst, inverted, worst, inverted)
+            best = base.copy()
             choice = np.zeros((len(group), 3))
             for step in steps:
                 for angle in angles:
                     shift = (step * mean_edge[group])[:, None] * (np.cos(angle) * e1 + np.sin(angle) * e2)
-                    value = score(shift)
+                    value = _rank(*score(shift), worst, inverted)
                     better = value > best + 1e-9
                     best[better], choice[better] = value[better], shift[better]
             go = np.flatnonzero(best > base + 1e-9)
@@ -391,7 +401,7 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             landed = snap(columns[-1][group[go]] + choice[go])
             shift = np.zeros((len(group), 3))
             shift[go] = landed - columns[-1][group[go]]
-            after = score(shift)
+            after = _rank(*score(shift), worst, inverted)
             keep = after > base + 1e-9
             shift[~keep] = 0.0
             columns[:, group] += levels[:, None, None] * shift[None]
@@ -416,9 +426,10 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
     set but the layer fractions, which small moves barely change. For each layer node of a
     column of cells whose worst scaled Jacobian is under ``goal``, 42 moves (14 directions,
     0.05, 0.15 and 0.3 of the node's mean edge in its level) are tried; the one that raises the
-    worst of its own cells (the two layers it bounds) most is kept. Nodes of one level that
-    share no quad move together; rim nodes stay. Like :func:`_optimise`, a monotone
-    optimisation of the minimum: no cell of a moved node gets worse than that node's worst was.
+    worst of its own cells (the two layers it bounds) most, or inverts fewer of them without
+    lowering the worst (:func:`_rank`), is kept. Nodes of one level that share no quad move
+    together; rim nodes stay. Like :func:`_optimise`, a monotone optimisation of the minimum: no cell of a
+    moved node gets worse than that node's worst was, and no moved node has more inverted cells.
 
     Returns
     -------
@@ -469,14 +480,15 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
                     columns[level, group] = here
                     out = np.full(len(group), np.inf)
                     np.minimum.at(out, at[hold], sj)
-                    return out
+                    return out, np.bincount(at[hold], sj <= 0, minlength=len(group))
 
-                base = score(np.zeros((len(group), 3)))
+                worst, inverted = score(np.zeros((len(group), 3)))
+                base = _rank(worst, inverted, worst, inverted)
                 best, choice = base.copy(), np.zeros((len(group), 3))
                 for step in steps:
                     for direction in _MOVES:
                         shift = (step * mean_edge[group])[:, None] * direction[None]
-                        value = score(shift)
+                        value = _rank(*score(shift), worst, inverted)
                         better = value > best + 1e-9
                         best[better], choice[better] = value[better], shift[better]
                 go = best > base + 1e-9
