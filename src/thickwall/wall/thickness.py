@@ -302,15 +302,40 @@ def gradient_limited(target: np.ndarray, points: np.ndarray, quads: np.ndarray, 
     -------
     (n,) float array, <= target
     """
-    n = len(target)
     low = np.flatnonzero(target < target.max())
     if len(low) == 0:
         return target.copy()
-    graph = _edge_graph(points, quads)
-    source = sp.csr_matrix((target[low] / slope, (np.zeros(len(low), int), low)), shape=(1, n))
-    full = sp.bmat([[None, source], [source.T, graph]], format="csr")
-    reach = dijkstra(full, directed=False, indices=0)[1:]
-    return np.minimum(target, slope * reach)
+    return min_plus(_edge_graph(points, quads), target, slope, low)
+
+
+def min_plus(graph: sp.spmatrix, values: np.ndarray, slope: float, sources: np.ndarray | None = None) -> np.ndarray:
+    """``min(values_i, min_j (values_j + slope * d(i, j)))``: a min-plus distance transform.
+
+    ``d(i, j)`` is the shortest path from ``j`` to ``i`` along ``graph``'s edges (a sparse
+    (n, n) matrix of edge lengths, ``graph[a, b]`` the edge from ``a`` to ``b``; symmetric for an
+    undirected graph), ``j`` over ``sources`` (default: every node). One Dijkstra run from a
+    virtual source joined to every source ``j`` by an edge of length ``values_j / slope``.
+
+    Parameters
+    ----------
+    graph : (n, n) sparse matrix
+    values : (n,) float array, > 0
+    slope : float, > 0
+    sources : (s,) int array, optional
+
+    Returns
+    -------
+    (n,) float array, <= ``values``
+    """
+    n = len(values)
+    sources = np.arange(n) if sources is None else np.asarray(sources)
+    graph = sp.coo_matrix(graph)
+    rows = np.concatenate([np.zeros(len(sources), np.int64), graph.row + 1])
+    cols = np.concatenate([sources + 1, graph.col + 1])
+    lengths = np.concatenate([values[sources] / slope, graph.data])
+    full = sp.csr_matrix((lengths, (rows, cols)), shape=(n + 1, n + 1))
+    reach = dijkstra(full, directed=True, indices=0)[1:]
+    return np.minimum(values, slope * reach)
 
 
 def plan_thickness(outer: QuadSurface, reference: TriangleSurface, nominal: float,

@@ -26,12 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 
 from ...errors import GeometryError
 from ...mesh import TriangleSurface
 from ...mesh.geometry import star_closest_finder, vertex_normals
 from ...mesh.topology import boundary_edges
+from ..thickness import min_plus
 from .grid import NEIGHBOURS, BandGrid
 
 __all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE"]
@@ -206,8 +206,8 @@ def slope_limited(band: DistanceBand, values: np.ndarray, slope: float) -> np.nd
     outside, however close two parts of the surface come there). It is continuous by construction, wherever ``values`` jumps: a
     target taken from each point's foot jumps across the organ's medial surface where the two
     sides' targets differ, and its level set would then have a step there that no streamline
-    can end on. One Dijkstra run from a virtual source joined to every node ``j`` by an edge of
-    length ``values_j`` (a min-plus distance transform).
+    can end on. A min-plus distance transform (:func:`~thickwall.wall.thickness.min_plus`) on
+    the directed graph of those edges.
 
     Parameters
     ----------
@@ -237,14 +237,8 @@ def slope_limited(band: DistanceBand, values: np.ndarray, slope: float) -> np.nd
         start += [a[inside[a]], b[inside[b]]]
         end += [b[inside[a]], a[inside[b]]]
     start, end = np.concatenate(start), np.concatenate(end)
-    n = grid.size
-    low = values - values.min() + 1e-9 * grid.h          # the source's edges must be positive
-    rows = np.concatenate([start + 1, np.zeros(n, np.int64)])
-    cols = np.concatenate([end + 1, nodes + 1])
-    weights = np.concatenate([np.full(len(start), slope * grid.h), low])
-    graph = sp.csr_matrix((weights, (rows, cols)), shape=(n + 1, n + 1))
-    reach = dijkstra(graph, directed=True, indices=0)[1:]
-    return np.minimum(values, reach + values.min() - 1e-9 * grid.h)
+    graph = sp.coo_matrix((np.full(len(start), grid.h), (start, end)), shape=(grid.size, grid.size))
+    return min_plus(graph, values, slope)
 
 
 def _length(ijk, up, grid):

@@ -750,18 +750,19 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
 
     stacked = np.stack([target, np.ones_like(target)], axis=1)
 
+    def band_target(x, otherwise):
+        # the band's (continuous) target interpolated at x; ``otherwise`` where no band node is near
+        local = band.grid.interpolate(stacked, x)[0]
+        return np.where(local[:, 1] > 0.5, local[:, 0], otherwise)
+
     def level_at(x):
         phi, gradient, tri, wt = _signed(find, normals, reference.triangles, x)
-        # the band's (continuous) target, interpolated; the foot's where no band node is near
-        local, _ = band.grid.interpolate(stacked, x)
-        foot = np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])
-        return phi - np.where(local[:, 1] > 0.5, local[:, 0], foot), gradient
+        return phi - band_target(x, np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])), gradient
 
     columns, inner, stats = _columns(outer, field, levels, level_at, thickness, h, options)
     # Each node's target is its inner node's, where the (limited) target may be lower than its own.
-    ends = band.grid.interpolate(stacked, columns[-1])[0]
     asked = np.asarray(thickness, dtype=np.float64)
-    thickness = np.minimum(thickness, np.where(ends[:, 1] > 0.5, ends[:, 0], np.inf))
+    thickness = np.minimum(thickness, band_target(columns[-1], np.inf))
     sections = max(sections, int(np.sum(thickness < asked * (1 - 1e-6))))
     t3 = time.perf_counter()
     report = {"grid_mm": h, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
