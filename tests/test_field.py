@@ -21,6 +21,7 @@ from thickwall.wall.field import BandGrid, DistanceBand, distance_band, harmonic
 from thickwall.wall.hexmesh import build_hexmesh, end_labels
 from thickwall.wall.offset import GeometricOptions, offset_geometric
 from thickwall.wall.offset.common import inner_normals
+from thickwall.wall.quality import scaled_jacobians
 
 R = 10.0
 
@@ -192,6 +193,32 @@ def test_offset_geometric_on_the_sphere_is_the_concentric_shell(sphere):
     np.testing.assert_allclose(depth, 2.0, atol=1e-3)
     np.testing.assert_allclose(inner_normals(result.inner.points, outer.quads, outer.normals),
                                result.inner.normals)
+
+
+def test_a_fine_grid_takes_no_thick_organ_for_a_thin_section():
+    """With a grid finer than half the gap, the band reaches deeper than ``T + gap / 2 + h``.
+
+    An ascent that ends at the band's inner edge says the organ is at least that deep; a band
+    only ``2 h`` deeper than the wall made every node of a thick organ look thin, and the field's
+    inner surface was then the medial surface of each bump's ridge, not ``phi = T``: inverted
+    columns (the shared real rectum at 1 mm quads, 3370 of them straight from the streamlines).
+    """
+    v, f = meshes.bumpy_sphere(5)
+    stage = fit_stage(prepare(TriangleSurface(8.0 * v, f)), 2.0)
+    outer = stage.outer
+    result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 3.0), np.linspace(0, 1, 4),
+                              options=GeometricOptions(across=8), gap=1.0)
+    assert result.report["grid_mm"] < 0.5                  # finer than half the gap
+    assert result.report["thin_section_nodes"] == 0 and result.report["stalled_streamlines"] == 0
+    worst = scaled_jacobians(*_column_cells(result.columns, outer.quads)).min()
+    assert worst > 0.2                                     # was -0.03, two inverted cells
+
+
+def _column_cells(columns, quads):
+    n = columns.shape[1]
+    cells = np.concatenate([np.concatenate([quads + (l + 1) * n, quads + l * n], axis=1)
+                            for l in range(columns.shape[0] - 1)])
+    return columns.reshape(-1, 3), cells
 
 
 def test_a_stalled_streamline_goes_straight_on_to_the_inner_surface():

@@ -719,7 +719,11 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     dist, near = tree.query(reference.points, k=min(4, len(outer.points)), workers=-1)
     dist, near = np.atleast_2d(dist.T).T, np.atleast_2d(near.T).T
     w = 1.0 / np.maximum(dist, 1e-9) ** 2
-    band = distance_band(reference, outer.points, h, inside=float(thickness.max()) + 2 * h, outside=2 * h)
+    # Deep enough that an ascent ending at the band's inner edge is never taken for a thin
+    # section (``thin`` below: an ascent under ``T + gap / 2 + h``), with half a voxel to spare:
+    # with a grid finer than half the gap, ``2 h`` alone is not.
+    reach = float(thickness.max()) + max(2 * h, 0.5 * (gap or 0.0) + 1.5 * h)
+    band = distance_band(reference, outer.points, h, inside=reach, outside=2 * h)
     sections = 0
     thin = None
     if gap is not None:
