@@ -99,6 +99,23 @@ def test_streamlines_are_radial_and_end_on_their_levels(sphere, band):
     assert np.abs(np.linalg.norm(columns[-1], axis=1) - (R - t)).max() < 0.1
 
 
+def test_a_streamline_ends_at_the_inner_level_where_u_stays_under_one(sphere, band):
+    # u interpolated across a slit the grid does not resolve stays under 1 though the streamline
+    # is on the inner surface: it ends there (the level's zero), it does not stall.
+    from dataclasses import replace
+    from thickwall.wall.field.harmonic import _gradient
+    t = 2.0
+    field = harmonic_field(band, np.full(band.grid.size, t))
+    u = 0.9 * np.clip(band.phi / t, 0.0, 1.2)               # 0.9 at phi = T, never 1 in the wall
+    field = replace(field, u=u, gradient=_gradient(band, u))
+    columns, stalled = trace(field, sphere.points[::50], np.array([0.0, 0.5, 1.0]), 0.1)
+    assert not stalled.any()
+    depth = R - np.linalg.norm(columns[-1], axis=1)
+    assert np.abs(depth - t).max() < 0.1                      # at phi = T to the grid's accuracy
+    r = np.linalg.norm(columns[1], axis=1)
+    assert np.abs(R - r - 0.5 * t / 0.9).max() < 0.05        # the middle level still where u = 0.5
+
+
 def test_a_band_too_large_is_refused(sphere):
     with pytest.raises(GeometryError, match="grid nodes"):
         distance_band(sphere, sphere.points, 0.05, inside=3.0, outside=0.5, max_nodes=10_000)
@@ -318,6 +335,46 @@ def test_the_layer_optimiser_never_inverts_more_cells_nor_lowers_the_worst(scale
     assert moved > 0
     assert np.sum(after <= 0) <= np.sum(before <= 0)
     assert after.min() >= before.min() - 1e-12
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_crowded_ends_that_lost_their_order_are_re_placed_without_a_fold(seed):
+    from thickwall.wall.offset.geometric import _cell_jacobians, _untangle
+    # A 15 x 15 grid of 1 mm quads, a 3 mm wall in three layers; the inner ends of a 3 x 3 block
+    # crowded into 0.2 mm and shuffled, as streamlines that meet in a crease of the inner surface.
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(15.0), np.arange(15.0), indexing="ij")
+    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(225)])
+    idx = np.arange(225).reshape(15, 15)
+    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (225, 1)))
+    inner = v - [0, 0, 3.0]
+    block = idx[6:9, 6:9].ravel()
+    inner[block, :2] = [7.0, 7.0] + rng.permutation(0.2 * (inner[block, :2] - [7.0, 7.0]))
+    levels = np.linspace(0, 1, 4)
+    columns = v[None] + levels[:, None, None] * (inner - v)[None]
+    before = _cell_jacobians(columns, q)
+    assert (before <= 0).sum() > 0
+
+    def snap(points):                                          # the inner surface: z = -3
+        return np.column_stack([points[:, :2], np.full(len(points), -3.0)])
+
+    done, moved = _untangle(outer, columns, levels, snap)
+    after = _cell_jacobians(done, q)
+    assert moved > 0 and after.min() > 0.2
+    np.testing.assert_allclose(done[-1][:, 2], -3.0)               # still on the level set
+    np.testing.assert_array_equal(done[0], columns[0])              # the outer side stays
+    rim = np.concatenate([idx[0], idx[-1], idx[:, 0], idx[:, -1]])
+    np.testing.assert_array_equal(done[:, rim], columns[:, rim])
+    # nodes more than 4 rings (edges) from the inverted columns stay
+    bad = np.unique(q[before <= 0])
+    rings = np.abs(i.ravel()[:, None] - i.ravel()[bad][None]) + np.abs(j.ravel()[:, None] - j.ravel()[bad][None])
+    far = rings.min(axis=1) > 4
+    assert far.sum() > 40
+    np.testing.assert_array_equal(done[:, far], columns[:, far])
+    # Nothing inverted: nothing moves.
+    straight = v[None] + levels[:, None, None] * (v - [0, 0, 3.0] - v)[None]
+    assert _untangle(outer, straight, levels, snap)[1] == 0
 
 
 def _box_band(phi: np.ndarray, h: float = 0.5) -> DistanceBand:

@@ -247,7 +247,11 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
     Returns
     -------
     points : (L + 1, n, 3) float array
-        ``points[0]`` the starts; ``points[l]`` where each streamline meets ``u = levels[l]``.
+        ``points[0]`` the starts; ``points[l]`` where each streamline meets ``u = levels[l]``;
+        ``points[L]`` where it meets ``u = 1`` or the inner surface's level (``field.level``
+        interpolated, at 0) first: in a section thinner than two walls the inner surface is a slit
+        the grid may not resolve, and ``u`` interpolated across it stays under 1, though the
+        streamline has reached it (the inner end is then put exactly on it, by the caller).
     stalled : (n,) bool array
         Streamlines that left the band or did not reach the last level.
     """
@@ -264,10 +268,12 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
         return g, g2, complete
 
     u, _ = grid.interpolate(field.u, x)
+    arrived = np.zeros(n, bool)                   # at the inner surface's level, before u = 1
     for l in range(1, len(levels)):
         goal = levels[l]
+        last = l == len(levels) - 1
         for _ in range(max_rounds):
-            active = np.flatnonzero((u < goal - tolerance) & ~stalled)
+            active = np.flatnonzero((u < goal - tolerance) & ~stalled & ~arrived)
             if len(active) == 0:
                 break
             p = x[active]
@@ -282,14 +288,17 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
             ok = ~bad
             x[active[ok]] = moved[ok]
             u[active[ok]] = grid.interpolate(field.u, moved[ok])[0]
+            if last:
+                level, known = grid.interpolate(field.level, moved[ok])
+                arrived[active[ok]] = known & (level >= 0)
         # One Newton step onto the level from either side (a last step may overshoot it).
         g, g2, _ = velocity(x)
-        fix = ~stalled & (np.abs(u - goal) > tolerance) & (g2 > 1e-24)
+        fix = ~stalled & ~arrived & (np.abs(u - goal) > tolerance) & (g2 > 1e-24)
         shift = ((goal - u[fix]) / g2[fix])[:, None] * g[fix]
         length = np.linalg.norm(shift, axis=1)
         shift *= np.minimum(1.0, max_step / np.maximum(length, 1e-300))[:, None]
         x[fix] += shift
         u[fix] = grid.interpolate(field.u, x[fix])[0]
-        stalled |= np.abs(u - goal) > STALLED
+        stalled |= ~arrived & (np.abs(u - goal) > STALLED)
         out[l] = x
     return out, stalled

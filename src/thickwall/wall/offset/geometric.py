@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from ...errors import GeometryError
@@ -326,6 +327,93 @@ def _rank(worst: np.ndarray, inverted: np.ndarray, worst_now: np.ndarray, invert
     return np.where(allowed, worst - 2.0 * inverted, -np.inf)
 
 
+def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
+              rings: tuple[int, ...] = (1, 2, 4)) -> tuple[np.ndarray, int]:
+    """Re-place the inner nodes of each cluster of inverted columns by Tutte's embedding.
+
+    Where streamlines crowd into a crease of the inner surface (behind a tip or a ridge of the
+    organ sharper than the wall), their ends come closer than the grid resolves and their
+    order is lost: a cluster of inverted columns. Each cluster, grown by ``r`` rings of nodes,
+    has its inner nodes put at the uniform-weight harmonic positions from the ring around it
+    (each node the mean of its neighbours: Tutte's embedding, which has no fold where the ring
+    is convex in its plane), then snapped onto the level set; layer nodes move by their
+    levels' shares, rim nodes stay. A cluster's new nodes are kept only if its columns have
+    fewer inverted cells, or as many and a higher worst one, and all of them together neither
+    invert more cells nor lower the worst; ring counts ``rings`` are tried in turn.
+
+    Returns
+    -------
+    columns : (L + 1, n, 3) float array
+    moved : int
+        Nodes moved.
+    """
+    quads = outer.quads
+    n = len(outer.points)
+    edges = outer.edges()
+    rim = np.zeros(n, bool)
+    rim[quad_boundary_edges(quads).ravel()] = True
+    adjacency = coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
+    moved = np.zeros(n, bool)
+    columns = columns.copy()
+    for r in rings:
+        worst = _cell_jacobians(columns, quads)
+        if worst.min() > 0:
+            break
+        region = np.zeros(n, bool)
+        region[quads[worst <= 0].ravel()] = True
+        for _ in range(r):
+            region |= (adjacency @ region) > 0
+        region &= ~rim
+        free = np.flatnonzero(region)
+        index = np.full(n, -1)
+        index[free] = np.arange(len(free))
+        inner = columns[-1]
+        # L_ff x_f = A_fb x_b: each free node the mean of its neighbours, the ring held.
+        link = adjacency[free].tocoo()
+        inside = index[link.col] >= 0
+        m = len(free)
+        laplacian = coo_matrix((np.concatenate([-link.data[inside], np.bincount(link.row, link.data, minlength=m)]),
+                                (np.concatenate([link.row[inside], np.arange(m)]),
+                                 np.concatenate([index[link.col[inside]], np.arange(m)]))), shape=(m, m)).tocsc()
+        rhs = coo_matrix((link.data[~inside], (link.row[~inside], link.col[~inside])), shape=(m, n)).tocsr() @ inner
+        # A piece with no node of the ring (a whole closed surface) has no embedding to take.
+        pieces = connected_components(laplacian, directed=False)[1]
+        held = np.bincount(pieces, weights=np.bincount(link.row[~inside], minlength=m) > 0) > 0
+        keep = held[pieces]
+        if not keep.any():
+            continue
+        placed = np.array(inner[free])
+        placed[keep] = splu(laplacian[keep][:, keep].tocsc()).solve(rhs[keep])
+        trial = columns.copy()
+        trial[:, free] += levels[:, None, None] * (snap(placed) - inner[free])[None]
+        # Each piece kept or not as a whole, by its columns' inverted cells, then their worst.
+        touched = np.flatnonzero(region[quads].any(axis=1))
+        owner = pieces[index[quads[touched]].max(axis=1)]
+        count = pieces.max() + 1
+
+        def summary(values):
+            least = np.full(count, np.inf)
+            np.minimum.at(least, owner, values)
+            return least, np.bincount(owner, values <= 0, minlength=count)
+
+        wb, ib = summary(_cell_jacobians(columns, quads[touched]))
+        wa, ia = summary(_cell_jacobians(trial, quads[touched]))
+        better = held & ((ia < ib) | ((ia == ib) & (wa > wb + 1e-9)))
+        nodes = free[better[pieces]]
+        if len(nodes) == 0:
+            continue
+        kept = columns.copy()
+        kept[:, nodes] = trial[:, nodes]
+        # pieces that share a quad (by a diagonal) were judged apart: together they must not
+        # invert more cells nor lower the worst
+        now = _cell_jacobians(kept, quads)
+        if (now <= 0).sum() > (worst <= 0).sum() or now.min() < worst.min() - 1e-12:
+            continue
+        columns = kept
+        moved[nodes] = True
+    return columns, int(moved.sum())
+
+
 def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, goal: float,
               rounds: int) -> tuple[np.ndarray, int]:
     """Move inner nodes of poor cells along their level set to raise their worst cell.
@@ -528,6 +616,7 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
     def snap(points):
         return _snap(points, field, level_at, h, options.snap_rounds)[0]
 
+    columns, untangled = _untangle(outer, columns, levels, snap)
     columns, relaxed = _relax(outer, columns, levels, snap, options.relax_goal, options.relax_rounds)
     columns, optimised = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
     columns, layered = _optimise_layers(outer, columns, options.optimise_goal, options.optimise_rounds)
@@ -537,7 +626,7 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
         optimised += more
     columns = _planar_rims(outer, columns, planes)
     inner = outer.with_points(columns[-1], inner_normals(columns[-1], outer.quads, outer.normals))
-    stats = {"stalled_streamlines": int(stalled.sum()), "relaxed_nodes": relaxed, "optimised_nodes": optimised,
+    stats = {"stalled_streamlines": int(stalled.sum()), "untangled_nodes": untangled, "relaxed_nodes": relaxed, "optimised_nodes": optimised,
              "optimised_layer_nodes": layered,
              "level_error_mm": {"max": float(np.abs(off).max()), "rms": float(np.sqrt(np.mean(off ** 2)))}}
     return columns, inner, stats
