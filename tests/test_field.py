@@ -106,7 +106,7 @@ def test_a_streamline_ends_at_the_inner_level_where_u_stays_under_one(sphere, ba
     from thickwall.wall.field.harmonic import _gradient
     t = 2.0
     field = harmonic_field(band, np.full(band.grid.size, t))
-    u = 0.9 * np.clip(band.phi / t, 0.0, 1.2)               # 0.9 at phi = T, never 1 in the wall
+    u = 0.9 * np.clip(band.phi / t, 0.0, 1.0)               # 0.9 from phi = T on: never 1
     field = replace(field, u=u, gradient=_gradient(band, u))
     columns, stalled = trace(field, sphere.points[::50], np.array([0.0, 0.5, 1.0]), 0.1)
     assert not stalled.any()

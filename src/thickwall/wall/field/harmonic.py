@@ -248,10 +248,11 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
     -------
     points : (L + 1, n, 3) float array
         ``points[0]`` the starts; ``points[l]`` where each streamline meets ``u = levels[l]``;
-        ``points[L]`` where it meets ``u = 1`` or the inner surface's level (``field.level``
-        interpolated, at 0) first: in a section thinner than two walls the inner surface is a slit
-        the grid may not resolve, and ``u`` interpolated across it stays under 1, though the
-        streamline has reached it (the inner end is then put exactly on it, by the caller).
+        ``points[L]`` where it meets ``u = 1``; or, for a streamline that stalls on its way
+        there, where it first met the inner surface's level (``field.level`` interpolated, at
+        0): in a section thinner than two walls the inner surface is a slit the grid may not
+        resolve, and ``u`` interpolated across it stays under 1, though the streamline has
+        reached it (the inner end is then put exactly on it, by the caller).
     stalled : (n,) bool array
         Streamlines that left the band or did not reach the last level.
     """
@@ -268,12 +269,13 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
         return g, g2, complete
 
     u, _ = grid.interpolate(field.u, x)
-    arrived = np.zeros(n, bool)                   # at the inner surface's level, before u = 1
+    arrived = np.zeros(n, bool)                   # met the inner surface's level on the way to u = 1
+    arrival = np.zeros((n, 3))
     for l in range(1, len(levels)):
         goal = levels[l]
         last = l == len(levels) - 1
         for _ in range(max_rounds):
-            active = np.flatnonzero((u < goal - tolerance) & ~stalled & ~arrived)
+            active = np.flatnonzero((u < goal - tolerance) & ~stalled)
             if len(active) == 0:
                 break
             p = x[active]
@@ -290,15 +292,21 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
             u[active[ok]] = grid.interpolate(field.u, moved[ok])[0]
             if last:
                 level, known = grid.interpolate(field.level, moved[ok])
-                arrived[active[ok]] = known & (level >= 0)
+                first = known & (level >= 0) & ~arrived[active[ok]]
+                arrival[active[ok][first]] = moved[ok][first]
+                arrived[active[ok][first]] = True
         # One Newton step onto the level from either side (a last step may overshoot it).
         g, g2, _ = velocity(x)
-        fix = ~stalled & ~arrived & (np.abs(u - goal) > tolerance) & (g2 > 1e-24)
+        fix = ~stalled & (np.abs(u - goal) > tolerance) & (g2 > 1e-24)
         shift = ((goal - u[fix]) / g2[fix])[:, None] * g[fix]
         length = np.linalg.norm(shift, axis=1)
         shift *= np.minimum(1.0, max_step / np.maximum(length, 1e-300))[:, None]
         x[fix] += shift
         u[fix] = grid.interpolate(field.u, x[fix])[0]
-        stalled |= ~arrived & (np.abs(u - goal) > STALLED)
+        stalled |= np.abs(u - goal) > STALLED
+        if last:
+            rescued = stalled & arrived
+            x[rescued] = arrival[rescued]
+            stalled &= ~rescued
         out[l] = x
     return out, stalled
