@@ -287,14 +287,19 @@ def test_a_streamline_that_wandered_off_goes_straight_on_from_its_last_level():
                                atol=1e-9)
 
 
+def _plate(k: int):
+    """A flat k x k grid of 1 mm quads at z = 0, facing +z: points, (k, k) node ids, quads, the QuadSurface."""
+    i, j = np.meshgrid(np.arange(float(k)), np.arange(float(k)), indexing="ij")
+    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(k * k)])
+    idx = np.arange(k * k).reshape(k, k)
+    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    return v, idx, q, QuadSurface(v, q, np.tile([0, 0, 1.0], (k * k, 1)))
+
+
 def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     from thickwall.wall.offset.geometric import _cell_jacobians, _optimise_layers
     # A 6 x 6 grid of 1 mm quads, a wall 2 mm deep in two layers; one layer node pushed 0.8 mm aside.
-    i, j = np.meshgrid(np.arange(6.0), np.arange(6.0), indexing="ij")
-    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(36)])
-    idx = np.arange(36).reshape(6, 6)
-    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
-    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (36, 1)))
+    v, idx, q, outer = _plate(6)
     columns = np.stack([v, v - [0, 0, 1.0], v - [0, 0, 2.0]])
     columns[1, idx[2, 3]] += [0.8, 0.3, 0.0]
     before = _cell_jacobians(columns, q)
@@ -313,20 +318,14 @@ def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
 @pytest.mark.parametrize("scale, seed", [(0.45, 12), (0.45, 22), (0.45, 39), (0.6, 10), (0.6, 21), (0.3, 0)])
 def test_the_layer_optimiser_never_inverts_more_cells_nor_lowers_the_worst(scale, seed):
     from thickwall.wall.offset.geometric import _optimise_layers
-    from thickwall.wall.quality import scaled_jacobians
     # Layer nodes of a 3-layer wall on a 7 x 7 grid shaken hard enough to invert some cells.
     rng = np.random.default_rng(seed)
-    i, j = np.meshgrid(np.arange(7.0), np.arange(7.0), indexing="ij")
-    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(49)])
-    idx = np.arange(49).reshape(7, 7)
-    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
-    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (49, 1)))
+    v, idx, q, outer = _plate(7)
     columns = np.stack([v - [0, 0, d] for d in (0.0, 1.0, 2.0, 3.0)])
     columns[1:3] += rng.normal(scale=scale, size=(2, 49, 3))
 
     def cells(c):
-        return scaled_jacobians(c.reshape(-1, 3), np.concatenate(
-            [np.concatenate([q + (l + 1) * 49, q + l * 49], axis=1) for l in range(3)]))
+        return scaled_jacobians(*_column_cells(c, q))
 
     before = cells(columns)
     assert np.sum(before <= 0) > 0
@@ -343,11 +342,7 @@ def test_crowded_ends_that_lost_their_order_are_re_placed_without_a_fold(seed):
     # A 15 x 15 grid of 1 mm quads, a 3 mm wall in three layers; the inner ends of a 3 x 3 block
     # crowded into 0.2 mm and shuffled, as streamlines that meet in a crease of the inner surface.
     rng = np.random.default_rng(seed)
-    i, j = np.meshgrid(np.arange(15.0), np.arange(15.0), indexing="ij")
-    v = np.column_stack([i.ravel(), j.ravel(), np.zeros(225)])
-    idx = np.arange(225).reshape(15, 15)
-    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
-    outer = QuadSurface(v, q, np.tile([0, 0, 1.0], (225, 1)))
+    v, idx, q, outer = _plate(15)
     inner = v - [0, 0, 3.0]
     block = idx[6:9, 6:9].ravel()
     inner[block, :2] = [7.0, 7.0] + rng.permutation(0.2 * (inner[block, :2] - [7.0, 7.0]))
@@ -368,7 +363,7 @@ def test_crowded_ends_that_lost_their_order_are_re_placed_without_a_fold(seed):
     np.testing.assert_array_equal(done[:, rim], columns[:, rim])
     # nodes more than 4 rings (edges) from the inverted columns stay
     bad = np.unique(q[before <= 0])
-    rings = np.abs(i.ravel()[:, None] - i.ravel()[bad][None]) + np.abs(j.ravel()[:, None] - j.ravel()[bad][None])
+    rings = np.abs(v[:, None, :2] - v[bad][None, :, :2]).sum(axis=2)
     far = rings.min(axis=1) > 4
     assert far.sum() > 40
     np.testing.assert_array_equal(done[:, far], columns[:, far])

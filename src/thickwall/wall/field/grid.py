@@ -108,16 +108,21 @@ class BandGrid:
         complete : (n,) bool array
             Whether all 8 corners were in the band.
         """
+        (out,), complete = self.interpolate_all((values,), points)
+        return out, complete
+
+    def interpolate_all(self, arrays, points: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """:meth:`interpolate` of several node arrays at the same ``points``, the corners found once."""
         nodes, w = self.corners(points)
         present = nodes >= 0
         w = np.where(present, w, 0.0)
         total = w.sum(axis=1)
         w = w / np.maximum(total, 1e-300)[:, None]
-        picked = np.asarray(values)[np.maximum(nodes, 0)]
-        if picked.ndim == 2:
-            out = np.einsum("nc,nc->n", w, picked)
-        else:
-            out = np.einsum("nc,nck->nk", w, picked)
+        at = np.maximum(nodes, 0)
+        out = []
+        for values in arrays:
+            picked = np.asarray(values)[at]
+            out.append(np.einsum("nc,nc->n", w, picked) if picked.ndim == 2 else np.einsum("nc,nck->nk", w, picked))
         return out, present.all(axis=1)
 
     @staticmethod

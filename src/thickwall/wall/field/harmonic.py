@@ -289,12 +289,14 @@ def trace(field: HarmonicField, starts: np.ndarray, levels: np.ndarray, max_step
             stalled[active[bad]] = True
             ok = ~bad
             x[active[ok]] = moved[ok]
-            u[active[ok]] = grid.interpolate(field.u, moved[ok])[0]
             if last:
-                level, known = grid.interpolate(field.level, moved[ok])
+                # u and the inner surface's level at once (one corner lookup)
+                (u[active[ok]], level), known = grid.interpolate_all((field.u, field.level), moved[ok])
                 first = known & (level >= 0) & ~arrived[active[ok]]
                 arrival[active[ok][first]] = moved[ok][first]
                 arrived[active[ok][first]] = True
+            else:
+                u[active[ok]] = grid.interpolate(field.u, moved[ok])[0]
         # One Newton step onto the level from either side (a last step may overshoot it).
         g, g2, _ = velocity(x)
         fix = ~stalled & (np.abs(u - goal) > tolerance) & (g2 > 1e-24)

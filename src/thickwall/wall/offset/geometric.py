@@ -355,8 +355,8 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     adjacency = coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
     moved = np.zeros(n, bool)
     columns = columns.copy()
+    worst = _cell_jacobians(columns, quads)
     for r in rings:
-        worst = _cell_jacobians(columns, quads)
         if worst.min() > 0:
             break
         region = np.zeros(n, bool)
@@ -396,7 +396,7 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             np.minimum.at(least, owner, values)
             return least, np.bincount(owner, values <= 0, minlength=count)
 
-        wb, ib = summary(_cell_jacobians(columns, quads[touched]))
+        wb, ib = summary(worst[touched])
         wa, ia = summary(_cell_jacobians(trial, quads[touched]))
         better = held & ((ia < ib) | ((ia == ib) & (wa > wb + 1e-9)))
         nodes = free[better[pieces]]
@@ -409,7 +409,7 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
         now = _cell_jacobians(kept, quads)
         if (now <= 0).sum() > (worst <= 0).sum() or now.min() < worst.min() - 1e-12:
             continue
-        columns = kept
+        columns, worst = kept, now
         moved[nodes] = True
     return columns, int(moved.sum())
 
