@@ -44,7 +44,8 @@ from ...mesh import QuadSurface, TriangleSurface
 from ...mesh.geometry import closest_point_finder, star_closest_finder, vertex_normals
 from ..field import ascent_values, distance_band, harmonic_field, slope_limited, trace
 from ..thickness import DEFAULT_SLOPE, gradient_limited
-from ..quality import scaled_jacobians
+from ..quality import intersections, scaled_jacobians
+from ..untangle import column_cells, untangle_patches
 from ...mesh.topology import quad_boundary_edges
 from .common import inner_normals
 from .rims import MIN_JACOBIAN
@@ -227,9 +228,7 @@ def _planar_rims(outer: QuadSurface, columns: np.ndarray, planes: np.ndarray) ->
 def _cell_jacobians(columns: np.ndarray, quads: np.ndarray) -> np.ndarray:
     """Worst scaled Jacobian over the layers of each quad's column of cells: (m,) float array."""
     count, n = columns.shape[0] - 1, columns.shape[1]
-    points = columns.reshape(-1, 3)
-    cells = np.concatenate([np.concatenate([quads + (l + 1) * n, quads + l * n], axis=1) for l in range(count)])
-    return scaled_jacobians(points, cells).reshape(count, len(quads)).min(axis=0)
+    return scaled_jacobians(columns.reshape(-1, 3), column_cells(quads, n, count)).reshape(count, len(quads)).min(axis=0)
 
 
 def _relax(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, goal: float,
@@ -285,6 +284,14 @@ def _relax(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, go
         columns = trial
         moved[nodes[keep]] = True
     return columns, int(moved.sum())
+
+
+def _overlapping(outer: QuadSurface, inner_points: np.ndarray, h: float) -> np.ndarray:
+    """(m,) bool: the quads whose inner side crosses another's or the outer surface (the wall's overlap check)."""
+    inner = outer.with_points(inner_points, inner_normals(inner_points, outer.quads, outer.normals))
+    out = np.zeros(len(outer.quads), bool)
+    out[intersections(outer, inner, h)["overlapping_quads"]] = True
+    return out
 
 
 def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -436,7 +443,6 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     quads = outer.quads
     n = len(outer.points)
     count = columns.shape[0] - 1
-    cells_of = lambda q: np.concatenate([np.concatenate([q + (l + 1) * n, q + l * n], axis=1) for l in range(count)])
     order, start = _quads_of(quads, n)
     edges = outer.edges()
     moved = np.zeros(n, bool)
@@ -468,7 +474,7 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             def score(shift):
                 trial = columns.copy()
                 trial[:, group] += levels[:, None, None] * shift[None]
-                cells = scaled_jacobians(trial.reshape(-1, 3), cells_of(quads[own])).reshape(count, len(own))
+                cells = scaled_jacobians(trial.reshape(-1, 3), column_cells(quads[own], n, count)).reshape(count, len(own))
                 out = np.full(len(group), np.inf)
                 np.minimum.at(out, at[holder], cells.min(axis=0))
                 return out, np.bincount(at[holder], (cells <= 0).sum(axis=0), minlength=len(group))
@@ -624,10 +630,16 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
         # the inner nodes again, now that the layer nodes have given them room
         columns, more = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
         optimised += more
+    rim = np.zeros(len(outer.points), bool)
+    boundary = quad_boundary_edges(outer.quads)
+    if len(boundary):
+        rim[boundary.ravel()] = True
+    columns, untangled_patches = untangle_patches(columns, outer.quads, snap, options.optimise_goal, fixed=rim,
+                                                   overlaps=lambda c: _overlapping(outer, c[-1], h))
     columns = _planar_rims(outer, columns, planes)
     inner = outer.with_points(columns[-1], inner_normals(columns[-1], outer.quads, outer.normals))
     stats = {"stalled_streamlines": int(stalled.sum()), "untangled_nodes": untangled, "relaxed_nodes": relaxed, "optimised_nodes": optimised,
-             "optimised_layer_nodes": layered,
+             "optimised_layer_nodes": layered, "patch_untangled_nodes": untangled_patches,
              "level_error_mm": {"max": float(np.abs(off).max()), "rms": float(np.sqrt(np.mean(off ** 2)))}}
     return columns, inner, stats
 
