@@ -132,6 +132,11 @@ def _overlap_pairs(ca, ra, cb=None, rb=None):
     return np.sort(pairs, axis=1) if same else pairs
 
 
+def _workers(count: int) -> int:
+    """Threads for a k-d tree query of ``count`` points: one for a few thousand (starting threads costs more)."""
+    return 1 if count < 4096 else -1
+
+
 def _prepare_closest(v, t):
     """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree, and a
     cache for the radius classes' trees (built on first need, then kept with the finder)."""
@@ -169,7 +174,7 @@ def _closest(q, v, t, prepared=None):
         left = [np.zeros(0, dtype=np.int64)]
         for s in range(0, len(pending), _BUDGET // k):
             idx = pending[s:s + _BUDGET // k]
-            dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=-1))
+            dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=_workers(len(idx))))
             best_triangles(q, v, t, np.repeat(idx, k), ii.ravel(), cent, rad, normals, True, dist, tri, weights)
             if k < m:
                 undecided = dist[idx] > dd[:, -1] - largest
@@ -186,9 +191,10 @@ def _closest(q, v, t, prepared=None):
     pending = np.concatenate([pending, *hopeless])
     for group, gtree in _group_trees(cent, rad, tree, cache) if len(pending) else []:
         radius = dist[pending] + rad[group].max()
-        counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=-1)
+        counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=_workers(len(pending)))
         for idx in _chunks(counts, 4 * _BUDGET):
-            lists = gtree.query_ball_point(q[pending[idx]], radius[idx], workers=-1, return_sorted=False)
+            lists = gtree.query_ball_point(q[pending[idx]], radius[idx], workers=_workers(len(radius[idx])),
+                                            return_sorted=False)
             rows = np.repeat(pending[idx], counts[idx])
             cand = group[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=counts[idx].sum())]
             best_triangles(q, v, t, rows, cand, cent, rad, normals, True, dist, tri, weights)
@@ -281,7 +287,7 @@ def star_closest_finder(vertices, triangles, k: int = 3):
         dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
         for s in range(0, n, _BUDGET):
             idx = np.arange(s, min(n, s + _BUDGET))
-            near = used[tree.query(q[idx], k=k, workers=-1)[1].reshape(len(idx), k)]
+            near = used[tree.query(q[idx], k=k, workers=_workers(len(idx)))[1].reshape(len(idx), k)]
             counts = start[near + 1] - start[near]                        # (c, k)
             total = counts.sum(axis=1)
             rows = np.repeat(idx, total)
