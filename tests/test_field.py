@@ -157,8 +157,13 @@ def test_geometric_wall_on_an_open_tube_keeps_its_cut_ends():
     # The rim columns stay in their cut planes (z = 0 and z = 60).
     rim = wall.mesh.points[labels > 0]
     assert np.minimum(np.abs(rim[:, 2]), np.abs(rim[:, 2] - 60.0)).max() < 0.05
+    # Each inner node 2.5 mm inside its foot on the reference triangulation, whose facets lie up to
+    # 0.1 mm inside the 12 mm cylinder where the remesh's 2 mm triangles span it.
+    ref = stage.outer_reference
+    _, foot, *_ = closest_points(wall.inner.points, ref.points, ref.triangles)
     r = np.linalg.norm(wall.inner.points[:, :2], axis=1)
-    assert np.abs(r - 9.5).max() < 0.05
+    assert np.abs(r - (np.linalg.norm(foot[:, :2], axis=1) - 2.5)).max() < 0.05
+    assert np.abs(r - 9.5).max() < 0.15
     # By construction every inner node lies on its level set: 2.5 mm from the outer surface.
     assert wall.report["offset"]["level_error_mm"]["max"] < 1e-3
     assert wall.report["thickness_vs_target"]["share_within_5pct"] == 1.0

@@ -160,14 +160,45 @@ def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
 
 
-def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path, caplog):
-    """The collapsed capsule as a label volume: its section is thinner than the geometric
-    offset's grid resolves (a lumen of under a voxel), so the geometric wall misses at 2 and
-    1 mm; build then builds the mass-spring wall with the same retries and keeps it, valid,
-    and report.json ``method`` says so."""
+def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp_path):
+    """The collapsed capsule as a label volume: its lumen (0.6 mm asked) is under a voxel of the
+    geometric offset's grid. The gap kept open is two voxels, so the two sides of the slit stay
+    apart in the field and the geometric wall is valid (before, it missed at 2 and 1 mm and the
+    mass-spring wall was kept)."""
     import nibabel as nib
     import thickwall
 
+    volume, affine = flattened_capsule_volume()
+    nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
+    built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
+    wall = built.report["wall"]
+    assert built.report["method"]["used"] == "geometric"
+    assert wall["offset"]["gap_mm"] == pytest.approx(2 * wall["offset"]["grid_mm"]) and wall["offset"]["gap_mm"] > 0.6
+    assert (wall["inverted_cells"], wall["degenerate_cells"], wall["overlapping_cells"]) == (0, 0, 0)
+    assert wall["scaled_jacobian"]["min"] >= 0.2
+    assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.95
+
+
+def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path, caplog, monkeypatch):
+    """Where the geometric wall misses at every retry (here made to: one column's inner end pushed
+    out through the outer surface), build builds the mass-spring wall with the same retries and
+    keeps it, valid, and report.json ``method`` says so."""
+    import dataclasses
+
+    import nibabel as nib
+    import thickwall
+    from thickwall.pipeline import walls
+
+    real = walls.offset_geometric
+
+    def folded(*args, **kwargs):
+        result = real(*args, **kwargs)
+        columns = result.columns.copy()
+        k = columns.shape[1] // 2
+        columns[1:, k] = columns[0, k] + (columns[0, k] - columns[-1, k]) * np.linspace(0.5, 1, columns.shape[0] - 1)[:, None]
+        return dataclasses.replace(result, columns=columns, inner=result.inner.with_points(columns[-1], result.inner.normals))
+
+    monkeypatch.setattr(walls, "offset_geometric", folded)
     volume, affine = flattened_capsule_volume()
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
     with caplog.at_level("WARNING"):

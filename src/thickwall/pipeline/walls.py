@@ -13,14 +13,14 @@ from ..wall.hexmesh import MAX_LAYERS, build_hexmesh, end_labels
 from ..mesh import HexMesh, QuadSurface, TriangleSurface
 from ..wall.offset import METHODS, GeometricOptions, MSSOptions, offset_bspline, offset_geometric, offset_mss, \
     offset_normal
-from ..wall.offset.geometric import offset_to_lumen
+from ..wall.offset.geometric import grid_spacing, offset_to_lumen, open_gap
 from ..io.lumen import check_lumen_inside
 from ..mesh.geometry import closest_points
 from ..wall.offset.rims import flatten_rims
 from ..wall.quality import wall_quality
 from ..surface.sample import check_sample_count
 from ..surface.project import project as project_on_spline
-from ..wall.thickness import plan_thickness
+from ..wall.thickness import DEFAULT_GAP, plan_thickness
 from ..wall.fe import fe_fields
 from ..wall.frames import harmonic_direction
 from ..wall.layers import LayerSpec, layer_spec
@@ -170,6 +170,11 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
     t0 = time.perf_counter()
     # The geometric offset caps thin sections itself, from the distance field: the plan caps
     # only where the lumen along the inward normal is narrower than two walls.
+    if method == "geometric":
+        # The gap the geometric offset's grid can keep open (two voxels at least), for the plan too.
+        asked = DEFAULT_GAP * float(thickness) if gap is None else float(gap)
+        gap = open_gap(asked, grid_spacing(outer, mapped.target if mapped is not None else float(thickness),
+                                           options if isinstance(options, GeometricOptions) else None))
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap, sections=method != "geometric")
     node_thickness = plan.target
     capped = plan.capped

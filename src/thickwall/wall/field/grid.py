@@ -127,8 +127,12 @@ class BandGrid:
 
     @staticmethod
     def covering(points: np.ndarray, h: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
-        """Origin and shape of a grid of spacing ``h`` covering ``points`` with ``margin`` (mm) around."""
-        low = np.asarray(points).min(axis=0) - margin
+        """Origin and shape of a grid of spacing ``h`` covering ``points`` with ``margin`` (mm) around.
+
+        The origin is a whole number of spacings from the coordinates' zero, so the grid's
+        nodes do not move with the margin (a deeper band only adds nodes).
+        """
+        low = np.floor((np.asarray(points).min(axis=0) - margin) / h) * h
         high = np.asarray(points).max(axis=0) + margin
         shape = np.ceil((high - low) / h).astype(np.int64) + 2
         return low, shape

@@ -55,7 +55,8 @@ log = logging.getLogger(__name__)
 #: An end this close to the inner surface's exact level (mm) is on it: it takes no more Newton steps.
 SNAPPED = 1e-6
 
-__all__ = ["GeometricOptions", "GeometricResult", "offset_geometric", "offset_to_lumen", "column_lengths"]
+__all__ = ["GeometricOptions", "GeometricResult", "offset_geometric", "offset_to_lumen", "column_lengths",
+           "grid_spacing", "open_gap"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,26 @@ class GeometricResult:
     columns: np.ndarray
     target: np.ndarray
     report: dict
+
+
+def grid_spacing(outer: QuadSurface, thickness, options: GeometricOptions | None = None) -> float:
+    """The band grid's spacing (mm): at most ``quad_share`` of the quads' median edge and the median target over ``across``."""
+    options = options or GeometricOptions()
+    return min(options.quad_share * _median_edge(outer), float(np.median(thickness)) / options.across)
+
+
+def open_gap(gap: float, h: float) -> float:
+    """The lumen gap kept open in thin sections on a grid of spacing ``h``: at least two voxels.
+
+    A slit narrower than two voxels holds no grid node between its two inner surfaces: the
+    harmonic field cannot tell them apart, and the streamlines of its two sides cross (the
+    collapsed rectums of the hard-shape corpus, at 0.6 mm asked on a 0.75 mm grid: 58 inverted
+    and 298 overlapping cells). The capped walls are then that much thinner.
+    """
+    if gap < 2 * h:
+        log.info("geometric offset: the lumen gap kept open in thin sections is %.2f mm (two voxels), not %.2f",
+                 2 * h, gap)
+    return max(float(gap), 2.0 * h)
 
 
 def _median_edge(outer: QuadSurface) -> float:
@@ -197,6 +218,35 @@ def _rim_planes(outer: QuadSurface) -> np.ndarray:
     return planes
 
 
+def _resnap_rims(columns: np.ndarray, planes: np.ndarray, field, level_at, levels: np.ndarray, h: float,
+                 rounds: int) -> np.ndarray:
+    """The inner ends of planar-rim columns snapped onto the level set within their planes, layer nodes by their shares."""
+    nodes = np.flatnonzero(np.any(planes != 0, axis=1))
+    if len(nodes) == 0:
+        return columns
+    end, _ = _snap(columns[-1, nodes], field, level_at, h, rounds, planes[nodes])
+    out = columns.copy()
+    out[:, nodes] += levels[:, None, None] * (end - columns[-1, nodes])[None]
+    return out
+
+
+def _guarded(before: np.ndarray, columns: np.ndarray, nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """``columns`` where ``nodes`` moved from ``before``, except the nodes of any cell that got worse and is
+    then below ``rims.MIN_JACOBIAN``: those go back."""
+    if len(nodes) == 0:
+        return columns
+    columns = columns.copy()
+    touched = np.flatnonzero(np.isin(quads, nodes).any(axis=1))
+    floor = np.minimum(_cell_jacobians(before, quads[touched]), MIN_JACOBIAN) - 1e-12
+    for _ in range(4):
+        spoilt = _cell_jacobians(columns, quads[touched]) < floor
+        if not spoilt.any():
+            break
+        back = np.intersect1d(quads[touched[spoilt]], nodes)
+        columns[:, back] = before[:, back]
+    return columns
+
+
 def _planar_rims(outer: QuadSurface, columns: np.ndarray, planes: np.ndarray) -> np.ndarray:
     """Every level's node of each column on a planar cut rim put back into its rim node's plane.
 
@@ -207,22 +257,12 @@ def _planar_rims(outer: QuadSurface, columns: np.ndarray, planes: np.ndarray) ->
     nodes = np.flatnonzero(np.any(planes != 0, axis=1))
     if len(nodes) == 0:
         return columns
-    before = columns
-    columns = columns.copy()
+    moved = columns.copy()
     normal = planes[nodes]
-    off = np.einsum("lkd,kd->lk", columns[1:, nodes] - outer.points[nodes][None], normal)
-    columns[1:, nodes] -= off[:, :, None] * normal[None]
+    off = np.einsum("lkd,kd->lk", moved[1:, nodes] - outer.points[nodes][None], normal)
+    moved[1:, nodes] -= off[:, :, None] * normal[None]
     # Guarded: the nodes of a cell that gets worse and is then below MIN_JACOBIAN go back.
-    quads = outer.quads
-    touched = np.flatnonzero(np.isin(quads, nodes).any(axis=1))
-    floor = np.minimum(_cell_jacobians(before, quads[touched]), MIN_JACOBIAN) - 1e-12
-    for _ in range(4):
-        spoilt = _cell_jacobians(columns, quads[touched]) < floor
-        if not spoilt.any():
-            break
-        back = np.intersect1d(quads[touched[spoilt]], nodes)
-        columns[:, back] = before[:, back]
-    return columns
+    return _guarded(columns, moved, nodes, outer.quads)
 
 
 def _cell_jacobians(columns: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -637,6 +677,10 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
     columns, untangled_patches = untangle_patches(columns, outer.quads, snap, options.optimise_goal, fixed=rim,
                                                    overlaps=lambda c: _overlapping(outer, c[-1], h))
     columns = _planar_rims(outer, columns, planes)
+    # The optimisers' snaps do not keep a rim's ends in its plane; put back into it, they are
+    # off their level set by as much: onto it again, within the plane.
+    columns = _guarded(columns, _resnap_rims(columns, planes, field, level_at, levels, h, options.snap_rounds),
+                       np.flatnonzero(np.any(planes != 0, axis=1)), outer.quads)
     inner = outer.with_points(columns[-1], inner_normals(columns[-1], outer.quads, outer.normals))
     stats = {"stalled_streamlines": int(stalled.sum()), "untangled_nodes": untangled, "relaxed_nodes": relaxed, "optimised_nodes": optimised,
              "optimised_layer_nodes": layered, "patch_untangled_nodes": untangled_patches,
@@ -814,7 +858,9 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     t0 = time.perf_counter()
     thickness = np.asarray(thickness, dtype=np.float64)
     levels = np.asarray(levels, dtype=np.float64)
-    h = min(options.quad_share * _median_edge(outer), float(np.median(thickness)) / options.across)
+    h = grid_spacing(outer, thickness, options)
+    if gap is not None:
+        gap = open_gap(gap, h)
     # The target at the reference's vertices, from the 4 nearest outer nodes (inverse distance).
     tree = cKDTree(outer.points)
     dist, near = tree.query(reference.points, k=min(4, len(outer.points)), workers=-1)
@@ -870,7 +916,7 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     thickness = np.minimum(thickness, band_target(columns[-1], np.inf))
     sections = max(sections, int(np.sum(thickness < asked * (1 - 1e-6))))
     t3 = time.perf_counter()
-    report = {"grid_mm": h, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
+    report = {"grid_mm": h, "gap_mm": gap, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
               "solver_iterations": field.iterations, "solver_residual": field.residual,
               "thin_section_nodes": sections, **stats,
               "seconds": {"distance": t1 - t0, "harmonic": t2 - t1, "streamlines": t3 - t2},
