@@ -12,7 +12,9 @@ judge's criteria are a valid wall, a minimum scaled Jacobian of at least 0.2 and
 90 % within 10 %. A case whose wall misses is built again as ``thickwall build`` does with
 no ``--spacing`` (:func:`thickwall.pipeline.acceptance.better_wall`): a B-spline-path case
 on the remesh path (``NAME@remesh``; a cloud on a surface reconstructed through it), a
-remeshed one at 1 mm (``NAME@1mm``); the better wall counts.
+remeshed one at 1 mm (``NAME@1mm``); the better wall counts. With ``--method geometric``, a case
+that still misses is built again, as build does, with the lumen gap kept open at two voxels of
+the field's grid (``NAME@open``, then its own retries; ``GeometricOptions(open_voxels=2)``).
 
 Cases (no timing is asserted; the seconds are the wall alone):
 
@@ -44,8 +46,8 @@ from thickwall.io.volumes import label_surface  # noqa: E402
 from thickwall.mesh import TriangleSurface  # noqa: E402
 from thickwall.phantoms import corpus  # noqa: E402
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare  # noqa: E402
-from thickwall.pipeline.acceptance import better_wall  # noqa: E402
-from thickwall.wall.offset import MSSOptions  # noqa: E402
+from thickwall.pipeline.acceptance import better_wall, rank  # noqa: E402
+from thickwall.wall.offset import GeometricOptions, MSSOptions  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 CLOUD = dict(n_points=40_000, noise=0.3, outliers=0.01, outlier_distance=4.0, seed=1)
@@ -117,7 +119,8 @@ def meets(report) -> bool:
 def run(name, stage, truth, d, layers, options, method="mss") -> tuple[str, object]:
     """One wall: its line, and the wall."""
     t0 = time.perf_counter()
-    wall = build_wall(stage, d, layers, method, options=options if method == "mss" else None, truth=truth)
+    wall = build_wall(stage, d, layers, method, options=options if method == "mss" or method == "geometric" and
+                      isinstance(options, GeometricOptions) else None, truth=truth)
     report = wall.report
     share = report["thickness_vs_target"]["share_within_10pct"]
     ok = meets(report)
@@ -164,8 +167,24 @@ def main(argv=None) -> int:
                 line, wall = run(name + tag, again, truth, d, layers, options, args.method)
                 print(line, flush=True)
                 return again, wall
-            (_, wall), _ = better_wall((stage, wall), attempt, switch_path=args.path == "auto")
+            (best_stage, wall), _ = better_wall((stage, wall), attempt, switch_path=args.path == "auto")
             ok = meets(wall.report)
+            if not ok and args.method == "geometric":
+                # as build does: the geometric wall again with the lumen gap kept open at two voxels
+                opened = GeometricOptions(open_voxels=2.0)
+
+                def attempt_open(prepared, spacing, name=name, first=stage, truth=truth, d=d, layers=layers):
+                    again = fit_stage(prepared, spacing) if spacing != first.spacing or prepared is not \
+                        first.prepared else first
+                    line, wall = run(f"{name}@open{'' if again is first else f'@{spacing:g}mm'}", again, truth, d,
+                                     layers, opened, args.method)
+                    print(line, flush=True)
+                    return again, wall
+                (other_stage, other), _ = better_wall(attempt_open(stage.prepared, stage.spacing), attempt_open,
+                                                      switch_path=args.path == "auto")
+                if rank(other_stage, other) > rank(best_stage, wall):
+                    wall = other
+                ok = meets(wall.report)
         except Exception as error:  # a benchmark reports every case
             print(f"{name:18s} FAILED {type(error).__name__}: {error}")
             ok = False

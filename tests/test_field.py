@@ -423,3 +423,21 @@ def test_slope_limited_passes_nothing_across_the_outside():
     assert np.all(limited[ijk[:, 0] <= 2] < 4.0)
     with pytest.raises(GeometryError):
         slope_limited(band, values, 0.0)
+
+
+def test_the_band_grid_is_anchored_at_whole_spacings_so_its_depth_does_not_move_it():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-20.0, 35.0, size=(50, 3))
+    h = 0.37
+    shallow, _ = BandGrid.covering(points, h, 2.0)
+    deep, shape = BandGrid.covering(points, h, 3.3)
+    for origin in (shallow, deep):
+        np.testing.assert_allclose(origin / h, np.rint(origin / h), atol=1e-9)      # whole spacings from zero
+    np.testing.assert_allclose((shallow - deep) / h, np.rint((shallow - deep) / h), atol=1e-9)
+    assert np.all(deep <= points.min(axis=0) - 3.3) and np.all(deep + h * (shape - 1) >= points.max(axis=0) + 3.3)
+
+
+def test_the_gap_kept_open_is_at_least_two_voxels():
+    from thickwall.wall.offset.geometric import open_gap
+    assert open_gap(0.6, 0.75) == pytest.approx(1.5)
+    assert open_gap(2.0, 0.75) == pytest.approx(2.0)

@@ -162,9 +162,9 @@ def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
 
 def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp_path):
     """The collapsed capsule as a label volume: its lumen (0.6 mm asked) is under a voxel of the
-    geometric offset's grid. The gap kept open is two voxels, so the two sides of the slit stay
-    apart in the field and the geometric wall is valid (before, it missed at 2 and 1 mm and the
-    mass-spring wall was kept)."""
+    geometric offset's grid, and the wall misses at 2 and 1 mm. build then builds it again with
+    the gap kept open at two voxels: the two sides of the slit stay apart in the field, and the
+    geometric wall is valid (before, the mass-spring wall was kept)."""
     import nibabel as nib
     import thickwall
 
@@ -172,7 +172,7 @@ def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
     built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
     wall = built.report["wall"]
-    assert built.report["method"]["used"] == "geometric"
+    assert built.report["method"]["used"] == "geometric" and built.report["method"]["gap_kept_open"] == "two voxels"
     assert wall["offset"]["gap_mm"] == pytest.approx(2 * wall["offset"]["grid_mm"]) and wall["offset"]["gap_mm"] > 0.6
     assert (wall["inverted_cells"], wall["degenerate_cells"], wall["overlapping_cells"]) == (0, 0, 0)
     assert wall["scaled_jacobian"]["min"] >= 0.2

@@ -40,7 +40,7 @@ import inspect
 import logging
 import numbers
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,7 @@ from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fi
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
     method_reason, rank, wall_problems
 from .wall.layers import LayerSpec, layer_spec, parse_list
+from .wall.offset import GeometricOptions
 
 __all__ = ["build", "fit", "Build", "Fit", "fit_summary", "fit_error_at_nodes", "wall_problems", "check_spacing",
            "check_length", "layers_of", "write_html", "FIT_ERROR", "REMESH_DISTANCE", "MIN_SHARE_ON_TARGET",
@@ -443,6 +444,27 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     best, tried = better_wall(first, attempt, switch_path=switch, refine=auto and retry)
     tried["method"] = {"used": method}
     why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
+    given = options.get("options")
+    if why and (given is None or isinstance(given, GeometricOptions)) and not (given and given.open_voxels):
+        # A slit narrower than two voxels of the field's grid (a collapsed section): the
+        # geometric wall again, with the gap kept open at two voxels, if it is better.
+        opened = {**options, "options": replace(given or GeometricOptions(), open_voxels=2.0)}
+
+        def attempt_open(prepared, at):
+            return _fit_and_wall(source, thickness, layers, method, at, progress, opened, again=(prepared, described))
+        log.warning("the geometric wall has %s; building it again with the lumen gap kept open at two voxels", why)
+        try:
+            other, other_tried = better_wall(attempt_open(first[0].prepared, spacing), attempt_open,
+                                             switch_path=switch, refine=auto)
+        except (GeometryError, FitError) as error:
+            log.warning("no geometric wall with the gap kept open (%s)", error)
+        else:
+            if rank(other[0], other[1]) > rank(best[0], best[1]):
+                best, tried = other, {**other_tried, "method": {"used": method, "gap_kept_open": "two voxels",
+                                                                 "because": why}}
+                why = method_reason(best[1].report)
+            else:
+                tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
     if why:
         # Where the geometric wall still misses (a section thinner than its field's grid), the
         # mass-spring wall with the same retries, if it is better.
@@ -460,7 +482,8 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
                                                                  "because": why}}
             else:
                 log.warning("the mass-spring wall did no better; the geometric wall is kept")
-                tried["method"] = {"used": method, "tried": ["mss"]}
+                tried["method"] = {**tried["method"], "used": method,
+                                   "tried": tried["method"].get("tried", []) + ["mss"]}
     stage, wall, _, fitted = best
     used = {**tried["spacing"], "given": not auto}
     problems = wall_problems(wall.report)

@@ -170,11 +170,11 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
     t0 = time.perf_counter()
     # The geometric offset caps thin sections itself, from the distance field: the plan caps
     # only where the lumen along the inward normal is narrower than two walls.
-    if method == "geometric":
-        # The gap the geometric offset's grid can keep open (two voxels at least), for the plan too.
+    if method == "geometric" and isinstance(options, GeometricOptions) and options.open_voxels > 0:
+        # The gap the geometric offset's grid can keep open, for the plan too.
         asked = DEFAULT_GAP * float(thickness) if gap is None else float(gap)
-        gap = open_gap(asked, grid_spacing(outer, mapped.target if mapped is not None else float(thickness),
-                                           options if isinstance(options, GeometricOptions) else None))
+        gap = open_gap(asked, grid_spacing(outer, mapped.target if mapped is not None else float(thickness), options),
+                       options.open_voxels)
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap, sections=method != "geometric")
     node_thickness = plan.target
     capped = plan.capped

@@ -83,6 +83,9 @@ class GeometricOptions:
         their worst cell (:func:`_optimise`).
     optimise_rounds : int
         Rounds of that at most.
+    open_voxels : float
+        The lumen gap kept open in thin sections is at least this many grid spacings
+        (:func:`open_gap`); 0 keeps the gap asked. build's retry uses 2 where the wall misses.
     """
 
     across: float = 4.0
@@ -93,10 +96,11 @@ class GeometricOptions:
     relax_rounds: int = 10
     optimise_goal: float = 0.3
     optimise_rounds: int = 8
+    open_voxels: float = 0.0
 
     def __post_init__(self):
         if not (self.across >= 1 and 0 < self.quad_share <= 1 and 0 < self.step_share <= 1
-                and self.snap_rounds >= 0):
+                and self.snap_rounds >= 0 and self.open_voxels >= 0):
             raise GeometryError(f"invalid geometric offset options {self}")
 
 
@@ -128,18 +132,20 @@ def grid_spacing(outer: QuadSurface, thickness, options: GeometricOptions | None
     return min(options.quad_share * _median_edge(outer), float(np.median(thickness)) / options.across)
 
 
-def open_gap(gap: float, h: float) -> float:
-    """The lumen gap kept open in thin sections on a grid of spacing ``h``: at least two voxels.
+def open_gap(gap: float, h: float, voxels: float = 2.0) -> float:
+    """The lumen gap kept open in thin sections on a grid of spacing ``h``: at least ``voxels`` spacings.
 
     A slit narrower than two voxels holds no grid node between its two inner surfaces: the
     harmonic field cannot tell them apart, and the streamlines of its two sides cross (the
     collapsed rectums of the hard-shape corpus, at 0.6 mm asked on a 0.75 mm grid: 58 inverted
-    and 298 overlapping cells). The capped walls are then that much thinner.
+    and 298 overlapping cells). The capped walls are then that much thinner, and more nodes are
+    capped (those over slits between the gap asked and this one), so build uses it only as a
+    retry, where the wall with the gap asked misses.
     """
-    if gap < 2 * h:
-        log.info("geometric offset: the lumen gap kept open in thin sections is %.2f mm (two voxels), not %.2f",
-                 2 * h, gap)
-    return max(float(gap), 2.0 * h)
+    if gap < voxels * h:
+        log.info("geometric offset: the lumen gap kept open in thin sections is %.2f mm (%g voxels), not %.2f",
+                 voxels * h, voxels, gap)
+    return max(float(gap), voxels * h)
 
 
 def _median_edge(outer: QuadSurface) -> float:
@@ -859,8 +865,8 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     thickness = np.asarray(thickness, dtype=np.float64)
     levels = np.asarray(levels, dtype=np.float64)
     h = grid_spacing(outer, thickness, options)
-    if gap is not None:
-        gap = open_gap(gap, h)
+    if gap is not None and options.open_voxels > 0:
+        gap = open_gap(gap, h, options.open_voxels)
     # The target at the reference's vertices, from the 4 nearest outer nodes (inverse distance).
     tree = cKDTree(outer.points)
     dist, near = tree.query(reference.points, k=min(4, len(outer.points)), workers=-1)
