@@ -445,45 +445,41 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     tried["method"] = {"used": method}
     why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
     given = options.get("options")
+
+    def other_wall(wall_method, wall_options, what):
+        """The wall again by ``wall_method`` with ``wall_options`` and the same retries, or None."""
+        def again(prepared, at):
+            return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
+                                 again=(prepared, described))
+        try:
+            return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto)
+        except (GeometryError, FitError) as error:
+            log.warning("no %s (%s)", what, error)
+            return None
+
     if why and (given is None or isinstance(given, GeometricOptions)) and not (given and given.open_voxels):
         # A slit narrower than two voxels of the field's grid (a collapsed section): the
         # geometric wall again, with the gap kept open at two voxels, if it is better.
-        opened = {**options, "options": replace(given or GeometricOptions(), open_voxels=2.0)}
-
-        def attempt_open(prepared, at):
-            return _fit_and_wall(source, thickness, layers, method, at, progress, opened, again=(prepared, described))
         log.warning("the geometric wall has %s; building it again with the lumen gap kept open at two voxels", why)
-        try:
-            other, other_tried = better_wall(attempt_open(first[0].prepared, spacing), attempt_open,
-                                             switch_path=switch, refine=auto)
-        except (GeometryError, FitError) as error:
-            log.warning("no geometric wall with the gap kept open (%s)", error)
-        else:
-            if rank(other[0], other[1]) > rank(best[0], best[1]):
-                best, tried = other, {**other_tried, "method": {"used": method, "gap_kept_open": "two voxels",
-                                                                 "because": why}}
-                why = method_reason(best[1].report)
-            else:
-                tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
+        found = other_wall(method, {**options, "options": replace(given or GeometricOptions(), open_voxels=2.0)},
+                           "geometric wall with the gap kept open")
+        if found and rank(found[0][0], found[0][1]) > rank(best[0], best[1]):
+            best, tried = found[0], {**found[1], "method": {"used": method, "gap_kept_open": "two voxels",
+                                                             "because": why}}
+            why = method_reason(best[1].report)
+        elif found:
+            tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
     if why:
-        # Where the geometric wall still misses (a section thinner than its field's grid), the
-        # mass-spring wall with the same retries, if it is better.
-        def attempt_mss(prepared, at):
-            return _fit_and_wall(source, thickness, layers, "mss", at, progress, options, again=(prepared, described))
+        # Where the geometric wall still misses, the mass-spring wall with the same retries, if
+        # it is better.
         log.warning("the geometric wall has %s; building the mass-spring (mss) wall instead", why)
-        try:
-            other, other_tried = better_wall(attempt_mss(first[0].prepared, spacing), attempt_mss,
-                                             switch_path=switch, refine=auto)
-        except (GeometryError, FitError) as error:
-            log.warning("no mass-spring wall (%s); the geometric wall is kept", error)
-        else:
-            if rank(other[0], other[1]) > rank(best[0], best[1]):
-                best, tried = other, {**other_tried, "method": {"used": "mss", "switched_from": method,
-                                                                 "because": why}}
-            else:
-                log.warning("the mass-spring wall did no better; the geometric wall is kept")
-                tried["method"] = {**tried["method"], "used": method,
-                                   "tried": tried["method"].get("tried", []) + ["mss"]}
+        found = other_wall("mss", options, "mass-spring wall; the geometric wall is kept")
+        if found and rank(found[0][0], found[0][1]) > rank(best[0], best[1]):
+            best, tried = found[0], {**found[1], "method": {"used": "mss", "switched_from": method, "because": why}}
+        elif found:
+            log.warning("the mass-spring wall did no better; the geometric wall is kept")
+            tried["method"] = {**tried["method"], "used": method,
+                               "tried": tried["method"].get("tried", []) + ["mss"]}
     stage, wall, _, fitted = best
     used = {**tried["spacing"], "given": not auto}
     problems = wall_problems(wall.report)
