@@ -286,7 +286,6 @@ def untangle_patches(columns: np.ndarray, quads: np.ndarray, snap, goal: float, 
         start = trial
         if result.nit <= 1:
             break
-    columns = original.copy()
     full = original.copy()
     full[:, sub] = trial
     t1 = time.perf_counter()
@@ -310,6 +309,7 @@ def untangle_patches(columns: np.ndarray, quads: np.ndarray, snap, goal: float, 
         crossed1 = np.bincount(np.searchsorted(patches, quad_patch), overlaps(full)[touched], minlength=len(patches))
         better &= crossed1 <= crossed0
     won = np.isin(label[nodes], patches[better])
+    columns = original                                 # our own copy (above): the result
     columns[:, nodes[won]] = full[:, nodes[won]]
     log.debug("untangle: %d patches, %d better (L-BFGS %d iterations, %.1f s, checks %.1f s); inverted cells %d -> %d, "
               "worst %.3f -> %.3f", len(patches), int(better.sum()), nit, t1 - t0, time.perf_counter() - t1,

@@ -148,6 +148,15 @@ def open_gap(gap: float, h: float, voxels: float = 2.0) -> float:
     return max(float(gap), voxels * h)
 
 
+def _rim_mask(quads: np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool: the nodes on the quads' boundary (cut rims)."""
+    rim = np.zeros(n, bool)
+    boundary = quad_boundary_edges(quads)
+    if len(boundary):
+        rim[boundary.ravel()] = True
+    return rim
+
+
 def _median_edge(outer: QuadSurface) -> float:
     p = outer.points[outer.quads]
     return float(np.median(np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)))
@@ -224,16 +233,17 @@ def _rim_planes(outer: QuadSurface) -> np.ndarray:
     return planes
 
 
-def _resnap_rims(columns: np.ndarray, planes: np.ndarray, field, level_at, levels: np.ndarray, h: float,
-                 rounds: int) -> np.ndarray:
-    """The inner ends of planar-rim columns snapped onto the level set within their planes, layer nodes by their shares."""
+def _resnap_rims(outer: QuadSurface, columns: np.ndarray, planes: np.ndarray, field, level_at, levels: np.ndarray,
+                 h: float, rounds: int) -> np.ndarray:
+    """The inner ends of planar-rim columns snapped onto the level set within their planes, layer nodes by
+    their shares; guarded as :func:`_planar_rims`."""
     nodes = np.flatnonzero(np.any(planes != 0, axis=1))
     if len(nodes) == 0:
         return columns
     end, _ = _snap(columns[-1, nodes], field, level_at, h, rounds, planes[nodes])
-    out = columns.copy()
-    out[:, nodes] += levels[:, None, None] * (end - columns[-1, nodes])[None]
-    return out
+    moved = columns.copy()
+    moved[:, nodes] += levels[:, None, None] * (end - columns[-1, nodes])[None]
+    return _guarded(columns, moved, nodes, outer.quads)
 
 
 def _guarded(before: np.ndarray, columns: np.ndarray, nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -403,8 +413,7 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     quads = outer.quads
     n = len(outer.points)
     edges = outer.edges()
-    rim = np.zeros(n, bool)
-    rim[quad_boundary_edges(quads).ravel()] = True
+    rim = _rim_mask(quads, n)
     adjacency = coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
     moved = np.zeros(n, bool)
     columns = columns.copy()
@@ -584,10 +593,7 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
     n = len(outer.points)
     order, start = _quads_of(quads, n)
     edges = outer.edges()
-    rim = np.zeros(n, bool)
-    boundary = quad_boundary_edges(quads)
-    if len(boundary):
-        rim[boundary.ravel()] = True
+    rim = _rim_mask(quads, n)
     columns = columns.copy()
     moved = 0
     steps = np.array([0.05, 0.15, 0.3])
@@ -676,17 +682,13 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
         # the inner nodes again, now that the layer nodes have given them room
         columns, more = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
         optimised += more
-    rim = np.zeros(len(outer.points), bool)
-    boundary = quad_boundary_edges(outer.quads)
-    if len(boundary):
-        rim[boundary.ravel()] = True
-    columns, untangled_patches = untangle_patches(columns, outer.quads, snap, options.optimise_goal, fixed=rim,
+    columns, untangled_patches = untangle_patches(columns, outer.quads, snap, options.optimise_goal,
+                                                   fixed=_rim_mask(outer.quads, len(outer.points)),
                                                    overlaps=lambda c: _overlapping(outer, c[-1], h))
     columns = _planar_rims(outer, columns, planes)
     # The optimisers' snaps do not keep a rim's ends in its plane; put back into it, they are
     # off their level set by as much: onto it again, within the plane.
-    columns = _guarded(columns, _resnap_rims(columns, planes, field, level_at, levels, h, options.snap_rounds),
-                       np.flatnonzero(np.any(planes != 0, axis=1)), outer.quads)
+    columns = _resnap_rims(outer, columns, planes, field, level_at, levels, h, options.snap_rounds)
     inner = outer.with_points(columns[-1], inner_normals(columns[-1], outer.quads, outer.normals))
     stats = {"stalled_streamlines": int(stalled.sum()), "untangled_nodes": untangled, "relaxed_nodes": relaxed, "optimised_nodes": optimised,
              "optimised_layer_nodes": layered, "patch_untangled_nodes": untangled_patches,
@@ -786,7 +788,7 @@ def offset_to_lumen(outer: QuadSurface, reference: TriangleSurface, lumen: Trian
     lumen_normals = vertex_normals(lumen.points, lumen.triangles)
     depth = np.maximum(lumen_find(outer.points)[0], min_thickness)
     typical = float(np.median(depth))
-    h = min(options.quad_share * _median_edge(outer), typical / options.across)
+    h = grid_spacing(outer, typical, options)
     # Outer nodes far past the lumen's cut ends would make the band as deep as the organ.
     reach = min(float(depth.max()), 3.0 * float(np.percentile(depth, 95)))
     band = distance_band(reference, outer.points, h, inside=reach + 2 * h, outside=2 * h)
