@@ -441,3 +441,52 @@ def test_the_gap_kept_open_is_at_least_two_voxels():
     from thickwall.wall.offset.geometric import open_gap
     assert open_gap(0.6, 0.75) == pytest.approx(1.5)
     assert open_gap(2.0, 0.75) == pytest.approx(2.0)
+
+
+def _folding_where_deeper_than(monkeypatch, patch, depth_limit):
+    """Make ``_columns`` fold the columns of ``patch`` (inner ends pushed out through the outer
+    surface) wherever their target depth is over ``depth_limit``."""
+    from thickwall.wall.offset import geometric
+
+    real = geometric._columns
+
+    def folding(outer, field, levels, level_at, depth, h, options):
+        columns, inner, stats = real(outer, field, levels, level_at, depth, h, options)
+        fold = patch[depth[patch] > depth_limit]
+        columns = columns.copy()
+        columns[1:, fold] = columns[0, fold] + 0.5 * (columns[0, fold] - columns[-1, fold])
+        return columns, outer.with_points(columns[-1], inner.normals), stats
+
+    monkeypatch.setattr(geometric, "_columns", folding)
+
+
+def test_the_wall_is_thinned_where_its_columns_fold_and_only_there(sphere, monkeypatch, caplog):
+    stage = fit_stage(prepare(sphere), 1.0)
+    outer = stage.outer
+    patch = np.flatnonzero(outer.points[:, 0] > 0.985 * R)        # a cap of under 1 % of the nodes
+    assert 0 < len(patch) < 0.01 * len(outer.points)
+    _folding_where_deeper_than(monkeypatch, patch, 1.7)
+    with caplog.at_level("WARNING"):
+        result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), np.linspace(0, 1, 3))
+    assert "thinned at" in caplog.text
+    assert scaled_jacobians(*_column_cells(result.columns, outer.quads)).min() > 0.2
+    assert result.report["thinned_to_mm"] == pytest.approx(1.6) and result.report["thinned_nodes"] >= len(patch)
+    depth = closest_points(result.columns[-1], stage.outer_reference.points, stage.outer_reference.triangles)[0]
+    np.testing.assert_allclose(depth[patch], 1.6, atol=2e-3)
+    far = outer.points[:, 0] < 0.5 * R                            # beyond the slope limit's reach
+    np.testing.assert_allclose(depth[far], 2.0, atol=2e-3)
+    np.testing.assert_allclose(result.target, 2.0)                 # the thinned nodes keep (and miss) their target
+
+
+def test_a_wall_that_would_need_more_than_its_budget_thinned_is_left_as_it_is(sphere, monkeypatch, caplog):
+    stage = fit_stage(prepare(sphere), 2.0)
+    outer = stage.outer
+    patch = np.flatnonzero(outer.points[:, 0] > 0.6 * R)          # a fifth of the nodes
+    _folding_where_deeper_than(monkeypatch, patch, 1.7)
+    with caplog.at_level("WARNING"):
+        result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), np.linspace(0, 1, 3),
+                                  options=GeometricOptions(thin_budget=0.05))
+    assert "not thinned" in caplog.text and result.report["thinned_nodes"] == 0
+    assert scaled_jacobians(*_column_cells(result.columns, outer.quads)).min() < 0     # still folded
+    with pytest.raises(GeometryError):
+        GeometricOptions(thin_factor=1.0)

@@ -12,7 +12,10 @@ import shared_fits
 from thickwall.surface import fit
 from thickwall.wall.hexmesh import build_hexmesh
 from thickwall.mesh import QuadSurface, TriangleSurface
-from thickwall.wall.quality import DEGENERATE, intersections, scaled_jacobians, thickness_table, wall_quality
+from hypothesis import given, settings, strategies as st
+
+from thickwall.wall.quality import (DEGENERATE, intersections, scaled_jacobians, scaled_jacobians_reference,
+                                    thickness_table, wall_quality)
 from thickwall.surface.sample import sample_quads
 
 # Unit cube in VTK_HEXAHEDRON order (mesh.HEX_VTK_ORDER).
@@ -106,6 +109,24 @@ def test_matches_corner_reference_on_random_cells():
                                corner_scaled_jacobians(points, hexes).min(axis=1), rtol=1e-10, atol=1e-12)
     sj = scaled_jacobians(points, hexes)
     assert np.all((-1 - 1e-12 <= sj) & (sj <= 1 + 1e-12))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), noise=st.floats(0.0, 1.5), collapse=st.integers(0, 8))
+def test_compiled_kernel_matches_numpy_reference(seed, noise, collapse):
+    # random cells, some with corners on one another (zero-length edges) and some inverted
+    rng = np.random.default_rng(seed)
+    cells = REFERENCE[None] + noise * rng.standard_normal((30, 8, 3))
+    for c in range(min(collapse, 7)):
+        cells[c % 30, c + 1] = cells[c % 30, c]
+    points = cells.reshape(-1, 3)
+    hexes = rng.permutation(len(points)).reshape(-1, 8)
+    np.testing.assert_allclose(scaled_jacobians(points, hexes), scaled_jacobians_reference(points, hexes),
+                               rtol=1e-10, atol=1e-12)
+
+
+def test_no_cells_gives_no_values():
+    assert scaled_jacobians(CUBE, np.zeros((0, 8), int)).shape == (0,)
 
 
 def test_one_node_pushed_through_inverts_the_cell():

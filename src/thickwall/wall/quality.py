@@ -8,11 +8,12 @@ wall at least ``d`` and at least ``0.9 d``, and the shares within +-5 % and +-10
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..mesh import geometry, intersect
 from ..mesh import HexMesh, QuadSurface, TriangleSurface
 
-__all__ = ["scaled_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE",
+__all__ = ["scaled_jacobians", "scaled_jacobians_reference", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE",
            "ACCEPTABLE"]
 
 #: A cell whose scaled Jacobian is below this (but not negative) is degenerate.
@@ -47,6 +48,11 @@ _FRAME_EDGE, _FRAME_SIGN = _frame_tables()
 def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     """Minimum over the 8 corners of the scaled Jacobian of each hexahedron.
 
+    At each corner, the determinant of its three edges (to the neighbours that make a
+    right-handed frame in VTK order) over the product of their lengths; an edge of zero
+    length gives 0. Compiled (:func:`_scaled_jacobians_kernel`), held to
+    :func:`scaled_jacobians_reference` by a hypothesis test.
+
     Parameters
     ----------
     points : (n, 3) float array
@@ -56,6 +62,40 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     -------
     (m,) float array in [-1, 1]: 1 for a cube, <= 0 for an inverted cell.
     """
+    hexahedra = np.ascontiguousarray(hexahedra, dtype=np.int64)
+    if hexahedra.size == 0:
+        return np.zeros(len(hexahedra))
+    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra, _CORNER_FRAMES)
+
+
+@njit(cache=True)
+def _scaled_jacobians_kernel(points, hexahedra, frames):
+    out = np.empty(hexahedra.shape[0])
+    e = np.empty((3, 3))
+    for i in range(hexahedra.shape[0]):
+        worst = 1.0
+        for c in range(8):
+            o = hexahedra[i, c]
+            for k in range(3):
+                q = hexahedra[i, frames[c, k]]
+                length = 0.0
+                for d in range(3):
+                    e[k, d] = points[q, d] - points[o, d]
+                    length += e[k, d] ** 2
+                length = np.sqrt(length)
+                length = length if length > 1e-300 else 1e-300
+                for d in range(3):
+                    e[k, d] /= length
+            det = (e[0, 0] * (e[1, 1] * e[2, 2] - e[1, 2] * e[2, 1])
+                   + e[0, 1] * (e[1, 2] * e[2, 0] - e[1, 0] * e[2, 2])
+                   + e[0, 2] * (e[1, 0] * e[2, 1] - e[1, 1] * e[2, 0]))
+            worst = det if det < worst else worst
+        out[i] = worst
+    return out
+
+
+def scaled_jacobians_reference(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
+    """:func:`scaled_jacobians` in numpy (the same arguments and values): the reference its kernel is tested against."""
     p = points[hexahedra]  # (m, 8, 3)
     edges = p[:, _EDGES[:, 1]] - p[:, _EDGES[:, 0]]  # (m, 12, 3)
     edges /= np.maximum(np.linalg.norm(edges, axis=2, keepdims=True), 1e-300)

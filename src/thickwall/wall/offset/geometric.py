@@ -25,6 +25,16 @@ and a quarter of the typical target thickness (``GeometricOptions``). Each inner
 finally moved onto the exact level set (Newton steps along the exact distance's
 gradient, with the closest-point search), so its distance to the outer surface is its
 target to within ``1e-3`` mm whatever the grid.
+
+Streamlines cannot cross, but their discrete columns can where the field is not resolved: a
+focus of the outer surface's normals shallower than the wall, a crease of the inner surface
+finer than the grid (the shared real rectum at 5.5 mm has such a site where three lobes meet).
+Where cells then still fold, cross, or have a scaled Jacobian under ``thin_below`` after the
+optimisers, the wall is thinned there (depth times ``thin_factor``, spread by the slope limit)
+and solved again, while each round leaves fewer such cells and at most ``thin_budget`` of the
+nodes end over 10 % short; those nodes keep their target and count as short of it. A thin
+wall's columns end before the focus, so the fix converges to a valid wall; over a collapsed
+section the gap kept open (build's retry) is the fix instead, at the wall's thickness.
 """
 
 from __future__ import annotations
@@ -86,6 +96,17 @@ class GeometricOptions:
     open_voxels : float
         The lumen gap kept open in thin sections is at least this many grid spacings
         (:func:`open_gap`); 0 keeps the gap asked. build's retry uses 2 where the wall misses.
+    thin_rounds : int
+        Rounds at most of thinning the wall where its cells still fold or cross
+        (:func:`offset_geometric`); 0 never thins.
+    thin_below : float
+        A column of cells whose worst scaled Jacobian is under this, or whose inner side
+        crosses the wall, is thinned (0.2: the least a wall should have).
+    thin_factor : float
+        Each round multiplies those nodes' depth by this (then the slope limit spreads it).
+    thin_budget : float
+        At most this share of the nodes may end over 10 % short of their target by thinning
+        (a wall is asked to have 95 % of its nodes within 10 %).
     """
 
     across: float = 4.0
@@ -97,10 +118,15 @@ class GeometricOptions:
     optimise_goal: float = 0.3
     optimise_rounds: int = 8
     open_voxels: float = 0.0
+    thin_rounds: int = 3
+    thin_below: float = 0.2
+    thin_factor: float = 0.8
+    thin_budget: float = 0.05
 
     def __post_init__(self):
         if not (self.across >= 1 and 0 < self.quad_share <= 1 and 0 < self.step_share <= 1
-                and self.snap_rounds >= 0 and self.open_voxels >= 0):
+                and self.snap_rounds >= 0 and self.open_voxels >= 0 and self.thin_rounds >= 0
+                and 0 < self.thin_factor < 1 and 0 <= self.thin_budget <= 1):
             raise GeometryError(f"invalid geometric offset options {self}")
 
 
@@ -348,6 +374,11 @@ def _overlapping(outer: QuadSurface, inner_points: np.ndarray, h: float) -> np.n
     out = np.zeros(len(outer.quads), bool)
     out[intersections(outer, inner, h)["overlapping_quads"]] = True
     return out
+
+
+def _failing_quads(outer: QuadSurface, columns: np.ndarray, h: float, below: float) -> np.ndarray:
+    """(m,) bool: the quads whose column of cells has a scaled Jacobian under ``below`` or whose inner side crosses."""
+    return (_cell_jacobians(columns, outer.quads) < below) | _overlapping(outer, columns[-1], h)
 
 
 def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -865,6 +896,7 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     options = options or GeometricOptions()
     t0 = time.perf_counter()
     thickness = np.asarray(thickness, dtype=np.float64)
+    given = thickness
     levels = np.asarray(levels, dtype=np.float64)
     h = grid_spacing(outer, thickness, options)
     if gap is not None and options.open_voxels > 0:
@@ -894,40 +926,81 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
             thickness = gradient_limited(capped, outer.points, outer.quads, slope)
             log.info("geometric offset: %d nodes over sections thinner than two walls, capped down to %.2f mm",
                      sections, thickness.min())
-    vertex_target = np.einsum("nk,nk->n", w, thickness[near]) / w.sum(axis=1)
     t1 = time.perf_counter()
-    target = np.einsum("nk,nk->n", band.weights, vertex_target[reference.triangles[band.triangle]])
-    # Each node's target is its foot's, which jumps across a medial surface whose two sides'
-    # targets differ: limited to rise at most ``slope`` per mm through the organ, it is continuous.
-    target = slope_limited(band, target, slope)
-    if gap is not None:
-        thin = ascent < target + 0.5 * gap + h          # nodes in sections capped by their depth
-    field = harmonic_field(band, target, thin=thin, gap=gap or 0.0)
-    t2 = time.perf_counter()
     find = closest_point_finder(reference.points, reference.triangles, weights=True)
     normals = vertex_normals(reference.points, reference.triangles)
 
-    stacked = np.stack([target, np.ones_like(target)], axis=1)
+    def solve(thickness):
+        # The target at the reference's vertices and the band's nodes, the field, the columns.
+        vertex_target = np.einsum("nk,nk->n", w, thickness[near]) / w.sum(axis=1)
+        target = np.einsum("nk,nk->n", band.weights, vertex_target[reference.triangles[band.triangle]])
+        # Each node's target is its foot's, which jumps across a medial surface whose two sides'
+        # targets differ: limited to rise at most ``slope`` per mm through the organ, it is continuous.
+        target = slope_limited(band, target, slope)
+        thin = None if gap is None else ascent < target + 0.5 * gap + h   # nodes in sections capped by their depth
+        field = harmonic_field(band, target, thin=thin, gap=gap or 0.0)
+        stacked = np.stack([target, np.ones_like(target)], axis=1)
 
-    def band_target(x, otherwise):
-        # the band's (continuous) target interpolated at x; ``otherwise`` where no band node is near
-        local = band.grid.interpolate(stacked, x)[0]
-        return np.where(local[:, 1] > 0.5, local[:, 0], otherwise)
+        def band_target(x, otherwise):
+            # the band's (continuous) target interpolated at x; ``otherwise`` where no band node is near
+            local = band.grid.interpolate(stacked, x)[0]
+            return np.where(local[:, 1] > 0.5, local[:, 0], otherwise)
 
-    def level_at(x):
-        phi, gradient, tri, wt = _signed(find, normals, reference.triangles, x)
-        return phi - band_target(x, np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])), gradient
+        def level_at(x):
+            phi, gradient, tri, wt = _signed(find, normals, reference.triangles, x)
+            return phi - band_target(x, np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])), gradient
 
-    columns, inner, stats = _columns(outer, field, levels, level_at, thickness, h, options)
+        columns, inner, stats = _columns(outer, field, levels, level_at, thickness, h, options)
+        return field, band_target, columns, inner, stats
+
+    field, band_target, columns, inner, stats = solve(thickness)
+    planned = band_target
+    t2 = time.perf_counter()
+    # Where cells still fold or cross (a focus of the outer surface's normals shallower than
+    # the wall, or a crease finer than the grid), the wall is thinned there, and spread by the
+    # slope limit: a thinner wall's columns end before that focus. Each round must leave fewer
+    # such cells. The thinned nodes keep their target: they count as short of it. Nodes over a
+    # section thinner than two walls are not thinned (keeping the gap open, build's retry, mends
+    # those at their thickness), and no more than ``thin_budget`` of the nodes end over 10 %
+    # thinner: a wall that needs more is not the one asked for, and build's retries follow.
+    built = thickness
+    held = thickness < given * (1 - 1e-9)
+    for round_ in range(options.thin_rounds):
+        bad = _failing_quads(outer, columns, h, options.thin_below)
+        if not bad.any():
+            break
+        nodes = np.unique(outer.quads[bad])
+        nodes = nodes[~held[nodes]]
+        if len(nodes) == 0:
+            break
+        lowered = built.copy()
+        lowered[nodes] *= options.thin_factor
+        lowered = gradient_limited(lowered, outer.points, outer.quads, slope)
+        short = float(np.mean(lowered < 0.9 * thickness))
+        if short > options.thin_budget:
+            log.warning("geometric offset: %d columns of cells fold or cross; thinning them would leave %.1f %% of "
+                        "the nodes over 10 %% short of their target (at most %.1f %%): not thinned",
+                        int(bad.sum()), 100 * short, 100 * options.thin_budget)
+            break
+        again = solve(lowered)
+        after = int(_failing_quads(outer, again[2], h, options.thin_below).sum())
+        log.warning("geometric offset: %d columns of cells fold or cross; thinned at %d nodes (down to %.2f mm), "
+                    "%d are left", int(bad.sum()), int(np.sum(lowered < built * (1 - 1e-9))), lowered.min(), after)
+        if after >= bad.sum():
+            break
+        built = lowered
+        field, band_target, columns, inner, stats = again
+    thinned = built < thickness * (1 - 1e-9)
     # Each node's target is its inner node's, where the (limited) target may be lower than its own.
     asked = np.asarray(thickness, dtype=np.float64)
-    thickness = np.minimum(thickness, band_target(columns[-1], np.inf))
+    thickness = np.minimum(thickness, planned(columns[-1], np.inf))
     sections = max(sections, int(np.sum(thickness < asked * (1 - 1e-6))))
     t3 = time.perf_counter()
     report = {"grid_mm": h, "gap_mm": gap, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
               "solver_iterations": field.iterations, "solver_residual": field.residual,
-              "thin_section_nodes": sections, **stats,
-              "seconds": {"distance": t1 - t0, "harmonic": t2 - t1, "streamlines": t3 - t2},
+              "thin_section_nodes": sections, "thinned_nodes": int(thinned.sum()),
+              "thinned_to_mm": float(built[thinned].min()) if thinned.any() else None, **stats,
+              "seconds": {"distance": t1 - t0, "wall": t2 - t1, "thinning": t3 - t2},
               "options": asdict(options)}
     log.info("geometric offset: grid %.2f mm, %d band nodes (%d in the wall), %d solver iterations, "
              "inner nodes within %.2g mm of their level set", h, band.grid.size, report["wall_nodes"],
