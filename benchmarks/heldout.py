@@ -36,7 +36,9 @@ seeds 11-13, the body atlas's two colons, a real TotalSegmentator folder, two co
 warped with seed 21), ``--set heldout2`` (8 cases, added after the first set's run: the three
 colons, the rectum and four corpus shapes moved and warped with seeds 31-34, never built
 before that set's run), ``--set heldout3`` (8 cases, added before the third run: the same
-sources moved and warped with seeds 41-44, never built before that set's run) and ``--set dev`` (6 cases: the README's commands). Run
+sources moved and warped with seeds 41-44, never built before that set's run), ``--set heldout4``
+(8 cases, added before the fourth run, after the thinning where a wall folds: seeds 51-54) and
+``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -643,6 +645,9 @@ def cases() -> dict:
         *warped_set("heldout2", 31),
         # held out, third set (2026-12-23, written before any build of it): new warps with seeds 41-44
         *warped_set("heldout3", 41),
+        # held out, fourth set (2026-12-24, written before any build of it, after the wall's
+        # thinning where it folds): new warps with seeds 51-54
+        *warped_set("heldout4", 51),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -817,7 +822,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "dev"), default="heldout")
+    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
