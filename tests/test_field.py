@@ -450,8 +450,8 @@ def _folding_where_deeper_than(monkeypatch, patch, depth_limit):
 
     real = geometric._columns
 
-    def folding(outer, field, levels, level_at, depth, h, options):
-        columns, inner, stats = real(outer, field, levels, level_at, depth, h, options)
+    def folding(outer, field, levels, level_at, depth, h, options, **kwargs):
+        columns, inner, stats = real(outer, field, levels, level_at, depth, h, options, **kwargs)
         fold = patch[depth[patch] > depth_limit]
         columns = columns.copy()
         columns[1:, fold] = columns[0, fold] + 0.5 * (columns[0, fold] - columns[-1, fold])

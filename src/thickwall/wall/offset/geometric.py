@@ -54,7 +54,7 @@ from ...mesh import QuadSurface, TriangleSurface
 from ...mesh.geometry import closest_point_finder, star_closest_finder, vertex_normals
 from ..field import ascent_values, distance_band, harmonic_field, slope_limited, trace
 from ..thickness import DEFAULT_SLOPE, gradient_limited
-from ..quality import intersections, scaled_jacobians
+from ..quality import DEGENERATE, intersections, scaled_jacobians
 from ..untangle import column_cells, untangle_patches
 from ...mesh.topology import quad_boundary_edges
 from .common import inner_normals
@@ -376,9 +376,15 @@ def _overlapping(outer: QuadSurface, inner_points: np.ndarray, h: float) -> np.n
     return out
 
 
-def _failing_quads(outer: QuadSurface, columns: np.ndarray, h: float, below: float) -> np.ndarray:
-    """(m,) bool: the quads whose column of cells has a scaled Jacobian under ``below`` or whose inner side crosses."""
-    return (_cell_jacobians(columns, outer.quads) < below) | _overlapping(outer, columns[-1], h)
+def _failing(outer: QuadSurface, columns: np.ndarray, h: float, below: float) -> tuple[int, int, np.ndarray]:
+    """The quads whose column of cells is invalid (inverted, degenerate, its inner side crossing the
+    wall) or has a scaled Jacobian under ``below``: ``(invalid count, count, (m,) bool mask)``."""
+    worst = _cell_jacobians(columns, outer.quads)
+    invalid = (worst < DEGENERATE) | _overlapping(outer, columns[-1], h)
+    failing = invalid | (worst < below)
+    return int(invalid.sum()), int(failing.sum()), failing
+
+
 
 
 def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -965,8 +971,9 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     # thinner: a wall that needs more is not the one asked for, and build's retries follow.
     built = thickness
     held = thickness < given * (1 - 1e-9)
+    score = _failing(outer, columns, h, options.thin_below)
     for round_ in range(options.thin_rounds):
-        bad = _failing_quads(outer, columns, h, options.thin_below)
+        bad = score[2]
         if not bad.any():
             break
         nodes = np.unique(outer.quads[bad])
@@ -983,12 +990,13 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
                         int(bad.sum()), 100 * short, 100 * options.thin_budget)
             break
         again = solve(lowered)
-        after = int(_failing_quads(outer, again[2], h, options.thin_below).sum())
-        log.warning("geometric offset: %d columns of cells fold or cross; thinned at %d nodes (down to %.2f mm), "
-                    "%d are left", int(bad.sum()), int(np.sum(lowered < built * (1 - 1e-9))), lowered.min(), after)
-        if after >= bad.sum():
+        after = _failing(outer, again[2], h, options.thin_below)
+        log.warning("geometric offset: %d columns of cells fold or cross (%d invalid); thinned at %d nodes (down to "
+                    "%.2f mm), %d are left (%d invalid)", score[1], score[0], int(np.sum(lowered < built * (1 - 1e-9))),
+                    lowered.min(), after[1], after[0])
+        if after[:2] >= score[:2]:
             break
-        built = lowered
+        built, score = lowered, after
         field, band_target, columns, inner, stats = again
     thinned = built < thickness * (1 - 1e-9)
     # Each node's target is its inner node's, where the (limited) target may be lower than its own.
