@@ -476,6 +476,8 @@ def test_the_wall_is_thinned_where_its_columns_fold_and_only_there(sphere, monke
     far = outer.points[:, 0] < 0.5 * R                            # beyond the slope limit's reach
     np.testing.assert_allclose(depth[far], 2.0, atol=2e-3)
     np.testing.assert_allclose(result.target, 2.0)                 # the thinned nodes keep (and miss) their target
+    assert result.thinned[patch].all() and not result.thinned[far].any()
+    assert result.report["thinned_nodes"] == int(result.thinned.sum())
 
 
 def test_a_wall_that_would_need_more_than_its_budget_thinned_is_left_as_it_is(sphere, monkeypatch, caplog):

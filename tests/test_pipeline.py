@@ -114,6 +114,7 @@ def test_pinched_rectum_keeps_its_lumen_open():
     assert r["capped"]["capped_share"] > 0 and r["capped"]["largest_shortfall_mm"] > 0
     assert 14.5 <= r["capped"]["inscribed_radius_mm"] <= 15.2      # the round parts, radius 15 mm
     assert wall.mesh.cell_data["capped"].any() and not wall.mesh.cell_data["capped"].all()
+    assert not wall.mesh.cell_data["thinned"].any()                 # the mass-spring wall is never thinned
     # Where it was not capped the wall keeps its thickness.
     free = ~(wall.node_thickness < 5.5)
     assert np.mean(np.abs(wall.measured_thickness[free] / 5.5 - 1) <= 0.1) >= 0.95

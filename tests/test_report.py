@@ -185,6 +185,12 @@ def test_a_valid_banner_names_a_node_far_thinner_than_asked_and_the_capped_share
     text = write_report(tmp_path, **kwargs, thickness=thin, tables={"wall": counts},
                         interactive=False).read_text(encoding="utf-8")
     assert "thinnest" not in text[text.index('<div class="banner good">'):].split("</div>")[0]
+    thin[5] = 0.8 * NOMINAL      # a geometric wall thinned where it would fold says where and how much
+    counts["offset"] = {"thinned_nodes": 42, "thinned_to_mm": 2.4}
+    text = write_report(tmp_path, **kwargs, thickness=thin, tables={"wall": counts},
+                        interactive=False).read_text(encoding="utf-8")
+    banner = text[text.index('<div class="banner good">'):].split("</div>")[0]
+    assert "the wall was thinned at 42 nodes (down to 2.4 mm) where its cells would fold" in banner, banner
 
 
 def test_sections_1_and_2_tabulate_the_distances_and_the_thickness_against_its_target(wall, tmp_path):

@@ -184,10 +184,13 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
         capped = plan.target < mapped.target * (1 - 1e-9)
     offset_report = {}
     columns = None
+    thinned = np.zeros(len(outer.points), bool)
     if method == "geometric":
         geometric = offset_geometric(outer, stage.outer_reference, node_thickness, spec.levels,
                                      options if isinstance(options, GeometricOptions) else None, gap=plan.gap)
         inner, columns, offset_report = geometric.inner, geometric.columns, geometric.report
+        if geometric.thinned is not None:
+            thinned = geometric.thinned
         if geometric.report["thin_section_nodes"]:
             node_thickness = geometric.target
             plan = plan.recapped(node_thickness)
@@ -211,6 +214,7 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
     report, cell_data, measured = wall_quality(mesh, outer, inner, stage.outer_reference, local, stage.spacing, truth)
     t3 = time.perf_counter()
     cell_data["capped"] = np.tile(capped[outer.quads].any(axis=1), spec.count).astype(np.uint8)
+    cell_data["thinned"] = np.tile(thinned[outer.quads].any(axis=1), spec.count).astype(np.uint8)
     direction, poles = direction_field(stage)
     fe_cells, fe_points, fe_report = fe_fields(mesh, outer, spec, node_thickness, direction, poles, fibre_angles)
     cell_data.update(fe_cells)
@@ -262,6 +266,7 @@ def _lumen_wall(stage: FitStage, lumen: TriangleSurface, spec: LayerSpec, method
                                                stage.spacing, truth)
     t3 = time.perf_counter()
     cell_data["capped"] = np.zeros(len(mesh.hexahedra), np.uint8)
+    cell_data["thinned"] = np.zeros(len(mesh.hexahedra), np.uint8)
     direction, poles = direction_field(stage)
     fe_cells, fe_points, fe_report = fe_fields(mesh, outer, spec, measured_columns, direction, poles, fibre_angles)
     cell_data.update(fe_cells)

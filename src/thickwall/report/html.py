@@ -304,6 +304,10 @@ def _thin_note(thickness: np.ndarray, asked: np.ndarray, counts: dict) -> str:
     if capped is not None:
         note += (f"; {100 * capped:.1f} % of the nodes are capped (their target more than 5 % below d, where the "
                  "lumen is narrower than two walls)")
+    offset = counts.get("offset") if isinstance(counts.get("offset"), dict) else {}
+    if offset.get("thinned_nodes"):
+        note += (f"; the wall was thinned at {offset['thinned_nodes']} nodes (down to {offset['thinned_to_mm']:.3g} mm) "
+                 "where its cells would fold (cell data 'thinned')")
     return note + "."
 
 

@@ -144,12 +144,15 @@ class GeometricResult:
     report : dict
         JSON-ready: grid spacing, band and wall nodes, solver iterations, stalled
         streamlines, the inner nodes' distance from their level set, seconds.
+    thinned : (n,) bool array, optional
+        The nodes whose wall was thinned where its cells would fold (None: none).
     """
 
     inner: QuadSurface
     columns: np.ndarray
     target: np.ndarray
     report: dict
+    thinned: np.ndarray | None = None
 
 
 def grid_spacing(outer: QuadSurface, thickness, options: GeometricOptions | None = None) -> float:
@@ -1013,4 +1016,4 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     log.info("geometric offset: grid %.2f mm, %d band nodes (%d in the wall), %d solver iterations, "
              "inner nodes within %.2g mm of their level set", h, band.grid.size, report["wall_nodes"],
              field.iterations, report["level_error_mm"]["max"])
-    return GeometricResult(inner, columns, thickness, report)
+    return GeometricResult(inner, columns, thickness, report, thinned)
