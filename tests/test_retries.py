@@ -179,26 +179,35 @@ def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.95
 
 
-def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path, caplog, monkeypatch):
-    """Where the geometric wall misses at every retry (here made to: one column's inner end pushed
-    out through the outer surface), build builds the mass-spring wall with the same retries and
-    keeps it, valid, and report.json ``method`` says so."""
+def _every_geometric_wall_folded(monkeypatch, calls=None):
+    """Make every geometric wall miss: one column's inner end pushed out through the outer
+    surface. ``calls``, a list, gets the ``gap`` of each geometric offset built."""
     import dataclasses
 
-    import nibabel as nib
-    import thickwall
     from thickwall.pipeline import walls
 
     real = walls.offset_geometric
 
     def folded(*args, **kwargs):
         result = real(*args, **kwargs)
+        if calls is not None:
+            calls.append(kwargs.get("gap"))
         columns = result.columns.copy()
         k = columns.shape[1] // 2
         columns[1:, k] = columns[0, k] + (columns[0, k] - columns[-1, k]) * np.linspace(0.5, 1, columns.shape[0] - 1)[:, None]
         return dataclasses.replace(result, columns=columns, inner=result.inner.with_points(columns[-1], result.inner.normals))
 
     monkeypatch.setattr(walls, "offset_geometric", folded)
+
+
+def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path, caplog, monkeypatch):
+    """Where the geometric wall misses at every retry (here made to: one column's inner end pushed
+    out through the outer surface), build builds the mass-spring wall with the same retries and
+    keeps it, valid, and report.json ``method`` says so."""
+    import nibabel as nib
+    import thickwall
+
+    _every_geometric_wall_folded(monkeypatch)
     volume, affine = flattened_capsule_volume()
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
     with caplog.at_level("WARNING"):
@@ -208,3 +217,21 @@ def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path
     assert method["used"] == "mss" and method["switched_from"] == "geometric" and method["because"]
     assert built.report["wall"]["method"] == "mss"
     assert built.report["valid"] and built.report["wall"]["scaled_jacobian"]["min"] >= 0.2
+
+
+def test_the_gap_retry_is_skipped_where_the_gap_asked_is_already_two_voxels(tmp_path, caplog, monkeypatch):
+    """Keeping the gap open at two voxels changes nothing where the gap asked is wider: that retry
+    would build the same wall again (the shared real rectum at 1 mm spent 15 minutes on it), so
+    build says so and goes on to the mass-spring wall."""
+    import nibabel as nib
+    import thickwall
+
+    opened = []
+    _every_geometric_wall_folded(monkeypatch, opened)
+    volume, affine = flattened_capsule_volume()
+    nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2, gap=2.5, allow_invalid=True)
+    assert "it would be the same wall" in caplog.text
+    assert len(opened) == 2          # the geometric walls at 2 and 1 mm only: none again with the gap "kept open"
+    assert built.report["method"]["used"] == "mss"

@@ -49,6 +49,7 @@ from . import __version__, io
 from .errors import FitError, GeometryError, InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
+from .pipeline.walls import gap_asked
 from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fit_summary
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
     method_reason, rank, wall_problems
@@ -446,11 +447,12 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
     given = options.get("options")
 
-    def other_wall(wall_method, wall_options, what):
-        """The wall again by ``wall_method`` with ``wall_options`` and the same retries, or None."""
+    def other_wall(wall_method, wall_options, what, check=None):
+        """The wall again by ``wall_method`` with ``wall_options`` and the same retries, or None;
+        ``check(stage)`` may refuse a stage before its wall is built (GeometryError)."""
         def again(prepared, at):
             return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
-                                 again=(prepared, described))
+                                 again=(prepared, described), check=check)
         try:
             return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto)
         except (GeometryError, FitError) as error:
@@ -461,8 +463,17 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         # A slit narrower than two voxels of the field's grid (a collapsed section): the
         # geometric wall again, with the gap kept open at two voxels, if it is better.
         log.warning("the geometric wall has %s; building it again with the lumen gap kept open at two voxels", why)
-        found = other_wall(method, {**options, "options": replace(given or GeometricOptions(), open_voxels=2.0)},
-                           "geometric wall with the gap kept open")
+        opened = replace(given or GeometricOptions(), open_voxels=2.0)
+
+        def widens(stage):
+            # Where the gap asked is two voxels of this spacing's grid already, the retry is the same wall.
+            if options.get("thickness_map") is None:
+                asked, h = gap_asked(stage.outer, nominal, options.get("gap"), opened)
+                if opened.open_voxels * h <= asked:
+                    raise GeometryError(f"the gap asked ({asked:.2g} mm) is already two voxels of the grid on "
+                                        f"quads of {stage.spacing:g} mm: it would be the same wall")
+
+        found = other_wall(method, {**options, "options": opened}, "geometric wall with the gap kept open", widens)
         if found and rank(found[0][0], found[0][1]) > rank(best[0], best[1]):
             best, tried = found[0], {**found[1], "method": {"used": method, "gap_kept_open": "two voxels",
                                                              "because": why}}
@@ -538,10 +549,13 @@ def _with_lumen(source, lumen, lumen_label, thickness, options: dict):
     return source, options
 
 
-def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None):
-    """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again`` as :func:`_fit`'s."""
+def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None):
+    """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again`` as :func:`_fit`'s;
+    ``check(stage)``, if given, may refuse the fitted stage (GeometryError) before the wall is built."""
     fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,), again,
                                               own=_own_keywords(build))
+    if check is not None:
+        check(fitted.stage)
     log.info("offsetting by %s: %s, %d layers", method, _thickness_words(thickness, options.get("thickness_map")),
              layers.count)
     if method == "mss":

@@ -32,7 +32,7 @@ from .stages import FitStage
 log = logging.getLogger(__name__)
 
 __all__ = ["MAX_FLATNESS", "Wall", "check_wall_options", "direction_field", "surface_projection", "build_wall",
-           "thickness_summary"]
+           "thickness_summary", "gap_asked"]
 
 #: Hexahedra wider than thick by more than this are refused (no use, and numerically void).
 MAX_FLATNESS = 1000
@@ -96,6 +96,16 @@ def surface_projection(stage: FitStage):
     if stage.fit is None:
         return lambda points: stage.project(points)[0]
     return lambda points: project_on_spline(stage.surface, points, iterations=10)[1]
+
+
+def gap_asked(outer: QuadSurface, thickness: float, gap: float | None, options: GeometricOptions,
+              target: np.ndarray | None = None) -> tuple[float, float]:
+    """The lumen gap asked (``gap``, or :data:`DEFAULT_GAP` times ``thickness``) and the geometric
+    offset's grid spacing on ``outer`` (mm); ``target``, a thickness map's values at the nodes,
+    sets the grid where given. :func:`~thickwall.wall.offset.geometric.open_gap` of the two is the
+    gap kept open with ``options.open_voxels``."""
+    asked = DEFAULT_GAP * float(thickness) if gap is None else float(gap)
+    return asked, grid_spacing(outer, target if target is not None else float(thickness), options)
 
 
 def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec = 3, method: str = "mss",
@@ -172,9 +182,8 @@ def build_wall(stage: FitStage, thickness: float | None, layers: int | LayerSpec
     # only where the lumen along the inward normal is narrower than two walls.
     if method == "geometric" and isinstance(options, GeometricOptions) and options.open_voxels > 0:
         # The gap the geometric offset's grid can keep open, for the plan too.
-        asked = DEFAULT_GAP * float(thickness) if gap is None else float(gap)
-        gap = open_gap(asked, grid_spacing(outer, mapped.target if mapped is not None else float(thickness), options),
-                       options.open_voxels)
+        asked, h = gap_asked(outer, thickness, gap, options, mapped.target if mapped is not None else None)
+        gap = open_gap(asked, h, options.open_voxels)
     plan = plan_thickness(outer, stage.outer_reference, float(thickness), gap, sections=method != "geometric")
     node_thickness = plan.target
     capped = plan.capped
