@@ -43,6 +43,17 @@ def test_a_lumen_wall_is_refined_for_a_problem_but_not_for_a_low_cell_alone():
     assert "0.31 mm RMS" in refine_reason(lumen(worst=0.09), fitted(0.31, 1.72))
 
 
+def test_a_thinned_wall_is_not_made_finer_for_a_low_cell_alone():
+    thinned = lambda **kw: {**wall_report(**kw), "offset": {"thinned_nodes": 424}}
+    assert refine_reason(thinned(worst=0.07), fitted(), finer=True) == ""
+    # still a reason to try the remesh path, and finer quads where it has a problem as well
+    assert "scaled Jacobian of 0.07" in refine_reason(thinned(worst=0.07), fitted())
+    assert "scaled Jacobian of 0.07" in refine_reason(thinned(worst=0.07, overlapping=3), fitted(), finer=True)
+    assert "too thin" in refine_reason(thinned(worst=0.07, share=0.8), fitted(), finer=True)
+    # a wall that was not thinned is made finer for it
+    assert "scaled Jacobian of 0.07" in refine_reason(wall_report(worst=0.07), fitted(), finer=True)
+
+
 def test_walls_rank_validity_first_then_the_criteria_then_the_worst_cell():
     def ranked(report, stage=None):
         return rank(SimpleNamespace(report=stage or fitted()), SimpleNamespace(report=report))

@@ -24,7 +24,13 @@ that straddle a crease of the lumen, which finer quads straddle as well. On the 
 walls of ``benchmarks/lumen.py`` that were built again for it (the bent tube as surfaces and
 as a label volume, the two body-atlas colons) the wall on quads of 1 mm was worse each time
 (min scaled Jacobian 0.12 -> -0.19, 0.094 -> 0.005, 0.17 -> 0.052, 0.086 -> 0.079) and took
-about twice as long.
+about twice as long. Nor is a valid geometric wall on target that was thinned where it folded
+(``report["offset"]["thinned_nodes"]``) built on finer quads for a low cell alone: its low cells
+are where the thinning stopped, and finer quads follow more of the organ's sharp detail. The
+shared real rectum (5.5 mm) is such a wall at 2 mm (min scaled Jacobian 0.071); on 1 mm quads
+it was worse twice (one inverted cell, then 0.043 after three thinning rounds) and took 15-18
+minutes under load against about 2. (No hard shape was refined for a low cell alone: each of
+their finer walls came from an invalid one.)
 """
 
 from __future__ import annotations
@@ -49,8 +55,8 @@ MIN_SCALED_JACOBIAN = 0.2
 REMESH_ERROR = (0.3, 1.5)
 
 
-def refine_reason(report: dict, stage_report: dict) -> str:
-    """Why a wall is worth building again, on the remesh path or on finer quads ("" if it is not)."""
+def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
+    """Why a wall is worth building again, on the remesh path or (``finer``) on finer quads ("" if it is not)."""
     reasons = wall_problems(report)
     # The remesh path's distances to the input surface; a B-spline fit's residuals hold
     # the cloud's noise, so they are no reason to build again.
@@ -58,7 +64,11 @@ def refine_reason(report: dict, stage_report: dict) -> str:
     if "p99" in error and (error["rms"] > REMESH_ERROR[0] or error["p99"] > REMESH_ERROR[1]):
         reasons.append(f"an outer surface {error['rms']:.2f} mm RMS, {error['p99']:.2f} mm at the 99th percentile "
                        f"from the input (at most {REMESH_ERROR[0]:g} and {REMESH_ERROR[1]:g})")
-    if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN and not report.get("lumen"):
+    # A valid geometric wall on target that was thinned where it folded is not built on finer
+    # quads for a low cell alone: its low cells are where thinning stopped, and finer quads
+    # follow more of the organ's sharp detail (module docstring).
+    thinned = finer and not reasons and report.get("offset", {}).get("thinned_nodes")
+    if report["scaled_jacobian"]["min"] < MIN_SCALED_JACOBIAN and not report.get("lumen") and not thinned:
         reasons.append(f"a cell with a scaled Jacobian of {report['scaled_jacobian']['min']:.2f} "
                        f"(under {MIN_SCALED_JACOBIAN})")
     return "; ".join(reasons)
@@ -134,7 +144,7 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
                     else {"used": "bspline", "tried": ["remesh"]})
     stage = best[0]
     if refine and stage.path == "remesh":
-        why = refine_reason(best[1].report, stage.report)
+        why = refine_reason(best[1].report, stage.report, finer=True)
         if why:
             finer = stage.spacing / 2
             best, won = _retry(best, attempt, lambda: stage.prepared, finer,
