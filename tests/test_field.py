@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import meshes
 from thickwall.errors import GeometryError
@@ -18,6 +19,8 @@ from thickwall.mesh import QuadSurface, TriangleSurface
 from thickwall.mesh.geometry import closest_points, star_closest_finder
 from thickwall.pipeline import build_wall, fit_stage, prepare
 from thickwall.wall.field import BandGrid, DistanceBand, distance_band, harmonic_field, slope_limited, trace
+from thickwall.wall.field.distance import ascent_pointers_reference, ascent_values
+from thickwall.wall.field.grid import _CORNERS
 from thickwall.wall.hexmesh import build_hexmesh, end_labels
 from thickwall.wall.offset import GeometricOptions, offset_geometric
 from thickwall.wall.offset.common import inner_normals
@@ -69,6 +72,58 @@ def test_grid_lookups_round_trip(band):
     got, complete = grid.interpolate(values, inside)
     np.testing.assert_allclose(got[complete], (inside @ np.array([1.0, -2.0, 0.5]))[complete], atol=1e-9)
     assert complete.mean() > 0.5
+
+
+def _random_band(seed: int, fill: float) -> BandGrid:
+    """A band of a random share ``fill`` of the nodes of a random box (odd sizes: blocks cut by its faces)."""
+    rng = np.random.default_rng(seed)
+    shape = rng.integers(1, 23, 3)
+    keep = rng.random(int(shape.prod())) < fill
+    return BandGrid(rng.normal(size=3), float(rng.uniform(0.3, 2.0)), shape, np.flatnonzero(keep).astype(np.int64))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+def test_the_compiled_lookups_are_the_sorted_searches(seed, fill):
+    # The block table against a binary search of the sorted indices, and the voxel corners
+    # against their numpy form: the same band positions, bit-identical weights, inside the box,
+    # on its faces and outside it.
+    grid = _random_band(seed, fill)
+    rng = np.random.default_rng(seed + 1)
+    total = int(grid.shape.prod())
+    linear = rng.integers(-3, total + 3, 500)
+    np.testing.assert_array_equal(grid.find(linear), grid.find_sorted(linear))
+    np.testing.assert_array_equal(grid.find(grid.index), np.arange(grid.size))
+    points = grid.origin + rng.uniform(-1.5, grid.shape + 0.5, (300, 3)) * grid.h
+    nodes, weights = grid.corners(points)
+    local = (points - grid.origin) / grid.h
+    base = np.floor(local).astype(np.int64)
+    frac = local - base
+    expected = grid.find_sorted(grid.linear(base[:, None, :] + _CORNERS[None]))
+    np.testing.assert_array_equal(nodes, expected)
+    np.testing.assert_array_equal(weights, np.where(_CORNERS[None] == 1, frac[:, None, :],
+                                                    1 - frac[:, None, :]).prod(axis=2))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.2, 1.0))
+def test_the_compiled_ascent_is_its_numpy_reference(seed, fill):
+    # Random heights (ties included: a few levels only) on a random band, some nodes past a
+    # cut rim: every node points to the same neighbour as the numpy version, and the ascent's
+    # end value is the value at the end of that pointer chain.
+    grid = _random_band(seed, fill)
+    rng = np.random.default_rng(seed + 2)
+    n = grid.size
+    phi = np.round(rng.uniform(-1.0, 3.0, n), 1)
+    band = DistanceBand(grid, phi, np.zeros((n, 3)), np.zeros(n, np.int64), np.full((n, 3), 1 / 3),
+                        rng.random(n) < 0.1)
+    from thickwall.wall.field.distance import _ascent_pointers
+    up = _ascent_pointers(grid.index, *grid.table, phi, band.beyond)
+    np.testing.assert_array_equal(up, ascent_pointers_reference(band))
+    end = up.copy()
+    for _ in range(n + 1):
+        end = end[end]
+    np.testing.assert_array_equal(ascent_values(band), phi[end])
 
 
 def test_harmonic_field_between_concentric_spheres(band):

@@ -26,13 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from ...errors import GeometryError
 from ...mesh import TriangleSurface
 from ...mesh.geometry import star_closest_finder, vertex_normals
 from ...mesh.topology import boundary_edges
 from ..thickness import min_plus
-from .grid import NEIGHBOURS, BandGrid
+from .grid import NEIGHBOURS, BandGrid, node_at
 
 __all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE"]
 
@@ -173,28 +174,68 @@ def ascent_values(band: DistanceBand) -> np.ndarray:
     edge alike), but not the small depth at which the normals over a sharp convex edge
     meet, where the ridge goes on rising into the organ. An ascent that reaches the band's
     inner edge ends there (the organ is at least that deep). Nodes past a cut rim do not lead
-    anywhere.
+    anywhere. The pointers are found in compiled code (:func:`_ascent_pointers`; its
+    numpy version, :func:`ascent_pointers_reference`, is its test's reference).
     """
     grid, phi = band.grid, band.phi
-    nodes = np.arange(grid.size)
-    best, up = phi.copy(), nodes.copy()
-    ijk = grid.ijk(grid.index)
-    # All 26 neighbours: a ridge that rises along a diagonal has no false maximum.
-    for offset in np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
-                            if (i, j, k) != (0, 0, 0)]):
-        j = grid.find(grid.linear(ijk + offset))
-        ok = j >= 0
-        jj = np.maximum(j, 0)
-        rise = (phi[jj] - phi) / np.linalg.norm(offset)          # steepest by slope, not by value
-        higher = ok & ~band.beyond[jj] & (phi[jj] > phi) & (rise > (best - phi) / np.where(up == nodes, 1.0, _length(
-            ijk, up, grid)))
-        best[higher], up[higher] = phi[jj[higher]], jj[higher]
+    up = _ascent_pointers(np.ascontiguousarray(grid.index, dtype=np.int64), *grid.table,
+                          np.ascontiguousarray(phi, dtype=np.float64), np.ascontiguousarray(band.beyond))
     for _ in range(64):
         nxt = up[up]
         if np.array_equal(nxt, up):
             break
         up = nxt
     return phi[up]
+
+
+#: The 26 neighbour offsets of a node, in the order the ascent tries them (ties go to the first).
+_OFFSETS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
+                    dtype=np.int64)
+
+
+@njit(cache=True)
+def _ascent_pointers(index, shape, blocks, slots, phi, beyond):
+    """Each band node's steepest-ascent neighbour among the 26 (itself at a local maximum): (b,) int array."""
+    n = len(index)
+    up = np.arange(n)
+    for p in range(n):
+        k = index[p] % shape[2]
+        rest = index[p] // shape[2]
+        i, j = rest // shape[1], rest % shape[1]
+        best, here = phi[p], phi[p]
+        ui, uj, uk = i, j, k
+        for o in range(len(_OFFSETS)):
+            di, dj, dk = _OFFSETS[o, 0], _OFFSETS[o, 1], _OFFSETS[o, 2]
+            q = node_at(i + di, j + dj, k + dk, shape, blocks, slots)
+            if q < 0 or beyond[q] or not phi[q] > here:
+                continue
+            rise = (phi[q] - here) / np.sqrt(float(di * di + dj * dj + dk * dk))
+            if up[p] == p:
+                length = 1.0
+            else:
+                ei, ej, ek = ui - i, uj - j, uk - k
+                length = max(np.sqrt(float(ei * ei + ej * ej + ek * ek)), 1.0)
+            if rise > (best - here) / length:
+                best, up[p] = phi[q], q
+                ui, uj, uk = i + di, j + dj, k + dk
+    return up
+
+
+def ascent_pointers_reference(band: DistanceBand) -> np.ndarray:
+    """:func:`_ascent_pointers` in numpy (its reference in the tests)."""
+    grid, phi = band.grid, band.phi
+    nodes = np.arange(grid.size)
+    best, up = phi.copy(), nodes.copy()
+    ijk = grid.ijk(grid.index)
+    for offset in _OFFSETS:
+        j = grid.find_sorted(grid.linear(ijk + offset))
+        ok = j >= 0
+        jj = np.maximum(j, 0)
+        rise = (phi[jj] - phi) / np.linalg.norm(offset)          # steepest by slope, not by value
+        higher = ok & ~band.beyond[jj] & (phi[jj] > phi) & (rise > (best - phi) / np.where(up == nodes, 1.0, _length(
+            ijk, up, grid)))
+        best[higher], up[higher] = phi[jj[higher]], jj[higher]
+    return up
 
 
 def slope_limited(band: DistanceBand, values: np.ndarray, slope: float) -> np.ndarray:

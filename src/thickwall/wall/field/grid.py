@@ -4,23 +4,120 @@ The fields solved in the wall (:mod:`~thickwall.wall.field.distance`,
 :mod:`~thickwall.wall.field.harmonic`) live on the nodes of a regular grid of spacing
 ``h`` that lie within a few voxels of the wall; only those nodes are stored. A node is
 named by its linear index ``(i * ny + j) * nz + k`` in the grid's bounding box; the
-band keeps those indices sorted, so a node's place in the band's arrays is one
-``searchsorted`` away and no dense array of the box is ever made.
+band keeps those indices sorted. A node's place in the band's arrays is looked up in a
+two-level table (compiled, built on first use): a dense array over blocks of 4 x 4 x 4
+nodes of the box (1/64 of its nodes) points to a slot table of each block the band
+touches. The whole box is never made dense: a 1.1 m colon's band at 0.6 mm is a few
+million nodes in a box of 80 million. The lookup gives exactly what a ``searchsorted``
+on the sorted indices gives (:meth:`BandGrid.find_sorted`, kept as its reference), about
+ten times faster (``searchsorted`` was the largest single cost of the geometric offset
+on a whole colon).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
-__all__ = ["BandGrid", "NEIGHBOURS"]
+__all__ = ["BandGrid", "NEIGHBOURS", "node_at"]
 
 #: The six axis neighbours of a node, as (axis, step).
 NEIGHBOURS = tuple((axis, step) for axis in range(3) for step in (-1, 1))
 
 # The 8 corners of a voxel, offsets (di, dj, dk), in the order of trilinear weights.
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.int64)
+#: Edge of the lookup table's blocks, in nodes.
+_BLOCK = 4
+
+
+@njit(cache=True)
+def _block_table(index, shape, block):
+    """The lookup table of sorted linear ``index`` in a box of ``shape``: ``(blocks, slots)``.
+
+    ``blocks`` (one per block of ``block``^3 nodes of the box) holds the block's row of
+    ``slots`` or -1; ``slots`` (rows, block^3) the band position of each node of a block, or -1
+    (int32 both: a band has fewer than 2^31 nodes, and the table is half the size).
+    """
+    nb1 = (shape[1] + block - 1) // block
+    nb2 = (shape[2] + block - 1) // block
+    nb0 = (shape[0] + block - 1) // block
+    blocks = np.full(nb0 * nb1 * nb2, -1, np.int32)
+    rows = 0
+    for pos in range(len(index)):
+        k = index[pos] % shape[2]
+        rest = index[pos] // shape[2]
+        i, j = rest // shape[1], rest % shape[1]
+        b = ((i // block) * nb1 + j // block) * nb2 + k // block
+        if blocks[b] < 0:
+            blocks[b] = rows
+            rows += 1
+    slots = np.full((rows, block * block * block), -1, np.int32)
+    for pos in range(len(index)):
+        k = index[pos] % shape[2]
+        rest = index[pos] // shape[2]
+        i, j = rest // shape[1], rest % shape[1]
+        b = ((i // block) * nb1 + j // block) * nb2 + k // block
+        slots[blocks[b], ((i % block) * block + j % block) * block + k % block] = pos
+    return blocks, slots
+
+
+@njit(cache=True, inline="always")
+def node_at(i, j, k, shape, blocks, slots):
+    """Band position of grid node (i, j, k), -1 if it is outside the box or not in the band.
+
+    For compiled code: ``shape, blocks, slots`` is :attr:`BandGrid.table`.
+    """
+    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+        return -1
+    nb1 = (shape[1] + _BLOCK - 1) // _BLOCK
+    nb2 = (shape[2] + _BLOCK - 1) // _BLOCK
+    row = blocks[((i // _BLOCK) * nb1 + j // _BLOCK) * nb2 + k // _BLOCK]
+    if row < 0:
+        return -1
+    return slots[row, ((i % _BLOCK) * _BLOCK + j % _BLOCK) * _BLOCK + k % _BLOCK]
+
+
+@njit(cache=True)
+def _find(linear, shape, blocks, slots):
+    """:func:`node_at` of linear indices (n,), -1 for those outside the box."""
+    out = np.empty(len(linear), np.int64)
+    for n in range(len(linear)):
+        value = linear[n]
+        if value < 0 or value >= shape[0] * shape[1] * shape[2]:
+            out[n] = -1
+            continue
+        k = value % shape[2]
+        rest = value // shape[2]
+        out[n] = node_at(rest // shape[1], rest % shape[1], k, shape, blocks, slots)
+    return out
+
+
+@njit(cache=True)
+def _corners(points, origin, h, shape, blocks, slots):
+    """The 8 band nodes of the voxel around each point (-1 where absent) and their trilinear
+    weights, in the order of ``_CORNERS``: (n, 8) int and (n, 8) float arrays."""
+    n = len(points)
+    nodes = np.empty((n, 8), np.int64)
+    weights = np.empty((n, 8))
+    for p in range(n):
+        lx, ly, lz = (points[p, 0] - origin[0]) / h, (points[p, 1] - origin[1]) / h, (points[p, 2] - origin[2]) / h
+        bx, by, bz = np.floor(lx), np.floor(ly), np.floor(lz)
+        fx, fy, fz = lx - bx, ly - by, lz - bz
+        ix, iy, iz = int(bx), int(by), int(bz)
+        c = 0
+        for di in range(2):
+            wx = fx if di == 1 else 1.0 - fx
+            for dj in range(2):
+                wy = fy if dj == 1 else 1.0 - fy
+                for dk in range(2):
+                    wz = fz if dk == 1 else 1.0 - fz
+                    nodes[p, c] = node_at(ix + di, iy + dj, iz + dk, shape, blocks, slots)
+                    weights[p, c] = wx * wy * wz
+                    c += 1
+    return nodes, weights
 
 
 @dataclass(frozen=True)
@@ -67,9 +164,23 @@ class BandGrid:
         linear = self.index if nodes is None else self.index[nodes]
         return self.origin + self.h * self.ijk(linear)
 
+    @cached_property
+    def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The lookup table, built on first use: ``(shape, blocks, slots)`` as :func:`node_at` takes them."""
+        shape = np.ascontiguousarray(self.shape, dtype=np.int64)
+        return (shape, *_block_table(np.ascontiguousarray(self.index, dtype=np.int64), shape, _BLOCK))
+
     def find(self, linear: np.ndarray) -> np.ndarray:
         """Band positions of linear indices (any shape); -1 where a node is not in the band."""
         linear = np.asarray(linear, dtype=np.int64)
+        flat = np.ascontiguousarray(linear).reshape(-1)
+        return _find(flat, *self.table).reshape(linear.shape)
+
+    def find_sorted(self, linear: np.ndarray) -> np.ndarray:
+        """:meth:`find` by a binary search of the sorted indices (its reference; slower)."""
+        linear = np.asarray(linear, dtype=np.int64)
+        if self.size == 0:
+            return np.full(linear.shape, -1, np.int64)
         at = np.searchsorted(self.index, linear)
         at = np.minimum(at, max(self.size - 1, 0))
         found = (linear >= 0) & (self.size > 0) & (self.index[at] == linear)
@@ -90,12 +201,8 @@ class BandGrid:
             -1 for a corner that is not in the band.
         weights : (n, 8) float array
         """
-        local = (np.asarray(points, dtype=np.float64) - self.origin) / self.h
-        base = np.floor(local).astype(np.int64)
-        frac = local - base
-        nodes = self.find(self.linear(base[:, None, :] + _CORNERS[None]))
-        w = np.where(_CORNERS[None] == 1, frac[:, None, :], 1 - frac[:, None, :]).prod(axis=2)
-        return nodes, w
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        return _corners(points, np.ascontiguousarray(self.origin, dtype=np.float64), float(self.h), *self.table)
 
     def interpolate(self, values: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Trilinear interpolation of node ``values`` (b,) or (b, k) at ``points`` (n, 3).
