@@ -275,12 +275,37 @@ def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
     assert tri[0] == 1 and abs(dist[0] - 1.0) < 1e-12
 
 
-@pytest.mark.parametrize("m", [1, 5, 12, 13, 47, 48, 49, 200])
-def test_closest_points_whatever_the_triangle_count_against_the_rounds(m):
-    """Meshes smaller than, equal to and just over each round of nearest centres (12, 48):
-    the rounds shrink to the mesh and the ball search finds what they leave."""
+@pytest.mark.parametrize("m", [1, 5, 8, 9, 12, 13, 47, 48, 49, 200])
+def test_closest_points_whatever_the_triangle_count(m):
+    """Meshes of one leaf of the hierarchy (8 triangles), just over it, and deeper."""
     rng = np.random.default_rng(m)
     v = rng.normal(size=(3 * m, 3))
     f = np.arange(3 * m).reshape(m, 3)
     q = rng.normal(size=(60, 3)) * 2
     np.testing.assert_allclose(g.closest_points(q, v, f)[0], brute_distance(q, v, f), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 300), spread=st.floats(0.01, 100.0),
+       far=st.floats(0.0, 50.0))
+def test_the_hierarchy_finds_what_every_pair_finds(seed, m, spread, far):
+    """The hierarchy's descent against a test of every (query, triangle) pair: triangle soups
+    of any size, some triangles collapsed to segments or points, queries on, near and far
+    from them: the same distance to the last bit, and the triangle it names is that near."""
+    from thickwall.mesh.kernels import best_triangles
+
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(3 * m, 3)) * spread
+    f = np.arange(3 * m).reshape(m, 3)
+    collapsed = rng.random(m) < 0.1
+    v[f[collapsed, 1]] = v[f[collapsed, 0]]
+    q = np.concatenate([v[rng.integers(0, len(v), 10)], rng.normal(size=(40, 3)) * spread * (1 + far)])
+    d, x, tri = g.closest_points(q, v, f)
+    cent, rad, normals = g._prepare_closest(v, f)[:3]
+    rows, cand = np.repeat(np.arange(len(q)), m), np.tile(np.arange(m), len(q))
+    dist, best, w = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
+    best_triangles(q, v, f, rows, cand, cent, rad, normals, False, dist, best, w)
+    np.testing.assert_allclose(d, dist, rtol=1e-12, atol=0)
+    own, named, w = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
+    best_triangles(q, v, f, np.arange(len(q)), tri, cent, rad, normals, False, own, named, w)
+    np.testing.assert_array_equal(own, dist)

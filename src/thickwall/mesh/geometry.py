@@ -6,32 +6,27 @@ bounding-sphere search defined here.
 
 Every function takes plain row-major arrays: ``vertices`` (p, 3) floats and
 ``triangles`` (m, 3) integer indices, counter-clockwise seen from outside for closed
-surfaces.  Candidates are pruned with :class:`scipy.spatial.cKDTree` over the
-triangles' bounding spheres and every candidate is then tested exactly (compiled:
-:func:`thickwall.mesh.kernels.best_triangles`), so pruning never changes a result.  Work
-is done in chunks to bound memory.
+surfaces.  Closest points descend a bounding volume hierarchy of the triangles
+(:func:`thickwall.mesh.kernels.bvh_closest`); pairs of nearby triangles are found with
+:class:`scipy.spatial.cKDTree` over their bounding spheres. Every candidate left is
+tested exactly (compiled), so pruning never changes a result.  Work is done in chunks
+to bound memory.
 """
 
 from __future__ import annotations
 
-from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
-from .kernels import best_triangles
+from .kernels import best_triangles, build_bvh, bvh_closest
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
            "signed_distance_finder", "triangle_normals", "triangle_areas", "vertex_normals",
            "enclosed_volume"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
-#: Leaf size of the k-d trees of triangle centres: queries far from the surface (inner
-#: wall nodes, probes inside the lumen) visit many small leaves; big ones answer 2x faster.
-_LEAF = 64
-#: Nearest triangle centres tested per query in the first rounds, before a ball search.
-_NEAREST = (12, 48)
 _BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
 _LOCAL_EDGES = np.array([[1, 2], [2, 0], [0, 1]])  # local edge k is opposite corner k, oriented
 
@@ -138,66 +133,30 @@ def _workers(count: int) -> int:
 
 
 def _prepare_closest(v, t):
-    """What :func:`_closest` needs of a mesh, whatever the queries: spheres, normals, tree, and a
-    cache for the radius classes' trees (built on first need, then kept with the finder)."""
+    """What :func:`_closest` needs of a mesh, whatever the queries: the triangles' bounding
+    spheres and normals, and their bounding volume hierarchy."""
+    v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
     cent, rad = _spheres(v, t)
-    return cent, rad, triangle_normals(v, t), cKDTree(cent, leafsize=_LEAF), {}
-
-
-def _group_trees(cent, rad, tree, cache):
-    """Each radius class of triangles and the k-d tree of its centres (the whole tree for one class)."""
-    if "groups" not in cache:
-        groups = _radius_groups(rad)
-        cache["groups"] = [(g, tree if len(g) == len(rad) else cKDTree(cent[g], leafsize=_LEAF)) for g in groups]
-    return cache["groups"]
+    return cent, rad, triangle_normals(v, t), build_bvh(v, t)
 
 
 def _closest(q, v, t, prepared=None):
     """Distances (n,), closest points (n, 3), triangles (n,) and weights (n, 3).
 
-    Each round of :data:`_NEAREST` tests the k nearest bounding-sphere centres of the
-    queries still pending; it certifies a query when its best distance is at most (distance
-    to the farthest of them - largest radius).  The last step takes, for the queries left,
-    per radius class, every triangle whose centre is within best + class radius.  In every
-    step a triangle whose bounding disk in its plane is farther than the best so far is
-    skipped; the rest are tested exactly (:func:`thickwall.mesh.kernels.best_triangles`).
+    Each query descends the triangles' bounding volume hierarchy, nearer boxes first; a
+    box, or a triangle's bounding disk in its plane, farther than the best distance so
+    far is skipped, and every triangle left is tested exactly
+    (:func:`thickwall.mesh.kernels.bvh_closest`). It replaced rounds of k-d tree searches
+    of the triangles' centres, 3-6 times slower on queries a wall deep (the geometric
+    offset's snaps onto the inner surface).
     """
     if len(t) == 0:
         raise GeometryError("the mesh has no triangles")
-    n, m = len(q), len(t)
-    cent, rad, normals, tree, cache = prepared if prepared is not None else _prepare_closest(v, t)
-    dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
-    pending, largest = np.arange(n), rad.max()
-    rounds = list(dict.fromkeys(min(x, m) for x in _NEAREST))
-    hopeless = [np.zeros(0, dtype=np.int64)]
-    for r, k in enumerate(rounds):                           # rounds of nearest centres
-        left = [np.zeros(0, dtype=np.int64)]
-        for s in range(0, len(pending), _BUDGET // k):
-            idx = pending[s:s + _BUDGET // k]
-            dd, ii = (x.reshape(len(idx), k) for x in tree.query(q[idx], k=k, workers=_workers(len(idx))))
-            best_triangles(q, v, t, np.repeat(idx, k), ii.ravel(), cent, rad, normals, True, dist, tri, weights)
-            if k < m:
-                undecided = dist[idx] > dd[:, -1] - largest
-                if r + 1 < len(rounds):
-                    # A query far from the surface compared with its nearest centres' spread
-                    # (one wall deep) would not be decided by the next round either (its
-                    # centres spread ~sqrt(k'/k) times as far): straight to the ball search.
-                    spread2 = np.maximum(dd[:, -1] ** 2 - dist[idx] ** 2, 0.0) * (rounds[r + 1] / k)
-                    far = undecided & (np.sqrt(dist[idx] ** 2 + spread2) - largest < dist[idx])
-                    hopeless.append(idx[far])
-                    undecided &= ~far
-                left.append(idx[undecided])
-        pending = np.concatenate(left)
-    pending = np.concatenate([pending, *hopeless])
-    for group, gtree in _group_trees(cent, rad, tree, cache) if len(pending) else []:
-        radius = dist[pending] + rad[group].max()
-        counts = gtree.query_ball_point(q[pending], radius, return_length=True, workers=_workers(len(pending)))
-        for idx in _chunks(counts, 4 * _BUDGET):
-            lists = gtree.query_ball_point(q[pending[idx]], radius[idx], workers=_workers(len(radius[idx])),
-                                            return_sorted=False)
-            rows = np.repeat(pending[idx], counts[idx])
-            cand = group[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=counts[idx].sum())]
-            best_triangles(q, v, t, rows, cand, cent, rad, normals, True, dist, tri, weights)
+    n = len(q)
+    v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
+    cent, rad, normals, bvh = prepared if prepared is not None else _prepare_closest(v, t)
+    dist, tri, weights = np.empty(n), np.empty(n, dtype=np.int64), np.empty((n, 3))
+    bvh_closest(np.ascontiguousarray(q, dtype=np.float64), v, t, *bvh, cent, rad, normals, dist, tri, weights)
     points = np.einsum("nk,nkd->nd", weights, v[t[tri]])
     return np.linalg.norm(points - q, axis=1), points, tri, weights
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["closest_on_triangle", "best_triangles"]
+__all__ = ["closest_on_triangle", "best_triangles", "build_bvh", "bvh_closest", "BVH_LEAF"]
 
 #: A triangle whose angle at ``a`` has a squared sine at most this is a sliver: its
 #: region tests lose their digits, so it is taken as its three edges, which are within
@@ -101,6 +101,28 @@ def closest_on_triangle(p, a, b, c):
     return u, v, w
 
 
+@njit(cache=True, inline="always")
+def _to_triangle(p, v, t, c):
+    """Distance from ``p`` to triangle ``c`` and the barycentric weights of its closest point."""
+    a, b, cc = v[t[c, 0]], v[t[c, 1]], v[t[c, 2]]
+    wu, wv, ww = closest_on_triangle(p, a, b, cc)
+    x0 = wu * a[0] + wv * b[0] + ww * cc[0] - p[0]
+    x1 = wu * a[1] + wv * b[1] + ww * cc[1] - p[1]
+    x2 = wu * a[2] + wv * b[2] + ww * cc[2] - p[2]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2), wu, wv, ww
+
+
+@njit(cache=True, inline="always")
+def _disk_farther(p, c, cent, rad, normals, best):
+    """Is triangle ``c``'s bounding disk (centre ``cent``, radius ``rad``, in the plane of
+    ``normals``) farther from ``p`` than ``best``? An exact bound (with a margin for rounding)."""
+    rx, ry, rz = p[0] - cent[c, 0], p[1] - cent[c, 1], p[2] - cent[c, 2]
+    h = rx * normals[c, 0] + ry * normals[c, 1] + rz * normals[c, 2]
+    rr = rx * rx + ry * ry + rz * rz
+    lateral = max(np.sqrt(max(rr - h * h, 0.0)) - rad[c], 0.0)
+    return h * h + lateral * lateral > best * best * (1.0 + 1e-9) + 1e-20 * rr
+
+
 @njit(cache=True)
 def best_triangles(q, v, t, rows, cand, cent, rad, normals, prune, dist, tri, weights):
     """Test the pairs ``(q[rows[i]], t[cand[i]])`` and keep each query's nearest triangle.
@@ -115,19 +137,146 @@ def best_triangles(q, v, t, rows, cand, cent, rad, normals, prune, dist, tri, we
     for i in range(len(rows)):
         r, c = rows[i], cand[i]
         p = q[r]
-        if prune:
-            rx, ry, rz = p[0] - cent[c, 0], p[1] - cent[c, 1], p[2] - cent[c, 2]
-            h = rx * normals[c, 0] + ry * normals[c, 1] + rz * normals[c, 2]
-            rr = rx * rx + ry * ry + rz * rz
-            lateral = max(np.sqrt(max(rr - h * h, 0.0)) - rad[c], 0.0)
-            if h * h + lateral * lateral > dist[r] * dist[r] * (1.0 + 1e-9) + 1e-20 * rr:   # + rounding
-                continue
-        a, b, cc = v[t[c, 0]], v[t[c, 1]], v[t[c, 2]]
-        wu, wv, ww = closest_on_triangle(p, a, b, cc)
-        x0 = wu * a[0] + wv * b[0] + ww * cc[0] - p[0]
-        x1 = wu * a[1] + wv * b[1] + ww * cc[1] - p[1]
-        x2 = wu * a[2] + wv * b[2] + ww * cc[2] - p[2]
-        d = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if prune and _disk_farther(p, c, cent, rad, normals, dist[r]):
+            continue
+        d, wu, wv, ww = _to_triangle(p, v, t, c)
         if d < dist[r]:
             dist[r], tri[r] = d, c
             weights[r, 0], weights[r, 1], weights[r, 2] = wu, wv, ww
+
+
+# ----------------------------------------------------------------------------- bounding volume hierarchy
+
+#: Most triangles in a leaf of the hierarchy.
+BVH_LEAF = 8
+
+
+@njit(cache=True)
+def build_bvh(v, t):
+    """A bounding volume hierarchy of the triangles: axis-aligned boxes, split at the median
+    centroid of the longest axis until at most :data:`BVH_LEAF` triangles are left.
+
+    Returns
+    -------
+    lo, hi : (k, 3) float arrays
+        Each node's box.
+    first, count : (k,) int arrays
+        A leaf's triangles are ``order[first:first + count]``; an inner node has ``count`` 0
+        and its children at ``first`` and ``first + 1``.
+    order : (m,) int array
+    """
+    m = len(t)
+    centre = np.empty((m, 3))
+    tlo = np.empty((m, 3))
+    thi = np.empty((m, 3))
+    for c in range(m):
+        for k in range(3):
+            a, b, d = v[t[c, 0], k], v[t[c, 1], k], v[t[c, 2], k]
+            tlo[c, k] = min(a, b, d)
+            thi[c, k] = max(a, b, d)
+            centre[c, k] = (a + b + d) / 3.0
+    size = max(2 * m, 1)
+    lo = np.empty((size, 3))
+    hi = np.empty((size, 3))
+    first = np.zeros(size, np.int64)
+    count = np.zeros(size, np.int64)
+    order = np.arange(m)
+    # (node, begin, end) still to split
+    stack = np.empty((size, 3), np.int64)
+    stack[0, 0], stack[0, 1], stack[0, 2] = 0, 0, m
+    depth, nodes = 1, 1
+    while depth:
+        depth -= 1
+        node, begin, end = stack[depth, 0], stack[depth, 1], stack[depth, 2]
+        clo = np.full(3, np.inf)
+        chi = np.full(3, -np.inf)
+        for s in range(begin, end):
+            c = order[s]
+            for k in range(3):
+                lo_k, hi_k = tlo[c, k], thi[c, k]
+                if s == begin or lo_k < lo[node, k]:
+                    lo[node, k] = lo_k
+                if s == begin or hi_k > hi[node, k]:
+                    hi[node, k] = hi_k
+                clo[k] = min(clo[k], centre[c, k])
+                chi[k] = max(chi[k], centre[c, k])
+        if end - begin <= BVH_LEAF:
+            first[node], count[node] = begin, end - begin
+            continue
+        axis = 0
+        for k in range(1, 3):
+            if chi[k] - clo[k] > chi[axis] - clo[axis]:
+                axis = k
+        part = order[begin:end]
+        order[begin:end] = part[np.argsort(centre[part, axis], kind="mergesort")]
+        middle = (begin + end) // 2
+        first[node], count[node] = nodes, 0
+        stack[depth, 0], stack[depth, 1], stack[depth, 2] = nodes, begin, middle
+        stack[depth + 1, 0], stack[depth + 1, 1], stack[depth + 1, 2] = nodes + 1, middle, end
+        depth += 2
+        nodes += 2
+    return lo[:nodes].copy(), hi[:nodes].copy(), first[:nodes].copy(), count[:nodes].copy(), order
+
+
+@njit(cache=True, inline="always")
+def _box_distance2(p, lo, hi, node):
+    """Squared distance from point ``p`` to the box of ``node`` (0 inside it)."""
+    d2 = 0.0
+    for k in range(3):
+        if p[k] < lo[node, k]:
+            e = lo[node, k] - p[k]
+            d2 += e * e
+        elif p[k] > hi[node, k]:
+            e = p[k] - hi[node, k]
+            d2 += e * e
+    return d2
+
+
+@njit(cache=True)
+def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, tri, weights):
+    """The nearest triangle of each query by a best-first descent of the hierarchy.
+
+    ``dist`` (n,), ``tri`` (n,) and ``weights`` (n, 3) are filled in place: the distance,
+    the triangle (the first met among equally near ones) and the closest point's
+    barycentric weights. A box farther than the best distance so far is not entered, and
+    in a leaf a triangle whose bounding disk (``cent``, ``rad`` in the plane of ``normals``,
+    as :func:`best_triangles` prunes) is farther is not tested: both bounds are exact, so
+    the result is the nearest triangle of all, as a test of every pair would find.
+    """
+    stack = np.empty(128, np.int64)
+    for r in range(len(q)):
+        p = q[r]
+        best = np.inf
+        best_tri = 0
+        wu_best, wv_best, ww_best = 1.0, 0.0, 0.0
+        stack[0] = 0
+        depth = 1
+        while depth:
+            depth -= 1
+            node = stack[depth]
+            if _box_distance2(p, lo, hi, node) >= best * best:
+                continue
+            if count[node] > 0:
+                for s in range(first[node], first[node] + count[node]):
+                    c = order[s]
+                    if _disk_farther(p, c, cent, rad, normals, best):
+                        continue
+                    d, wu, wv, ww = _to_triangle(p, v, t, c)
+                    if d < best:
+                        best, best_tri = d, c
+                        wu_best, wv_best, ww_best = wu, wv, ww
+                continue
+            left, right = first[node], first[node] + 1
+            dl, dr = _box_distance2(p, lo, hi, left), _box_distance2(p, lo, hi, right)
+            if depth + 2 > len(stack):
+                grown = np.empty(2 * len(stack), np.int64)
+                grown[:depth] = stack[:depth]
+                stack = grown
+            # the nearer child on top: it is searched first and its best prunes the other
+            if dl <= dr:
+                stack[depth], stack[depth + 1] = right, left
+            else:
+                stack[depth], stack[depth + 1] = left, right
+            depth += 2
+        dist[r], tri[r] = best, best_tri
+        weights[r, 0], weights[r, 1], weights[r, 2] = wu_best, wv_best, ww_best
