@@ -43,6 +43,7 @@ def _frame_tables():
 
 
 _FRAME_EDGE, _FRAME_SIGN = _frame_tables()
+_EDGES_I64, _FRAME_EDGE_I64 = _EDGES.astype(np.int64), _FRAME_EDGE.astype(np.int64)
 
 
 def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
@@ -65,30 +66,36 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     hexahedra = np.ascontiguousarray(hexahedra, dtype=np.int64)
     if hexahedra.size == 0:
         return np.zeros(len(hexahedra))
-    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra, _CORNER_FRAMES)
+    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra, _EDGES_I64,
+                                    _FRAME_EDGE_I64, _FRAME_SIGN)
 
 
 @njit(cache=True)
-def _scaled_jacobians_kernel(points, hexahedra, frames):
+def _scaled_jacobians_kernel(points, hexahedra, edges, frame_edge, frame_sign):
+    # The 12 edges of a cell as unit vectors, once: each corner's frame is three of them,
+    # signed (a negated difference is the exact negative, so this is bit for bit the
+    # per-corner normalisation of the reference, at half the square roots and divisions).
     out = np.empty(hexahedra.shape[0])
-    e = np.empty((3, 3))
+    u = np.empty((12, 3))
     for i in range(hexahedra.shape[0]):
+        for k in range(12):
+            a, b = hexahedra[i, edges[k, 0]], hexahedra[i, edges[k, 1]]
+            length = 0.0
+            for d in range(3):
+                u[k, d] = points[b, d] - points[a, d]
+                length += u[k, d] ** 2
+            length = np.sqrt(length)
+            length = length if length > 1e-300 else 1e-300
+            for d in range(3):
+                u[k, d] /= length
         worst = 1.0
         for c in range(8):
-            o = hexahedra[i, c]
-            for k in range(3):
-                q = hexahedra[i, frames[c, k]]
-                length = 0.0
-                for d in range(3):
-                    e[k, d] = points[q, d] - points[o, d]
-                    length += e[k, d] ** 2
-                length = np.sqrt(length)
-                length = length if length > 1e-300 else 1e-300
-                for d in range(3):
-                    e[k, d] /= length
-            det = (e[0, 0] * (e[1, 1] * e[2, 2] - e[1, 2] * e[2, 1])
-                   + e[0, 1] * (e[1, 2] * e[2, 0] - e[1, 0] * e[2, 2])
-                   + e[0, 2] * (e[1, 0] * e[2, 1] - e[1, 1] * e[2, 0]))
+            e0, e1, e2 = frame_edge[c, 0], frame_edge[c, 1], frame_edge[c, 2]
+            s0, s1, s2 = frame_sign[c, 0], frame_sign[c, 1], frame_sign[c, 2]
+            x0, x1, x2 = s0 * u[e0, 0], s0 * u[e0, 1], s0 * u[e0, 2]
+            y0, y1, y2 = s1 * u[e1, 0], s1 * u[e1, 1], s1 * u[e1, 2]
+            z0, z1, z2 = s2 * u[e2, 0], s2 * u[e2, 1], s2 * u[e2, 2]
+            det = x0 * (y1 * z2 - y2 * z1) + x1 * (y2 * z0 - y0 * z2) + x2 * (y0 * z1 - y1 * z0)
             worst = det if det < worst else worst
         out[i] = worst
     return out
