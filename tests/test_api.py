@@ -213,7 +213,7 @@ def test_logs_name_the_final_folder_and_the_fit_error(cli_built):
 
 @pytest.mark.parametrize("cached", [False, True])
 @pytest.mark.parametrize("kernel, says", [("mss", "the mass-spring kernels once"),
-                                          ("closest", "the closest-point kernel once")])
+                                          ("closest", "the closest-point kernels once")])
 def test_compile_notice_only_without_numba_cache(cached, kernel, says, monkeypatch, caplog):
     monkeypatch.setattr(api.os.path, "exists", lambda path: cached)
     with caplog.at_level(logging.INFO, logger="thickwall"):

@@ -588,8 +588,8 @@ def compile_notice(kernel: str = "mss") -> None:
         from .wall.offset.kernels import mss_steps as main
         what = "the mass-spring kernels once, about 40 s"
     else:
-        from .mesh.kernels import best_triangles as main
-        what = "the closest-point kernel once, about 5 s"
+        from .mesh.kernels import bvh_closest as main
+        what = "the closest-point kernels once, about 10 s"
     cache = getattr(main, "_cache", None)
     index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
     if index and not os.path.exists(index):
