@@ -7,11 +7,10 @@ named by its linear index ``(i * ny + j) * nz + k`` in the grid's bounding box; 
 band keeps those indices sorted. A node's place in the band's arrays is looked up in a
 two-level table (compiled, built on first use): a dense array over blocks of 4 x 4 x 4
 nodes of the box (1/64 of its nodes) points to a slot table of each block the band
-touches. The whole box is never made dense: a 1.1 m colon's band at 0.6 mm is a few
-million nodes in a box of 80 million. The lookup gives exactly what a ``searchsorted``
-on the sorted indices gives (:meth:`BandGrid.find_sorted`, kept as its reference), about
-ten times faster (``searchsorted`` was the largest single cost of the geometric offset
-on a whole colon).
+touches. The whole box is never made dense (the corpus's 1.1 m whole colon: 2.8 million
+band nodes at 0.625 mm). The lookup gives exactly what a ``searchsorted`` on the sorted
+indices gives (:meth:`BandGrid.find_sorted`, kept as its reference); on that colon the
+searches took 7.9 s of its build, the lookups 2.9 s.
 """
 
 from __future__ import annotations
