@@ -309,3 +309,26 @@ def test_the_hierarchy_finds_what_every_pair_finds(seed, m, spread, far):
     own, named, w = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
     best_triangles(q, v, f, np.arange(len(q)), tri, cent, rad, normals, False, own, named, w)
     np.testing.assert_array_equal(own, dist)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), k=st.integers(0, 300),
+       big=st.floats(0.0, 0.2))
+def test_sphere_pairs_are_every_overlapping_pair(seed, n, k, big):
+    """The hierarchy's sphere pairs against every pair: spheres of mixed sizes (a share
+    ``big`` of them ten times larger), within one set (i < j) and between two (k = 0: an
+    empty second set), some of them coincident."""
+    rng = np.random.default_rng(seed)
+    ca, ra = rng.uniform(0, 10, (n, 3)), rng.uniform(0.01, 0.6, n) * np.where(rng.random(n) < big, 10, 1)
+    ca[rng.random(n) < 0.05] = ca[0]
+    cb, rb = rng.uniform(0, 10, (k, 3)), rng.uniform(0.01, 0.6, k)
+
+    def brute(c1, r1, c2, r2, same):
+        d = np.linalg.norm(c1[:, None] - c2[None], axis=2)
+        hit = d <= r1[:, None] + r2[None]
+        if same:
+            hit &= np.triu(np.ones_like(hit), 1).astype(bool)
+        return {tuple(x) for x in np.argwhere(hit)}
+
+    assert {tuple(x) for x in g._overlap_pairs(ca, ra)} == brute(ca, ra, ca, ra, True)
+    assert {tuple(x) for x in g._overlap_pairs(ca, ra, cb, rb)} == brute(ca, ra, cb, rb, False)

@@ -7,10 +7,10 @@ bounding-sphere search defined here.
 Every function takes plain row-major arrays: ``vertices`` (p, 3) floats and
 ``triangles`` (m, 3) integer indices, counter-clockwise seen from outside for closed
 surfaces.  Closest points descend a bounding volume hierarchy of the triangles
-(:func:`thickwall.mesh.kernels.bvh_closest`); pairs of nearby triangles are found with
-:class:`scipy.spatial.cKDTree` over their bounding spheres. Every candidate left is
-tested exactly (compiled), so pruning never changes a result.  Work is done in chunks
-to bound memory.
+(:func:`thickwall.mesh.kernels.bvh_closest`); pairs of nearby triangles, those whose
+bounding spheres meet, descend one of their spheres
+(:func:`thickwall.mesh.kernels.sphere_pairs`). Every candidate left is tested exactly,
+so pruning never changes a result.  Work is done in chunks to bound memory.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
-from .kernels import best_triangles, build_bvh, bvh_closest
+from .kernels import best_triangles, box_tree, build_bvh, bvh_closest, sphere_pairs
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
            "signed_distance_finder", "triangle_normals", "triangle_areas", "vertex_normals",
@@ -87,44 +87,18 @@ def _chunks(counts, budget):
     return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
 
 
-def _radius_groups(r, ref=None):
-    """Index arrays of radius classes: up to ``ref`` (default: 98th percentile), then doublings."""
-    ref = float(np.quantile(r, 0.98)) if ref is None else ref
-    labels = np.ceil(np.log2(np.maximum(r / ref, 1.0))).astype(int) if ref > 0 else np.zeros(len(r), int)
-    return [np.flatnonzero(labels == k) for k in np.unique(labels)]
-
-
 def _overlap_pairs(ca, ra, cb=None, rb=None):
-    """All (i, j) with ``|ca[i] - cb[j]| <= ra[i] + rb[j]`` (i < j among ``ca`` if ``cb`` is None).
-
-    Radius classes keep a few large spheres from inflating the search radius of all.
-    """
+    """All (i, j) with ``|ca[i] - cb[j]| <= ra[i] + rb[j]`` (i < j among ``ca`` if ``cb`` is None),
+    in no particular order: each sphere of ``ca`` descends a bounding volume hierarchy of the
+    spheres ``cb`` (:func:`thickwall.mesh.kernels.sphere_pairs`)."""
     same = cb is None
     cb, rb = (ca, ra) if same else (cb, rb)
     if len(ca) == 0 or len(cb) == 0:
         return np.empty((0, 2), dtype=np.int64)
-    ref = float(np.quantile(np.concatenate([ra, rb]), 0.98))
-    groups_a = _radius_groups(ra, ref)
-    groups_b = groups_a if same else _radius_groups(rb, ref)
-    trees_b = [cKDTree(cb[g]) for g in groups_b]
-    trees_a = trees_b if same else [cKDTree(ca[g]) for g in groups_a]
-    out = [np.empty((0, 2), dtype=np.int64)]
-    for x, (ia, ta) in enumerate(zip(groups_a, trees_a)):
-        for y, (ib, tb) in enumerate(zip(groups_b, trees_b)):
-            radius = ra[ia].max() + rb[ib].max()
-            if same and x == y:
-                p = ta.query_pairs(radius, output_type="ndarray")
-                i, j = ia[p[:, 0]], ia[p[:, 1]]
-                d = np.linalg.norm(ca[i] - ca[j], axis=1)
-            elif not same or y > x:
-                s = ta.sparse_distance_matrix(tb, radius, output_type="ndarray")
-                i, j, d = ia[s["i"]], ib[s["j"]], s["v"]
-            else:
-                continue
-            keep = d <= ra[i] + rb[j]
-            out.append(np.stack([i[keep], j[keep]], axis=1))
-    pairs = np.concatenate(out).astype(np.int64)
-    return np.sort(pairs, axis=1) if same else pairs
+    ca, cb = np.ascontiguousarray(ca, dtype=np.float64), np.ascontiguousarray(cb, dtype=np.float64)
+    ra, rb = np.ascontiguousarray(ra, dtype=np.float64), np.ascontiguousarray(rb, dtype=np.float64)
+    tree = box_tree(cb - rb[:, None], cb + rb[:, None], cb)
+    return sphere_pairs(ca, ra, cb, rb, *tree, same)
 
 
 def _workers(count: int) -> int:

@@ -1,12 +1,15 @@
-"""Compiled inner loop of the closest-point search (numba).
+"""Compiled inner loops of the closest-point and nearby-pair searches (numba).
 
-:func:`thickwall.mesh.geometry.closest_points` prunes candidate triangles with k-d trees
-and then tests every (query, triangle) pair that is left exactly. Written as numpy array
-expressions, the exact test is some sixty passes over (3, N) temporaries, about a
-microsecond a pair; the remeshed path asks it for tens of millions of pairs on a long
-colon. Here one pair is one pass of scalar code, and the best triangle of each query is
-kept as the pairs go by instead of being sorted out afterwards. Compiled on first use
-and cached on disk by numba (a compile cache: results never depend on it).
+:func:`thickwall.mesh.geometry.closest_points` descends a bounding volume hierarchy of
+the triangles (:func:`build_bvh`, :func:`bvh_closest`) and tests every triangle it cannot
+rule out exactly; :func:`sphere_pairs` finds the triangles whose bounding spheres meet
+(the candidates of the self-intersection and ray tests) in a hierarchy of the spheres.
+Written as numpy array expressions, the exact test is some sixty passes over (3, N)
+temporaries, about a microsecond a pair; here one pair is one pass of scalar code, and
+the best triangle of each query is kept as the pairs go by. A box or a triangle's
+bounding disk is skipped only when it is farther than the best so far, so pruning never
+changes a result. Compiled on first use and cached on disk by numba (a compile cache:
+results never depend on it).
 
 The test is Ericson's (*Real-Time Collision Detection*, 5.1.5): the Voronoi regions of
 the triangle's corners, then its edges, then its face, the first that holds wins. A
@@ -20,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["closest_on_triangle", "best_triangles", "build_bvh", "bvh_closest", "BVH_LEAF"]
+__all__ = ["closest_on_triangle", "best_triangles", "build_bvh", "box_tree", "bvh_closest", "sphere_pairs",
+           "BVH_LEAF"]
 
 #: A triangle whose angle at ``a`` has a squared sine at most this is a sliver: its
 #: region tests lose their digits, so it is taken as its three edges, which are within
@@ -153,18 +157,8 @@ BVH_LEAF = 8
 
 @njit(cache=True)
 def build_bvh(v, t):
-    """A bounding volume hierarchy of the triangles: axis-aligned boxes, split at the median
-    centroid of the longest axis until at most :data:`BVH_LEAF` triangles are left.
-
-    Returns
-    -------
-    lo, hi : (k, 3) float arrays
-        Each node's box.
-    first, count : (k,) int arrays
-        A leaf's triangles are ``order[first:first + count]``; an inner node has ``count`` 0
-        and its children at ``first`` and ``first + 1``.
-    order : (m,) int array
-    """
+    """A bounding volume hierarchy of the triangles (m >= 1): :func:`box_tree` of their boxes,
+    split at their centroids."""
     m = len(t)
     centre = np.empty((m, 3))
     tlo = np.empty((m, 3))
@@ -175,6 +169,25 @@ def build_bvh(v, t):
             tlo[c, k] = min(a, b, d)
             thi[c, k] = max(a, b, d)
             centre[c, k] = (a + b + d) / 3.0
+    return box_tree(tlo, thi, centre)
+
+
+@njit(cache=True)
+def box_tree(tlo, thi, centre):
+    """A bounding volume hierarchy of m >= 1 items given by their boxes ``tlo``, ``thi`` and
+    centres (m, 3): axis-aligned boxes, split at the median centre of the longest axis until
+    at most :data:`BVH_LEAF` items are left.
+
+    Returns
+    -------
+    lo, hi : (k, 3) float arrays
+        Each node's box.
+    first, count : (k,) int arrays
+        A leaf's items are ``order[first:first + count]``; an inner node has ``count`` 0
+        and its children at ``first`` and ``first + 1``.
+    order : (m,) int array
+    """
+    m = len(tlo)
     size = max(2 * m, 1)
     lo = np.empty((size, 3))
     hi = np.empty((size, 3))
@@ -280,3 +293,48 @@ def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, 
             depth += 2
         dist[r], tri[r] = best, best_tri
         weights[r, 0], weights[r, 1], weights[r, 2] = wu_best, wv_best, ww_best
+
+
+@njit(cache=True)
+def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
+    """All (i, j) with ``|ca[i] - cb[j]| <= ra[i] + rb[j]``, by a descent of :func:`box_tree`
+    of the spheres ``cb``, ``rb`` (their boxes ``cb -+ rb``) for each sphere of ``ca``; with
+    ``same`` (``cb`` is ``ca``), only ``j > i``. (k, 2) int array, in no particular order.
+
+    A box farther from ``ca[i]`` than ``ra[i]`` (with a margin for rounding) holds no sphere
+    that meets it, so none is missed.
+    """
+    out = np.empty((max(16, len(ca)), 2), np.int64)
+    found = 0
+    stack = np.empty(128, np.int64)
+    for i in range(len(ca)):
+        p = ca[i]
+        reach = ra[i] * ra[i] * (1.0 + 1e-9) + 1e-300
+        stack[0] = 0
+        depth = 1
+        while depth:
+            depth -= 1
+            node = stack[depth]
+            if _box_distance2(p, lo, hi, node) > reach:
+                continue
+            if count[node] > 0:
+                for s in range(first[node], first[node] + count[node]):
+                    j = order[s]
+                    if same and j <= i:
+                        continue
+                    dx, dy, dz = p[0] - cb[j, 0], p[1] - cb[j, 1], p[2] - cb[j, 2]
+                    if np.sqrt(dx * dx + dy * dy + dz * dz) <= ra[i] + rb[j]:
+                        if found == len(out):
+                            grown = np.empty((2 * len(out), 2), np.int64)
+                            grown[:found] = out[:found]
+                            out = grown
+                        out[found, 0], out[found, 1] = i, j
+                        found += 1
+                continue
+            if depth + 2 > len(stack):
+                grown_stack = np.empty(2 * len(stack), np.int64)
+                grown_stack[:depth] = stack[:depth]
+                stack = grown_stack
+            stack[depth], stack[depth + 1] = first[node], first[node] + 1
+            depth += 2
+    return out[:found].copy()
