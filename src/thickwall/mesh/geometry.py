@@ -15,7 +15,6 @@ so pruning never changes a result.  Work is done in chunks to bound memory.
 
 from __future__ import annotations
 
-
 import numpy as np
 from scipy.spatial import cKDTree
 

@@ -153,6 +153,9 @@ def best_triangles(q, v, t, rows, cand, cent, rad, normals, prune, dist, tri, we
 
 #: Most triangles in a leaf of the hierarchy.
 BVH_LEAF = 8
+#: Nodes a descent of the hierarchy keeps on its stack at most: each level pushes two and
+#: pops one, and median splits keep the tree log2(m) deep, so 128 holds any mesh.
+_STACK = 128
 
 
 @njit(cache=True)
@@ -256,7 +259,7 @@ def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, 
     as :func:`best_triangles` prunes) is farther is not tested: both bounds are exact, so
     the result is the nearest triangle of all, as a test of every pair would find.
     """
-    stack = np.empty(128, np.int64)
+    stack = np.empty(_STACK, np.int64)
     for r in range(len(q)):
         p = q[r]
         best = np.inf
@@ -281,10 +284,6 @@ def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, 
                 continue
             left, right = first[node], first[node] + 1
             dl, dr = _box_distance2(p, lo, hi, left), _box_distance2(p, lo, hi, right)
-            if depth + 2 > len(stack):
-                grown = np.empty(2 * len(stack), np.int64)
-                grown[:depth] = stack[:depth]
-                stack = grown
             # the nearer child on top: it is searched first and its best prunes the other
             if dl <= dr:
                 stack[depth], stack[depth + 1] = right, left
@@ -306,7 +305,7 @@ def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
     """
     out = np.empty((max(16, len(ca)), 2), np.int64)
     found = 0
-    stack = np.empty(128, np.int64)
+    stack = np.empty(_STACK, np.int64)
     for i in range(len(ca)):
         p = ca[i]
         reach = ra[i] * ra[i] * (1.0 + 1e-9) + 1e-300
@@ -331,10 +330,6 @@ def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
                         out[found, 0], out[found, 1] = i, j
                         found += 1
                 continue
-            if depth + 2 > len(stack):
-                grown_stack = np.empty(2 * len(stack), np.int64)
-                grown_stack[:depth] = stack[:depth]
-                stack = grown_stack
             stack[depth], stack[depth + 1] = first[node], first[node] + 1
             depth += 2
     return out[:found].copy()

@@ -33,7 +33,7 @@ from ...mesh import TriangleSurface
 from ...mesh.geometry import star_closest_finder, vertex_normals
 from ...mesh.topology import boundary_edges
 from ..thickness import min_plus
-from .grid import NEIGHBOURS, BandGrid, node_at
+from .grid import NEIGHBOURS, BandGrid, ijk_at, node_at
 
 __all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE"]
 
@@ -188,7 +188,8 @@ def ascent_values(band: DistanceBand) -> np.ndarray:
     return phi[up]
 
 
-#: The 26 neighbour offsets of a node, in the order the ascent tries them (ties go to the first).
+#: The 26 neighbour offsets of a node, in the order the ascent tries them (ties go to the first): all
+#: 26, so that a ridge that rises along a diagonal has no false maximum.
 _OFFSETS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
                     dtype=np.int64)
 
@@ -199,9 +200,7 @@ def _ascent_pointers(index, shape, blocks, slots, phi, beyond):
     n = len(index)
     up = np.arange(n)
     for p in range(n):
-        k = index[p] % shape[2]
-        rest = index[p] // shape[2]
-        i, j = rest // shape[1], rest % shape[1]
+        i, j, k = ijk_at(index[p], shape)
         best, here = phi[p], phi[p]
         ui, uj, uk = i, j, k
         for o in range(len(_OFFSETS)):

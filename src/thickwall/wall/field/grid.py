@@ -21,7 +21,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-__all__ = ["BandGrid", "NEIGHBOURS", "node_at"]
+__all__ = ["BandGrid", "NEIGHBOURS", "node_at", "ijk_at"]
 
 #: The six axis neighbours of a node, as (axis, step).
 NEIGHBOURS = tuple((axis, step) for axis in range(3) for step in (-1, 1))
@@ -32,34 +32,46 @@ _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)],
 _BLOCK = 4
 
 
+@njit(cache=True, inline="always")
+def ijk_at(linear, shape):
+    """Integer grid coordinates (i, j, k) of one linear index in a box of ``shape`` (compiled code)."""
+    rest = linear // shape[2]
+    return rest // shape[1], rest % shape[1], linear % shape[2]
+
+
+@njit(cache=True, inline="always")
+def _block_slot(i, j, k, shape):
+    """The block of the lookup table that holds node (i, j, k) of the box, and its slot in it."""
+    nb1 = (shape[1] + _BLOCK - 1) // _BLOCK
+    nb2 = (shape[2] + _BLOCK - 1) // _BLOCK
+    return (((i // _BLOCK) * nb1 + j // _BLOCK) * nb2 + k // _BLOCK,
+            ((i % _BLOCK) * _BLOCK + j % _BLOCK) * _BLOCK + k % _BLOCK)
+
+
 @njit(cache=True)
-def _block_table(index, shape, block):
+def _block_table(index, shape):
     """The lookup table of sorted linear ``index`` in a box of ``shape``: ``(blocks, slots)``.
 
-    ``blocks`` (one per block of ``block``^3 nodes of the box) holds the block's row of
-    ``slots`` or -1; ``slots`` (rows, block^3) the band position of each node of a block, or -1
+    ``blocks`` (one per block of ``_BLOCK``^3 nodes of the box) holds the block's row of
+    ``slots`` or -1; ``slots`` (rows, _BLOCK^3) the band position of each node of a block, or -1
     (int32 both: a band has fewer than 2^31 nodes, and the table is half the size).
     """
-    nb1 = (shape[1] + block - 1) // block
-    nb2 = (shape[2] + block - 1) // block
-    nb0 = (shape[0] + block - 1) // block
-    blocks = np.full(nb0 * nb1 * nb2, -1, np.int32)
+    total = 1
+    for axis in range(3):
+        total *= (shape[axis] + _BLOCK - 1) // _BLOCK
+    blocks = np.full(total, -1, np.int32)
     rows = 0
     for pos in range(len(index)):
-        k = index[pos] % shape[2]
-        rest = index[pos] // shape[2]
-        i, j = rest // shape[1], rest % shape[1]
-        b = ((i // block) * nb1 + j // block) * nb2 + k // block
+        i, j, k = ijk_at(index[pos], shape)
+        b = _block_slot(i, j, k, shape)[0]
         if blocks[b] < 0:
             blocks[b] = rows
             rows += 1
-    slots = np.full((rows, block * block * block), -1, np.int32)
+    slots = np.full((rows, _BLOCK ** 3), -1, np.int32)
     for pos in range(len(index)):
-        k = index[pos] % shape[2]
-        rest = index[pos] // shape[2]
-        i, j = rest // shape[1], rest % shape[1]
-        b = ((i // block) * nb1 + j // block) * nb2 + k // block
-        slots[blocks[b], ((i % block) * block + j % block) * block + k % block] = pos
+        i, j, k = ijk_at(index[pos], shape)
+        b, slot = _block_slot(i, j, k, shape)
+        slots[blocks[b], slot] = pos
     return blocks, slots
 
 
@@ -71,12 +83,9 @@ def node_at(i, j, k, shape, blocks, slots):
     """
     if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
         return -1
-    nb1 = (shape[1] + _BLOCK - 1) // _BLOCK
-    nb2 = (shape[2] + _BLOCK - 1) // _BLOCK
-    row = blocks[((i // _BLOCK) * nb1 + j // _BLOCK) * nb2 + k // _BLOCK]
-    if row < 0:
-        return -1
-    return slots[row, ((i % _BLOCK) * _BLOCK + j % _BLOCK) * _BLOCK + k % _BLOCK]
+    b, slot = _block_slot(i, j, k, shape)
+    row = blocks[b]
+    return -1 if row < 0 else slots[row, slot]
 
 
 @njit(cache=True)
@@ -88,9 +97,8 @@ def _find(linear, shape, blocks, slots):
         if value < 0 or value >= shape[0] * shape[1] * shape[2]:
             out[n] = -1
             continue
-        k = value % shape[2]
-        rest = value // shape[2]
-        out[n] = node_at(rest // shape[1], rest % shape[1], k, shape, blocks, slots)
+        i, j, k = ijk_at(value, shape)
+        out[n] = node_at(i, j, k, shape, blocks, slots)
     return out
 
 
@@ -167,7 +175,7 @@ class BandGrid:
     def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The lookup table, built on first use: ``(shape, blocks, slots)`` as :func:`node_at` takes them."""
         shape = np.ascontiguousarray(self.shape, dtype=np.int64)
-        return (shape, *_block_table(np.ascontiguousarray(self.index, dtype=np.int64), shape, _BLOCK))
+        return (shape, *_block_table(np.ascontiguousarray(self.index, dtype=np.int64), shape))
 
     def find(self, linear: np.ndarray) -> np.ndarray:
         """Band positions of linear indices (any shape); -1 where a node is not in the band."""
