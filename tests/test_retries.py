@@ -139,6 +139,64 @@ def test_poisson_surface_of_a_sphere_cloud_is_closed_outward_and_on_the_sphere()
     assert np.array_equal(again.points, surface.points) and np.array_equal(again.triangles, surface.triangles)
 
 
+def _sphere_points(n: int, seed: int, below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy points on a sphere of radius 20 mm and their outward normals, those under ``z = below``."""
+    rng = np.random.default_rng(seed)
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    normals = normals[normals[:, 2] * 20.0 < below]
+    return 20.0 * normals + rng.normal(0.0, 0.1, (len(normals), 1)) * normals, normals
+
+
+def test_a_closed_cloud_keeps_its_whole_reconstruction():
+    """On a sphere sampled all over no vertex is unsupported: the surface comes back itself."""
+    from thickwall.mesh.reconstruct import trim_unsupported
+
+    points, normals = _sphere_points(6000, 4)
+    surface = poisson_surface(points, normals, depth=6)
+    trimmed, record = trim_unsupported(surface, points)
+    assert trimmed is surface
+    assert record["regions"] == 0 and record["farthest_mm"] < record["radius_mm"]
+
+
+def test_the_cap_over_a_cut_cloud_is_trimmed_open_at_the_cut():
+    """A sphere cut at z = 10 mm (a cup, rim radius 17.3 mm): the reconstruction closes it with
+    a cap up to several mm from every point (or one its box clips open); trimmed, one open rim
+    is left just past the cut and every vertex left lies within the support radius of a point."""
+    from scipy.spatial import cKDTree
+
+    from thickwall.mesh.reconstruct import trim_unsupported
+    from thickwall.mesh.topology import boundary_components
+
+    points, normals = _sphere_points(8000, 5, below=10.0)
+    surface = poisson_surface(points, normals, depth=6)
+    trimmed, record = trim_unsupported(surface, points)
+    assert record["regions"] == 1 and record["farthest_mm"] > 3 * record["radius_mm"]
+    loops = boundary_components(trimmed.triangles, len(trimmed.points))
+    assert len(loops) == 1
+    rim = np.asarray(trimmed.points)[loops[0]]
+    assert np.all(np.abs(rim[:, 2] - 10.0) < record["radius_mm"] + 1.0)
+    assert np.all(cKDTree(points).query(trimmed.points)[0] <= record["radius_mm"])
+    assert len(trimmed.triangles) == len(surface.triangles) - record["triangles"]
+
+
+@pytest.mark.slow
+def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
+    """A cup (one round end, cut at the other) as 20K noisy points: the closed B-spline squeezes
+    the cut, the wall on the reconstructed surface is trimmed open there, valid, with an END
+    set on its rim."""
+    import thickwall
+    from thickwall.phantoms import corpus, sample_cloud
+
+    points = np.asarray(sample_cloud(corpus.cup(), 20_000, noise=0.2, outliers=0.0, seed=3).points)
+    with caplog.at_level("INFO"):
+        built = thickwall.build(points, 3.0, 2, allow_invalid=True)
+    assert built.report["path"]["surface"] == "screened Poisson, trimmed open where the points stop"
+    assert "the surface is left open there" in caplog.text
+    assert built.report["valid"], built.report["problems"]
+    assert built.fit.stage.prepared.topology == "open"
+    assert np.any(built.wall.mesh.point_data["end"] > 0)
+
 @pytest.mark.slow
 def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
     """The corpus's collapsed rectum (a 4 mm thick section on its middle) as a 0.8 mm label

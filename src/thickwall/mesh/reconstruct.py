@@ -13,6 +13,18 @@ on a 150 mm organ). Noise within a cell is averaged out.
 The normals come from the caller (the B-spline fit's, which orient them consistently;
 estimating orientation from neighbours alone fails across a section thinner than the
 neighbourhood). The reconstruction runs on one thread, so it is reproducible bit for bit.
+
+The indicator function closes every surface, also where the points stop: a cloud of an
+organ cut at one end (a rectum segmented up to the sigmoid) gets a cap of invented surface
+over its cut, which squeezes the wall there. :func:`trim_unsupported` takes such caps off,
+as the Poisson reconstruction's authors trim by sample density: a vertex is supported when
+a point lies within ``TRIM_FACTOR`` times the median vertex-to-point distance (that median
+is about half the sampling spacing, or the noise where that is larger; on the corpus's
+closed organs the farthest vertex lies within 4 of them), and a region of unsupported
+vertices is a cut only where it reaches ``DEPTH_FACTOR`` times as far from the points (a
+cap spans the organ's cross-section, a few millimetres at the least; a vertex that noise
+leaves a little far does not). The surface keeps its rim there, open, as
+a cut surface given as a file does.
 """
 
 from __future__ import annotations
@@ -28,10 +40,14 @@ from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["POISSON_DEPTH", "poisson_surface"]
+__all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "poisson_surface", "trim_unsupported"]
 
 #: Octree depth of the reconstruction.
 POISSON_DEPTH = 9
+#: A vertex farther from the points than this many median vertex-to-point distances is unsupported.
+TRIM_FACTOR = 6.0
+#: ... and a region of them is a cut when it reaches this many support radii from the points.
+DEPTH_FACTOR = 1.5
 
 
 def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSON_DEPTH) -> TriangleSurface:
@@ -81,3 +97,59 @@ def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSO
     if enclosed_volume(vertices, triangles) < 0:
         triangles = triangles[:, ::-1]
     return TriangleSurface(vertices, np.ascontiguousarray(triangles))
+
+
+def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
+                     factor: float = TRIM_FACTOR) -> tuple[TriangleSurface, dict]:
+    """``surface`` without the regions that no point supports (caps over a cloud's cut ends).
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+        A reconstruction through ``points`` (:func:`poisson_surface`).
+    points : (n, 3) float array
+        The points it was reconstructed from.
+    factor : float
+        The support radius in median vertex-to-point distances.
+
+    Returns
+    -------
+    TriangleSurface
+        ``surface`` itself where nothing is trimmed; else its largest piece once each
+        unsupported region (connected vertices farther than the radius from every point,
+        one of them at least ``DEPTH_FACTOR`` times as far) and every triangle touching it are removed.
+    dict
+        ``radius_mm``, ``regions`` (trimmed), ``triangles`` (removed), ``farthest_mm``
+        (the farthest vertex from the points before trimming).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as components
+    from scipy.spatial import cKDTree
+
+    vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
+    distance = cKDTree(np.asarray(points, float)).query(vertices)[0]
+    radius = factor * float(np.median(distance[np.unique(triangles)]))
+    record = {"radius_mm": radius, "regions": 0, "triangles": 0, "farthest_mm": float(distance.max())}
+    far = distance > radius
+    if not far.any():
+        return surface, record
+    # Regions: far vertices linked by triangle edges between far vertices.
+    edges = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    edges = edges[far[edges].all(axis=1)]
+    n = len(vertices)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    label = components(graph, directed=False)[1]
+    depth = np.zeros(label.max() + 1)
+    np.maximum.at(depth, label[far], distance[far])
+    cut = far & (depth[label] >= DEPTH_FACTOR * radius)
+    if not cut.any():
+        return surface, record
+    keep = ~cut[triangles].any(axis=1)
+    kept = TriangleSurface(vertices, triangles[keep])
+    pieces = surface_pieces(kept)
+    trimmed = pieces[0]
+    record.update(regions=int(len(np.unique(label[cut]))), triangles=int(len(triangles) - len(trimmed.triangles)))
+    log.info("trimmed %d region%s of the reconstruction that no point supports (%d triangles farther than %.2g mm "
+             "from the points, up to %.3g mm): the surface is left open there", record["regions"],
+             "" if record["regions"] == 1 else "s", record["triangles"], radius, record["farthest_mm"])
+    return trimmed, record

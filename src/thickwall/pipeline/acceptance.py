@@ -123,8 +123,9 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
     -------
     chosen : tuple like ``first``
     record : dict
-        ``path``: ``{"used", "switched_from", "because", "surface"}`` (``surface``: ``"input"``
-        or ``"screened Poisson"``) or ``{"used", "tried"}``;
+        ``path``: ``{"used", "switched_from", "because", "surface"}`` (``surface``: ``"input"``,
+        ``"screened Poisson"`` or, cut open where a cloud stops, ``"screened Poisson, trimmed open
+        where the points stop"``) or ``{"used", "tried"}``;
         ``spacing``: ``{"mm", "refined_from_mm", "because"}`` or ``{"mm", "refinement_tried_mm"}``
         (only the keys of what happened).
     """
@@ -140,6 +141,8 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
                                             "a surface reconstructed through the points, remeshed)")
             best, won = _retry(best, attempt, lambda: on_remesh_path(stage), stage.spacing,
                                f"the B-spline wall has {why}", how)
+            if won and surface != "input" and best[0].prepared.topology != "sphere":
+                surface = "screened Poisson, trimmed open where the points stop"
             path = ({"used": "remesh", "switched_from": "bspline", "because": why, "surface": surface} if won
                     else {"used": "bspline", "tried": ["remesh"]})
     stage = best[0]

@@ -17,11 +17,11 @@ from ..surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, d
 from ..surface.project import project as project_on_spline
 from ..surface.quadsample import project_onto_quads, quad_samples
 from ..surface.remesh import Remeshed, remesh_quads
-from ..mesh.reconstruct import poisson_surface
+from ..mesh.reconstruct import poisson_surface, trim_unsupported
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects
 
-from .prepare import Prepared
+from .prepare import Prepared, prepare
 
 log = logging.getLogger(__name__)
 
@@ -180,7 +180,11 @@ def on_remesh_path(stage: FitStage) -> Prepared:
 
     A triangle surface (a cut surface capped by ``topology="sphere"``) is its own; a closed
     organ's point cloud is reconstructed into one through its inlier points, oriented by
-    the fitted spline's normals (:func:`thickwall.mesh.reconstruct.poisson_surface`).
+    the fitted spline's normals (:func:`thickwall.mesh.reconstruct.poisson_surface`). Where
+    the points stop (a cloud of an organ cut at one end or both), the reconstruction's caps
+    over the cuts are trimmed off (:func:`thickwall.mesh.reconstruct.trim_unsupported`) and
+    the surface is prepared as a cut surface given as a file is (:func:`prepare`): its rims
+    stay open, the wall open at each.
 
     Raises
     ------
@@ -196,4 +200,8 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     normals = stage.project(inliers)[1]
     log.info("reconstructing a surface through the %d inlier points (screened Poisson) for the remesh path",
              len(inliers))
-    return replace(prepared, path="remesh", surface=poisson_surface(inliers, normals))
+    surface, trimmed = trim_unsupported(poisson_surface(inliers, normals), inliers)
+    if not trimmed["regions"]:
+        return replace(prepared, path="remesh", surface=surface)
+    opened = prepare(surface, route="remesh")
+    return replace(opened, points=prepared.points, source=prepared.source)
