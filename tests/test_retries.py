@@ -261,16 +261,27 @@ def _every_geometric_wall_folded(monkeypatch, calls=None):
 def test_a_geometric_wall_that_misses_gives_way_to_the_mass_spring_wall(tmp_path, caplog, monkeypatch):
     """Where the geometric wall misses at every retry (here made to: one column's inner end pushed
     out through the outer surface), build builds the mass-spring wall with the same retries and
-    keeps it, valid, and report.json ``method`` says so."""
+    keeps it, valid, and report.json ``method`` says so. Its retries are built on the outer
+    surfaces already remeshed (each spacing remeshed once in the build)."""
     import nibabel as nib
     import thickwall
+    from thickwall import api
 
     _every_geometric_wall_folded(monkeypatch)
+    remeshed = []
+    real = api.fit_stage
+
+    def counted(prepared, spacing, *args, **kwargs):
+        remeshed.append(spacing)
+        return real(prepared, spacing, *args, **kwargs)
+
+    monkeypatch.setattr(api, "fit_stage", counted)
     volume, affine = flattened_capsule_volume()
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
-    with caplog.at_level("WARNING"):
+    with caplog.at_level("INFO"):
         built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
     assert "building the mass-spring (mss) wall instead" in caplog.text
+    assert sorted(remeshed) == [1.0, 2.0] and "as built before" in caplog.text
     method = built.report["method"]
     assert method["used"] == "mss" and method["switched_from"] == "geometric" and method["because"]
     assert built.report["wall"]["method"] == "mss"

@@ -320,10 +320,11 @@ def fit(source, *, spacing: float = 2.0, progress=None, **options) -> Fit:
     return _fit(source, spacing, progress, _path_alias(options), (), own=_own_keywords(fit))[0]
 
 
-def _fit(source, spacing, progress, options: dict, later: tuple, again=None, own=()):
+def _fit(source, spacing, progress, options: dict, later: tuple, again=None, own=(), stages=None):
     """Read, prepare and fit ``source``; ``again``: the (Prepared, description) of an earlier
     call on the same source, fitted anew at this spacing without reading it again; ``own``:
-    the caller's keywords (named when an option is unknown)."""
+    the caller's keywords (named when an option is unknown); ``stages``: a dict of the fits
+    made so far in this build, by input and spacing, reused where the same is asked again."""
     check_spacing(spacing)
     read_options, prepare_options, fit_options, *rest = _route(options, io.read, prepare, fit_stage, *later,
                                                                own=own)
@@ -336,6 +337,11 @@ def _fit(source, spacing, progress, options: dict, later: tuple, again=None, own
         data, described = _as_data(source, read_options)
         compile_notice("closest")
         prepared = prepare(data, **prepare_options)
+    key = (id(prepared), float(spacing), repr(sorted(fit_options.items())))
+    if stages is not None and key in stages:
+        fitted = stages[key][1]
+        log.info("the outer surface at %g mm again (%s path, as built before)", spacing, prepared.path)
+        return fitted, described, rest
     if prepared.path == "remesh":
         log.info("remeshing the surface (%s topology)", prepared.topology)
     else:
@@ -347,7 +353,10 @@ def _fit(source, spacing, progress, options: dict, later: tuple, again=None, own
     summary = fit_summary(stage)
     error = summary["fit_error"]
     log.info("%s (%s): RMS %.3f mm, max %.3f mm", error["name"], error["definition"], error["rms"], error["max"])
-    return Fit(stage, summary), described, rest
+    fitted = Fit(stage, summary)
+    if stages is not None:
+        stages[key] = (prepared, fitted)  # the input kept with it, so that its id is not reused
+    return fitted, described, rest
 
 
 # ----------------------------------------------------------------------------- build
@@ -431,11 +440,16 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     spacing = DEFAULT_SPACING if auto else spacing
     check_spacing(spacing)
     check_wall_options(nominal, layers.count, method, spacing)
-    first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options)
+    # The outer surfaces fitted or remeshed in this build, by input and spacing: the retries
+    # below build other walls on the same surfaces (the same every time: both paths are
+    # deterministic), and remeshing a real organ again takes 5-10 s.
+    stages = {}
+    first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options, stages=stages)
     described = first[2]
 
     def attempt(prepared, at):
-        return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described))
+        return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described),
+                             stages=stages)
 
     # Only the mass-spring and geometric walls are worth a retry: the normal and B-spline offsets
     # fold where the organ is sharper than the wall on any outer surface, remeshed or finer. The
@@ -452,7 +466,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         ``check(stage)`` may refuse a stage before its wall is built (GeometryError)."""
         def again(prepared, at):
             return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
-                                 again=(prepared, described), check=check)
+                                 again=(prepared, described), check=check, stages=stages)
         try:
             return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto)
         except (GeometryError, FitError) as error:
@@ -549,11 +563,13 @@ def _with_lumen(source, lumen, lumen_label, thickness, options: dict):
     return source, options
 
 
-def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None):
-    """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again`` as :func:`_fit`'s;
-    ``check(stage)``, if given, may refuse the fitted stage (GeometryError) before the wall is built."""
+def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None,
+                  stages=None):
+    """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again``, ``stages`` as
+    :func:`_fit`'s; ``check(stage)``, if given, may refuse the fitted stage (GeometryError) before the wall
+    is built."""
     fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,), again,
-                                              own=_own_keywords(build))
+                                              own=_own_keywords(build), stages=stages)
     if check is not None:
         check(fitted.stage)
     log.info("offsetting by %s: %s, %d layers", method, _thickness_words(thickness, options.get("thickness_map")),
