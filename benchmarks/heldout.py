@@ -37,8 +37,10 @@ warped with seed 21), ``--set heldout2`` (8 cases, added after the first set's r
 colons, the rectum and four corpus shapes moved and warped with seeds 31-34, never built
 before that set's run), ``--set heldout3`` (8 cases, added before the third run: the same
 sources moved and warped with seeds 41-44, never built before that set's run), ``--set heldout4``
-(8 cases, added before the fourth run, after the thinning where a wall folds: seeds 51-54) and
-``--set dev`` (6 cases: the README's commands). Run
+(8 cases, added before the fourth run, after the thinning where a wall folds: seeds 51-54),
+``--set heldout5`` (5 clouds of cut organs, added with the trimmed reconstruction, before its
+first run: two real colons and three corpus shapes cut at one or both ends, moved and warped
+with seeds 61-64, 40K points with 0.3 mm noise) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -496,6 +498,25 @@ def warped(source: Callable, seed: int):
     return make
 
 
+def warped_cloud(source: Callable, seed: int):
+    """40K points (0.3 mm noise, no outliers, seed ``seed``) on ``corpus.moved_and_warped(source(),
+    seed)``; the judge's surface is the warped surface (open where the source is cut)."""
+    def make(case, inputs):
+        from thickwall import phantoms
+        from thickwall.mesh import TriangleSurface
+        from thickwall.phantoms import corpus
+
+        points, triangles, note = source()
+        surface = corpus.moved_and_warped(TriangleSurface(points, triangles), seed)
+        cloud = phantoms.sample_cloud(surface, n_points=40_000, noise=0.3, outliers=0.0, seed=seed)
+        tmp = inputs / f".{case.input}.tmp.xyz"
+        np.savetxt(tmp, cloud.points, fmt="%.6f")
+        os.replace(tmp, inputs / case.input)
+        return save_truth(inputs, case, surface.points, surface.triangles, f"moved_and_warped({note}, {seed}), "
+                          "as 40K points")
+    return make
+
+
 def shared_source(name):
     return lambda: (*scaled(name), f"{name} x {COLON}")
 
@@ -648,6 +669,18 @@ def cases() -> dict:
         # held out, fourth set (2026-12-24, written before any build of it, after the wall's
         # thinning where it folds): new warps with seeds 51-54
         *warped_set("heldout4", 51),
+        # held out, fifth set (2026-12-24, written before any build of it, with the trimmed
+        # reconstruction of a cloud's cut ends): clouds of cut organs, new warps with seeds 61-64
+        Case("w61_segment_cloud", "heldout5", "cloud", "colon segment (one cut end), warped (seed 61), 40K points",
+             "colon_segment_w61.xyz", [], 2.5, 2, warped_cloud(shared_source("colon_segment_open.vtk"), 61)),
+        Case("w62_descending_cloud", "heldout5", "cloud", "descending colon (cut), warped (seed 62), 40K points",
+             "colon_descending_w62.xyz", [], 2.5, 2, warped_cloud(shared_source("colon_descending_open.vtk"), 62)),
+        Case("w63_haustral_cut_cloud", "heldout5", "cloud", "corpus haustral tube cut at both ends, warped (seed 63), "
+             "40K points", "haustral_cut2_w63.xyz", [], 2.5, 2, warped_cloud(corpus_source("haustral_tube", 2), 63)),
+        Case("w64_tapered_cut1_cloud", "heldout5", "cloud", "corpus tapered tube cut at one end, warped (seed 64), "
+             "40K points", "tapered_cut1_w64.xyz", [], 2.5, 2, warped_cloud(corpus_source("tapered_tube", 1), 64)),
+        Case("w61_s_rectum_cut1_cloud", "heldout5", "cloud", "corpus S-rectum cut at one end, warped (seed 61), "
+             "40K points", "s_rectum_cut1_w61.xyz", [], 5.5, 3, warped_cloud(corpus_source("s_rectum", 1), 61)),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -822,7 +855,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "dev"), default="heldout")
+    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
