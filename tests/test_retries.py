@@ -148,6 +148,32 @@ def _sphere_points(n: int, seed: int, below: float = np.inf) -> tuple[np.ndarray
     return 20.0 * normals + rng.normal(0.0, 0.1, (len(normals), 1)) * normals, normals
 
 
+
+def test_normals_take_their_line_from_the_points_and_their_sign_from_the_guides_majority():
+    """Points on a flattened tube (a section 2 mm across: the facing walls within the vote's
+    reach but off its tangent plane), guided by the true outward normals with 10 % of them
+    flipped and 10 % turned along the tube: all but a few in 10 000 oriented normals on the
+    flat sides point outward (its edges, 0.07 mm round, are sharper than any neighbourhood of
+    the points)."""
+    from thickwall.mesh.cloud import oriented_normals
+
+    rng = np.random.default_rng(7)
+    theta, z = rng.uniform(0, 2 * np.pi, 30_000), rng.uniform(0, 80, 30_000)
+    a, b = 15.0, 1.0                                   # semi-axes: the facing walls 2 mm apart
+    points = np.stack([a * np.cos(theta), b * np.sin(theta), z], 1)
+    outward = np.stack([b * np.cos(theta), a * np.sin(theta), np.zeros_like(z)], 1)
+    outward /= np.linalg.norm(outward, axis=1)[:, None]
+    points += rng.normal(0.0, 0.05, (len(z), 1)) * outward
+    guide = outward.copy()
+    flipped, along = rng.choice(len(z), 3000, replace=False), rng.choice(len(z), 3000, replace=False)
+    guide[flipped] *= -1
+    guide[along] = [0.0, 0.0, 1.0] + 0.1 * guide[along]
+    oriented = oriented_normals(points, guide, noise=0.05)
+    assert np.allclose(np.linalg.norm(oriented, axis=1), 1.0)
+    cos = np.einsum("ij,ij->i", oriented, outward)
+    flat = np.abs(points[:, 0]) < 0.9 * a
+    assert np.mean(cos[flat] > 0) > 0.9995 and np.median(cos) > 0.99 and np.mean(cos > 0) > 0.99
+
 def test_a_closed_cloud_keeps_its_whole_reconstruction():
     """On a sphere sampled all over no vertex is unsupported: the surface comes back itself."""
     from thickwall.mesh.reconstruct import trim_unsupported
@@ -196,6 +222,32 @@ def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     assert built.report["valid"], built.report["problems"]
     assert built.fit.stage.prepared.topology == "open"
     assert np.any(built.wall.mesh.point_data["end"] > 0)
+
+
+def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkeypatch):
+    """Where no wall can be built on the B-spline surface at all (here made to: its wall raises,
+    as a spline squeezed flat over a cloud's cut ends does when its field's grid would be finer
+    than any budget), build goes on to the reconstructed surface, and report.json says why."""
+    import thickwall
+    from thickwall import api
+    from thickwall.errors import GeometryError
+
+    real = api.build_wall
+
+    def no_wall_on_the_spline(stage, *args, **kwargs):
+        if stage.path == "bspline":
+            raise GeometryError("the wall's distance field would need too many grid nodes")
+        return real(stage, *args, **kwargs)
+
+    monkeypatch.setattr(api, "build_wall", no_wall_on_the_spline)
+    points, _ = _sphere_points(20_000, 6)
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(points, 3.0, 2)
+    assert "the B-spline surface takes no wall" in caplog.text
+    path = built.report["path"]
+    assert path["used"] == "remesh" and path["switched_from"] == "bspline" and path["surface"] == "screened Poisson"
+    assert "too many grid nodes" in path["because"]
+    assert built.report["valid"] and built.fit.stage.path == "remesh"
 
 @pytest.mark.slow
 def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):

@@ -50,6 +50,7 @@ from .errors import FitError, GeometryError, InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
 from .pipeline.walls import gap_asked
+from .pipeline.stages import on_remesh_path
 from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fit_summary
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
     method_reason, rank, wall_problems
@@ -355,7 +356,7 @@ def _fit(source, spacing, progress, options: dict, later: tuple, again=None, own
     log.info("%s (%s): RMS %.3f mm, max %.3f mm", error["name"], error["definition"], error["rms"], error["max"])
     fitted = Fit(stage, summary)
     if stages is not None:
-        stages[key] = (prepared, fitted)  # the input kept with it, so that its id is not reused
+        stages[key] = (prepared, fitted, described)  # the input kept with it, so that its id is not reused
     return fitted, described, rest
 
 
@@ -444,19 +445,43 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     # below build other walls on the same surfaces (the same every time: both paths are
     # deterministic), and remeshing a real organ again takes 5-10 s.
     stages = {}
-    first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options, stages=stages)
+    # Only the mass-spring and geometric walls are worth a retry: the normal and B-spline offsets
+    # fold where the organ is sharper than the wall on any outer surface, remeshed or finer. The
+    # path stays where the user chose it.
+    retry = method in ("mss", "geometric")
+    switch = options.get("route", "auto") == "auto" and retry
+    early = None
+    try:
+        first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options, stages=stages)
+    except GeometryError as error:
+        # No wall at all on the B-spline surface (a closed spline squeezed flat over a cloud's
+        # cut ends caps nearly every node, and its field's grid would be finer than any
+        # budget): the remesh path, as where its wall misses.
+        fitted = next(reversed(stages.values()), None)
+        if not (switch and fitted and fitted[1].stage.path == "bspline"):
+            raise
+        stage, described = fitted[1].stage, fitted[2]
+        why = f"no wall ({error})"
+        try:
+            remesh = on_remesh_path(stage)
+        except GeometryError:
+            raise error from None
+        log.warning("the B-spline surface takes no wall: %s; building it on the remesh path", error)
+        first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
+                              again=(remesh, described), stages=stages)
+        early = {"used": "remesh", "switched_from": "bspline", "because": why,
+                 "surface": "input" if stage.prepared.surface is not None else
+                 "screened Poisson" if first[0].prepared.topology == "sphere" else
+                 "screened Poisson, trimmed open where the points stop"}
     described = first[2]
 
     def attempt(prepared, at):
         return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described),
                              stages=stages)
 
-    # Only the mass-spring and geometric walls are worth a retry: the normal and B-spline offsets
-    # fold where the organ is sharper than the wall on any outer surface, remeshed or finer. The
-    # path stays where the user chose it.
-    retry = method in ("mss", "geometric")
-    switch = options.get("route", "auto") == "auto" and retry
     best, tried = better_wall(first, attempt, switch_path=switch, refine=auto and retry)
+    if early is not None:
+        tried["path"] = early
     tried["method"] = {"used": method}
     why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
     given = options.get("options")

@@ -1,8 +1,10 @@
-"""Point-cloud utilities: principal axes, voxel-grid nodes and connected pieces.
+"""Point-cloud utilities: principal axes, voxel-grid nodes, connected pieces, oriented normals.
 
 The nodes of :func:`graph_nodes` are the vertices of the k-NN graph the
 parameterisation walks on (:mod:`thickwall.surface.parameterise`), and what
 :func:`pieces` splits into separate bodies (:func:`thickwall.pipeline.check_points`).
+:func:`oriented_normals` gives a cloud the outward normals that its surface reconstruction
+(:mod:`thickwall.mesh.reconstruct`) needs.
 """
 
 from __future__ import annotations
@@ -14,9 +16,14 @@ from scipy.spatial import cKDTree
 
 from .topology import row_keys
 
-__all__ = ["principal_axes", "graph_nodes", "pieces", "GRAPH_NODES"]
+__all__ = ["principal_axes", "graph_nodes", "pieces", "oriented_normals", "GRAPH_NODES", "NORMAL_POINTS",
+           "VOTE_POINTS"]
 
 GRAPH_NODES = 4000
+#: Neighbours whose scatter gives a point's normal line ...
+NORMAL_POINTS = 16
+#: ... and neighbours whose guide normals vote on its sign.
+VOTE_POINTS = 64
 
 
 def principal_axes(points: np.ndarray) -> np.ndarray:
@@ -80,3 +87,45 @@ def pieces(nodes: np.ndarray) -> np.ndarray:
     pairs = tree.query_pairs(4.0 * spacing, output_type="ndarray")
     graph = csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(nodes),) * 2)
     return connected_components(graph, directed=False)[1]
+
+
+def oriented_normals(points: np.ndarray, guide: np.ndarray, noise: float) -> np.ndarray:
+    """Outward unit normals of a cloud: the line from its points, the sign from a guide.
+
+    A fitted surface's normals at the points (the guide: the closed B-spline's) are outward
+    where the surface follows the points, but not where it turns away from them: near the
+    poles a closed spline puts on a cloud's cut ends its normals lie along the organ, and their
+    signs there are a toss (1.4 % wrong on the corpus's haustral tube cut at both ends). The
+    normal's line comes instead from the points themselves, the least-spread axis of each
+    point's :data:`NORMAL_POINTS` nearest, and its sign from the guide's majority over the
+    :data:`VOTE_POINTS` nearest that lie on the same sheet: parallel lines (|cos| > 0.7) within
+    ``2 noise`` of its tangent plane, so that the facing wall of a narrow section does not vote.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    guide : (n, 3) float array
+        Roughly outward normals at the points.
+    noise : float
+        The points' scatter about their surface (mm; the fit's RMS residual).
+
+    Returns
+    -------
+    (n, 3) float array
+        Unit normals; a point whose vote ties keeps the guide's sign.
+    """
+    points = np.asarray(points, float)
+    guide = np.asarray(guide, float)
+    if len(points) <= VOTE_POINTS:
+        return guide / np.linalg.norm(guide, axis=1, keepdims=True)
+    tree = cKDTree(points)
+    near = tree.query(points, k=VOTE_POINTS)[1]
+    local = points[near[:, :NORMAL_POINTS]]
+    local = local - local.mean(axis=1, keepdims=True)
+    line = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
+    offset = np.abs(np.einsum("nkj,nj->nk", points[near] - points[:, None], line))
+    same = (offset < 2.0 * noise) & (np.abs(np.einsum("nkj,nj->nk", line[near], line)) > 0.7)
+    vote = np.einsum("nk,nkj,nj->n", same, guide[near], line)
+    own = np.einsum("ij,ij->i", guide, line)
+    sign = np.where(vote != 0, np.sign(vote), np.where(own < 0, -1.0, 1.0))
+    return line * sign[:, None]

@@ -17,6 +17,7 @@ from ..surface.sample import DEFAULT_SPACING, MAX_SAMPLES, check_sample_count, d
 from ..surface.project import project as project_on_spline
 from ..surface.quadsample import project_onto_quads, quad_samples
 from ..surface.remesh import Remeshed, remesh_quads
+from ..mesh.cloud import oriented_normals
 from ..mesh.reconstruct import poisson_surface, trim_unsupported
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects
@@ -197,7 +198,8 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     if prepared.topology != "sphere" or stage.fit is None:
         raise GeometryError("only the points of a closed organ are reconstructed into a surface for the remesh path")
     inliers = prepared.points[stage.fit.weights > 0]
-    normals = stage.project(inliers)[1]
+    noise = float(stage.fit.report["data_to_surface_inliers"]["rms"])
+    normals = oriented_normals(inliers, stage.project(inliers)[1], noise)
     log.info("reconstructing a surface through the %d inlier points (screened Poisson) for the remesh path",
              len(inliers))
     surface, trimmed = trim_unsupported(poisson_surface(inliers, normals), inliers)
