@@ -149,7 +149,7 @@ def _sphere_points(n: int, seed: int, below: float = np.inf) -> tuple[np.ndarray
 
 
 
-def test_normals_take_their_line_from_the_points_and_their_sign_from_the_guides_majority():
+def test_normals_follow_the_points_and_take_each_sheets_majority_sign():
     """Points on a flattened tube (a section 2 mm across: the facing walls within the vote's
     reach but off its tangent plane), guided by the true outward normals with 10 % of them
     flipped and 10 % turned along the tube: all but a few in 10 000 oriented normals on the

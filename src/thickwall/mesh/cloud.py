@@ -90,16 +90,18 @@ def pieces(nodes: np.ndarray) -> np.ndarray:
 
 
 def oriented_normals(points: np.ndarray, guide: np.ndarray, noise: float) -> np.ndarray:
-    """Outward unit normals of a cloud: the line from its points, the sign from a guide.
+    """Outward unit normals of a cloud from a guide that may turn away from the points.
 
     A fitted surface's normals at the points (the guide: the closed B-spline's) are outward
     where the surface follows the points, but not where it turns away from them: near the
-    poles a closed spline puts on a cloud's cut ends its normals lie along the organ, and their
-    signs there are a toss (1.4 % wrong on the corpus's haustral tube cut at both ends). The
-    normal's line comes instead from the points themselves, the least-spread axis of each
-    point's :data:`NORMAL_POINTS` nearest, and its sign from the guide's majority over the
-    :data:`VOTE_POINTS` nearest that lie on the same sheet: parallel lines (|cos| > 0.7) within
-    ``2 noise`` of its tangent plane, so that the facing wall of a narrow section does not vote.
+    poles a closed spline puts on a cloud's cut ends they lie along the organ, and their signs
+    there are a toss (1.4 % wrong on the corpus's haustral tube cut at both ends). Each point's
+    own normal line is the least-spread axis of its :data:`NORMAL_POINTS` nearest; its
+    *same-sheet* neighbours are those of its :data:`VOTE_POINTS` nearest with a parallel line
+    (|cos| > 0.7) within ``2 noise`` of its tangent plane, so that the facing wall of a narrow
+    section does not count. The guide's normal is kept where it lies within 60 degrees of the
+    line (it is smoother than a line from a few noisy points), flipped where the same-sheet
+    neighbours' guides point the other way; elsewhere the line is taken, signed by them.
 
     Parameters
     ----------
@@ -112,20 +114,21 @@ def oriented_normals(points: np.ndarray, guide: np.ndarray, noise: float) -> np.
     Returns
     -------
     (n, 3) float array
-        Unit normals; a point whose vote ties keeps the guide's sign.
+        Unit normals; where the neighbours' vote ties, the guide's sign is kept.
     """
     points = np.asarray(points, float)
     guide = np.asarray(guide, float)
+    guide = guide / np.linalg.norm(guide, axis=1, keepdims=True)
     if len(points) <= VOTE_POINTS:
-        return guide / np.linalg.norm(guide, axis=1, keepdims=True)
-    tree = cKDTree(points)
-    near = tree.query(points, k=VOTE_POINTS)[1]
+        return guide
+    near = cKDTree(points).query(points, k=VOTE_POINTS)[1]
     local = points[near[:, :NORMAL_POINTS]]
     local = local - local.mean(axis=1, keepdims=True)
     line = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
     offset = np.abs(np.einsum("nkj,nj->nk", points[near] - points[:, None], line))
     same = (offset < 2.0 * noise) & (np.abs(np.einsum("nkj,nj->nk", line[near], line)) > 0.7)
-    vote = np.einsum("nk,nkj,nj->n", same, guide[near], line)
-    own = np.einsum("ij,ij->i", guide, line)
-    sign = np.where(vote != 0, np.sign(vote), np.where(own < 0, -1.0, 1.0))
-    return line * sign[:, None]
+    along = np.einsum("ij,ij->i", guide, line)
+    kept = np.abs(along) >= 0.5
+    axis = np.where(kept[:, None], guide, line * np.where(along < 0, -1.0, 1.0)[:, None])  # each on the guide's side
+    vote = np.einsum("nk,nkj,nj->n", same, guide[near], axis)
+    return axis * np.where(vote < 0, -1.0, 1.0)[:, None]

@@ -183,9 +183,10 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     organ's point cloud is reconstructed into one through its inlier points, oriented by
     the fitted spline's normals (:func:`thickwall.mesh.reconstruct.poisson_surface`). Where
     the points stop (a cloud of an organ cut at one end or both), the reconstruction's caps
-    over the cuts are trimmed off (:func:`thickwall.mesh.reconstruct.trim_unsupported`) and
-    the surface is prepared as a cut surface given as a file is (:func:`prepare`): its rims
-    stay open, the wall open at each.
+    over the cuts are trimmed off (:func:`thickwall.mesh.reconstruct.trim_unsupported`), the
+    points reconstructed again with normals oriented from themselves
+    (:func:`thickwall.mesh.cloud.oriented_normals`), and the surface is prepared as a cut
+    surface given as a file is (:func:`prepare`): its rims stay open, the wall open at each.
 
     Raises
     ------
@@ -198,10 +199,18 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     if prepared.topology != "sphere" or stage.fit is None:
         raise GeometryError("only the points of a closed organ are reconstructed into a surface for the remesh path")
     inliers = prepared.points[stage.fit.weights > 0]
-    noise = float(stage.fit.report["data_to_surface_inliers"]["rms"])
-    normals = oriented_normals(inliers, stage.project(inliers)[1], noise)
+    guide = stage.project(inliers)[1]
     log.info("reconstructing a surface through the %d inlier points (screened Poisson) for the remesh path",
              len(inliers))
+    surface, trimmed = trim_unsupported(poisson_surface(inliers, guide), inliers)
+    if not trimmed["regions"]:
+        return replace(prepared, path="remesh", surface=surface)
+    # Cut ends: the closed spline's normals turn along the organ near the poles it puts on
+    # them, so the points are oriented again (their own normal lines where the spline's turn
+    # away, signs by the majority of each sheet) and reconstructed again.
+    normals = oriented_normals(inliers, guide, float(stage.fit.report["data_to_surface_inliers"]["rms"]))
+    log.info("the points stop at %d cut end%s: reconstructing again with normals oriented from the points",
+             trimmed["regions"], "" if trimmed["regions"] == 1 else "s")
     surface, trimmed = trim_unsupported(poisson_surface(inliers, normals), inliers)
     if not trimmed["regions"]:
         return replace(prepared, path="remesh", surface=surface)
