@@ -230,13 +230,13 @@ def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkey
     than any budget), build goes on to the reconstructed surface, and report.json says why."""
     import thickwall
     from thickwall import api
-    from thickwall.errors import GeometryError
+    from thickwall.errors import FieldSizeError
 
     real = api.build_wall
 
     def no_wall_on_the_spline(stage, *args, **kwargs):
         if stage.path == "bspline":
-            raise GeometryError("the wall's distance field would need too many grid nodes")
+            raise FieldSizeError("the wall's distance field would need too many grid nodes")
         return real(stage, *args, **kwargs)
 
     monkeypatch.setattr(api, "build_wall", no_wall_on_the_spline)

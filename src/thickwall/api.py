@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, io
-from .errors import FitError, GeometryError, InputError, InvalidWallError
+from .errors import FieldSizeError, FitError, GeometryError, InputError, InvalidWallError
 from .mesh import Cloud, HexMesh, QuadSurface, TriangleSurface
 from .pipeline import FitStage, Wall, build_wall, check_wall_options, fit_stage, prepare
 from .pipeline.walls import gap_asked
@@ -453,10 +453,11 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     early = None
     try:
         first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options, stages=stages)
-    except GeometryError as error:
-        # No wall at all on the B-spline surface (a closed spline squeezed flat over a cloud's
+    except FieldSizeError as error:
+        # No wall at all on the B-spline surface: a closed spline squeezed flat over a cloud's
         # cut ends caps nearly every node, and its field's grid would be finer than any
-        # budget): the remesh path, as where its wall misses.
+        # budget. The remesh path, as where its wall misses (a wall the organ cannot hold, or
+        # one too thin for any grid, is refused there again).
         fitted = next(reversed(stages.values()), None)
         if not (switch and fitted and fitted[1].stage.path == "bspline"):
             raise

@@ -18,6 +18,11 @@ class GeometryError(ThickwallError):
     """The geometry cannot give a valid result (too few points, degenerate, ...)."""
 
 
+class FieldSizeError(GeometryError):
+    """A field solved in the wall would need more grid nodes than the budget (its grid, set by
+    the wall's target thickness, is too fine for the organ)."""
+
+
 class FitError(ThickwallError):
     """The surface fit did not converge or gave an unusable surface."""
 

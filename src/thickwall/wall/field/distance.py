@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from ...errors import GeometryError
+from ...errors import FieldSizeError, GeometryError
 from ...mesh import TriangleSurface
 from ...mesh.geometry import star_closest_finder, vertex_normals
 from ...mesh.topology import boundary_edges
@@ -86,7 +86,7 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
     inside, outside : float
         Depth of the band inside and outside the surface (mm).
     max_nodes : int
-        A band larger than this raises GeometryError.
+        A band larger than this raises FieldSizeError (a GeometryError).
 
     Returns
     -------
@@ -139,7 +139,7 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
         kept.append((frontier[keep], phi[keep], foot[keep], tri[keep], w[keep], beyond[keep]))
         count += int(keep.sum())
         if count > max_nodes:
-            raise GeometryError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
+            raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
                                 f"{h:.2g} mm; choose a thicker wall or coarser quads")
         ijk = grid.ijk(frontier[keep])
         candidates = []
