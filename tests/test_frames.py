@@ -123,3 +123,22 @@ def test_cup_field_runs_from_rim_to_the_farthest_point():
     direction, poles = harmonic_direction(cup)
     assert poles.shape == (1, 3) and np.all(np.isfinite(direction))
     assert poles[0, 2] < np.percentile(cup.points[:, 2], 5)          # the bottom of the cup
+
+
+def test_a_collapsed_cell_still_gets_orthonormal_axes(tube_wall):
+    """An invalid wall kept anyway (allow_invalid) may have a cell whose inner face lies on its
+    outer face (the column collapsed) and one whose column runs along the organ: each still
+    gets a right-handed orthonormal frame, so the FE files can be written."""
+    from fe_tubes import tube_stage
+
+    mesh = tube_wall.mesh
+    stage = tube_stage()
+    points = mesh.points.copy()
+    cell = mesh.hexahedra[0]
+    points[cell[4:8]] = points[cell[0:4]]                       # collapsed: zero through the wall
+    other = mesh.hexahedra[len(mesh.hexahedra) // 2]
+    points[other[4:8]] = points[other[0:4]] + [0.0, 0.0, 2.0]  # runs along the tube axis
+    broken = mesh.replace(points=points)
+    direction = np.tile([0.0, 0.0, 1.0], (len(stage.outer.points), 1))
+    frames = cell_frames(broken, stage.outer, direction)
+    _check_orthonormal(frames.e1, frames.e2, frames.e3)

@@ -227,7 +227,15 @@ def cell_frames(mesh: HexMesh, outer: QuadSurface, direction: np.ndarray, poles:
         raise InputError("direction must give one vector per outer node")
     poles = np.asarray(poles, dtype=float).reshape(-1, 3)
     corners = mesh.points[mesh.hexahedra[:, :8]]
-    e3 = _unit(corners[:, 4:].mean(axis=1) - corners[:, :4].mean(axis=1))
+    e3 = corners[:, 4:].mean(axis=1) - corners[:, :4].mean(axis=1)
+    flat = np.linalg.norm(e3, axis=1) == 0
+    if flat.any():
+        # A degenerate cell (an invalid wall kept with allow_invalid) whose faces share a
+        # centroid: through the wall is its outer face's normal, or z where that collapsed too.
+        face = corners[flat]
+        e3[flat] = np.cross(face[:, 2] - face[:, 0], face[:, 3] - face[:, 1])
+        e3[flat & (np.linalg.norm(e3, axis=1) == 0)] = (0.0, 0.0, 1.0)
+    e3 = _unit(e3)
     quad = np.arange(len(mesh.hexahedra)) % len(mesh.surface_quads)
     nodes = mesh.surface_quads[quad]
     along = _tangent(direction[nodes].sum(axis=1), e3)
@@ -248,7 +256,13 @@ def cell_frames(mesh: HexMesh, outer: QuadSurface, direction: np.ndarray, poles:
         use_b = np.linalg.norm(b, axis=1) > 2 * np.linalg.norm(a, axis=1)
         along[pole] = np.where(use_b[:, None], b, a)
     e2 = _unit(along)
-    e1 = _unit(np.cross(e2, e3))
+    e1 = np.cross(e2, e3)
+    lost = np.linalg.norm(e1, axis=1) < 1e-12
+    if lost.any():
+        # The field along the organ vanishes or runs through the wall there: any axis across e3.
+        seed = np.where(np.abs(e3[lost, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        e1[lost] = np.cross(seed, e3[lost])
+    e1 = _unit(e1)
     e2 = np.cross(e3, e1)
     return Frames(e1, e2, e3, pole)
 
