@@ -289,7 +289,7 @@ def test_only_the_mss_and_geometric_walls_are_built_again(cloud, monkeypatch, me
     which folds wherever the organ is sharper than the wall: those are built once."""
     asked = []
 
-    def better_wall(first, attempt, switch_path=True, refine=True):
+    def better_wall(first, attempt, switch_path=True, refine=True, remesh=None):
         asked.append((switch_path, refine))
         raise _Reached
     monkeypatch.setattr(api, "better_wall", better_wall)

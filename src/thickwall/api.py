@@ -53,7 +53,7 @@ from .pipeline.walls import gap_asked
 from .pipeline.stages import on_remesh_path
 from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fit_summary
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
-    method_reason, rank, wall_problems
+    method_reason, rank, remesh_source, wall_problems
 from .wall.layers import LayerSpec, layer_spec, parse_list
 from .wall.offset import GeometricOptions
 
@@ -444,7 +444,15 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     # The outer surfaces fitted or remeshed in this build, by input and spacing: the retries
     # below build other walls on the same surfaces (the same every time: both paths are
     # deterministic), and remeshing a real organ again takes 5-10 s.
-    stages = {}
+    stages, remeshed = {}, {}
+
+    def remesh(stage):
+        # A B-spline stage's input made ready for the remesh path once per build (a cloud's
+        # reconstruction takes 8 s or more, twice where it is trimmed at a cut).
+        if id(stage) not in remeshed:
+            remeshed[id(stage)] = (stage, on_remesh_path(stage))
+        return remeshed[id(stage)][1]
+
     # Only the mass-spring and geometric walls are worth a retry: the normal and B-spline offsets
     # fold where the organ is sharper than the wall on any outer surface, remeshed or finer. The
     # path stays where the user chose it.
@@ -464,23 +472,21 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         stage, described = fitted[1].stage, fitted[2]
         why = f"no wall ({error})"
         try:
-            remesh = on_remesh_path(stage)
+            prepared = remesh(stage)
         except GeometryError:
             raise error from None
         log.warning("the B-spline surface takes no wall: %s; building it on the remesh path", error)
         first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                              again=(remesh, described), stages=stages)
+                              again=(prepared, described), stages=stages)
         early = {"used": "remesh", "switched_from": "bspline", "because": why,
-                 "surface": "input" if stage.prepared.surface is not None else
-                 "screened Poisson" if first[0].prepared.topology == "sphere" else
-                 "screened Poisson, trimmed open where the points stop"}
+                 "surface": remesh_source(stage, prepared)}
     described = first[2]
 
     def attempt(prepared, at):
         return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described),
                              stages=stages)
 
-    best, tried = better_wall(first, attempt, switch_path=switch, refine=auto and retry)
+    best, tried = better_wall(first, attempt, switch_path=switch, refine=auto and retry, remesh=remesh)
     if early is not None:
         tried["path"] = early
     tried["method"] = {"used": method}
@@ -494,7 +500,8 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
             return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
                                  again=(prepared, described), check=check, stages=stages)
         try:
-            return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto)
+            return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto,
+                               remesh=remesh)
         except (GeometryError, FitError) as error:
             log.warning("no %s (%s)", what, error)
             return None

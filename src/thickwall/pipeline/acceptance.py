@@ -101,7 +101,16 @@ def wall_problems(report: dict) -> list[str]:
     return problems
 
 
-def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
+def remesh_source(stage, remeshed) -> str:
+    """What the remesh path walled in place of B-spline-path ``stage``: ``"input"`` (the input
+    triangles), ``"screened Poisson"`` (a surface reconstructed through a closed organ's points)
+    or ``"screened Poisson, trimmed open where the points stop"``; ``remeshed``: its Prepared."""
+    if stage.prepared.surface is not None:
+        return "input"
+    return "screened Poisson" if remeshed.topology == "sphere" else "screened Poisson, trimmed open where the points stop"
+
+
+def better_wall(first, attempt, switch_path: bool = True, refine: bool = True, remesh=None):
     """The better of a wall and its retries (see the module's docstring), and what was tried.
 
     Parameters
@@ -118,6 +127,9 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
     refine : bool
         Whether a remeshed wall may be retried on finer quads (false where the user chose
         the spacing).
+    remesh : callable(stage) -> Prepared, optional
+        The input of a B-spline-path stage made ready for the remesh path (a caller's cache
+        of :func:`~thickwall.pipeline.stages.on_remesh_path`, the default).
 
     Returns
     -------
@@ -139,11 +151,10 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True):
             surface = "input" if stage.prepared.surface is not None else "screened Poisson"
             how = "on the remesh path (" + ("the input triangles remeshed)" if surface == "input" else
                                             "a surface reconstructed through the points, remeshed)")
-            best, won = _retry(best, attempt, lambda: on_remesh_path(stage), stage.spacing,
+            best, won = _retry(best, attempt, lambda: (remesh or on_remesh_path)(stage), stage.spacing,
                                f"the B-spline wall has {why}", how)
-            if won and surface != "input" and best[0].prepared.topology != "sphere":
-                surface = "screened Poisson, trimmed open where the points stop"
-            path = ({"used": "remesh", "switched_from": "bspline", "because": why, "surface": surface} if won
+            path = ({"used": "remesh", "switched_from": "bspline", "because": why,
+                     "surface": remesh_source(stage, best[0].prepared)} if won
                     else {"used": "bspline", "tried": ["remesh"]})
     stage = best[0]
     if refine and stage.path == "remesh":
