@@ -100,7 +100,7 @@ def _overlap_pairs(ca, ra, cb=None, rb=None):
     return sphere_pairs(ca, ra, cb, rb, *tree, same)
 
 
-def _workers(count: int) -> int:
+def query_workers(count: int) -> int:
     """Threads for a k-d tree query of ``count`` points: one for a few thousand (starting threads costs more)."""
     return 1 if count < 4096 else -1
 
@@ -219,7 +219,7 @@ def star_closest_finder(vertices, triangles, k: int = 3):
         dist, tri, weights = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros((n, 3))
         for s in range(0, n, _BUDGET):
             idx = np.arange(s, min(n, s + _BUDGET))
-            near = used[tree.query(q[idx], k=k, workers=_workers(len(idx)))[1].reshape(len(idx), k)]
+            near = used[tree.query(q[idx], k=k, workers=query_workers(len(idx)))[1].reshape(len(idx), k)]
             counts = start[near + 1] - start[near]                        # (c, k)
             total = counts.sum(axis=1)
             rows = np.repeat(idx, total)

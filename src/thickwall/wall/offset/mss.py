@@ -77,6 +77,7 @@ from scipy.spatial import cKDTree
 
 from ...errors import GeometryError
 from ...mesh import QuadSurface
+from ...mesh.geometry import query_workers
 from ...mesh.topology import row_keys, unique_edges
 from ..quality import scaled_jacobians
 from . import kernels
@@ -349,7 +350,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
 
     lattice, constants = step_constants()
     pairs, x_searched = contact_candidates()
-    nearest = tree.query(x, workers=-1)[1].astype(np.int64)
+    nearest = tree.query(x, workers=query_workers(len(x)))[1].astype(np.int64)
     walked_at, slack = x.copy(), np.zeros(n_nodes)       # where each particle last walked, how far it may go
     depth = np.zeros(n_nodes)
     steps, converged = 0, False
@@ -369,7 +370,7 @@ def offset_mss(outer: QuadSurface, thickness: np.ndarray, reference_points: np.n
         if steps % options.projection_every == 0:
             # The walk downhill finds the nearest sample of a moving particle; this global
             # search makes sure it is not a local one.
-            start = coarse[coarse_tree.query(x, workers=-1)[1]].astype(np.int64)
+            start = coarse[coarse_tree.query(x, workers=query_workers(len(x)))[1]].astype(np.int64)
             kernels.track_nearest(x, start, reference_points, neighbours)
             closer = np.sum((reference_points[start] - x) ** 2, axis=1) \
                 < np.sum((reference_points[nearest] - x) ** 2, axis=1)
