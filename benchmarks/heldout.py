@@ -694,6 +694,14 @@ def cases() -> dict:
              [], 5.5, 3, phantom_rectum),
         Case("w0_s_rectum", "dev", "surface", "corpus S-rectum (closed), moved and warped (seed 0)",
              "s_rectum_w0.stl", [], 5.5, 3, warped(corpus_source("s_rectum"), 0)),
+        # development clouds of cut organs (seeds 5-7, never in a held-out set), for the trimmed
+        # reconstruction's rim: what is tuned on them is then judged on the fifth held-out set
+        Case("w5_haustral_cut_cloud", "dev", "cloud", "corpus haustral tube cut at both ends, warped (seed 5), "
+             "40K points", "haustral_cut2_w5.xyz", [], 2.5, 2, warped_cloud(corpus_source("haustral_tube", 2), 5)),
+        Case("w6_s_rectum_cut1_cloud", "dev", "cloud", "corpus S-rectum cut at one end, warped (seed 6), 40K points",
+             "s_rectum_cut1_w6.xyz", [], 5.5, 3, warped_cloud(corpus_source("s_rectum", 1), 6)),
+        Case("w7_tapered_cut2_cloud", "dev", "cloud", "corpus tapered tube cut at both ends, warped (seed 7), "
+             "40K points", "tapered_cut2_w7.xyz", [], 2.5, 2, warped_cloud(corpus_source("tapered_tube", 2), 7)),
     ]
     return {case.name: case for case in listed}
 

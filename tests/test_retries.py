@@ -206,6 +206,28 @@ def test_the_cap_over_a_cut_cloud_is_trimmed_open_at_the_cut():
     assert len(trimmed.triangles) == len(surface.triangles) - record["triangles"]
 
 
+def test_the_lip_past_a_trimmed_cut_is_eroded_back_to_the_points():
+    """The cut cup's rim, trimmed at the support radius, is eroded back: no rim vertex is then
+    farther than half the support radius from a point (the lip reached the radius itself), the
+    rim runs within 1 mm of the cut plane, and the sphere below the cut keeps its triangles."""
+    from scipy.spatial import cKDTree
+
+    from thickwall.mesh.reconstruct import RIM_FACTOR, TRIM_FACTOR, trim_unsupported
+    from thickwall.mesh.topology import boundary_components
+
+    points, normals = _sphere_points(8000, 5, below=10.0)
+    surface = poisson_surface(points, normals, depth=6)
+    trimmed, record = trim_unsupported(surface, points)
+    assert record["eroded"] > 0
+    rim = np.asarray(trimmed.points)[boundary_components(trimmed.triangles, len(trimmed.points))[0]]
+    reach = RIM_FACTOR / TRIM_FACTOR * record["radius_mm"]
+    assert np.max(cKDTree(points).query(rim)[0]) < 0.5 * record["radius_mm"]
+    assert np.all(rim[:, 2] < 10.0 + reach + 1.0) and np.median(rim[:, 2]) > 10.0 - 1.0
+    below = np.asarray(surface.points)[:, 2] < 10.0 - 2.0
+    kept = cKDTree(np.asarray(trimmed.points)).query(np.asarray(surface.points)[below])[0]
+    assert np.all(kept < 1e-9)
+
+
 @pytest.mark.slow
 def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     """A cup (one round end, cut at the other) as 20K noisy points: the closed B-spline squeezes

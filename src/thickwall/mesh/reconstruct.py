@@ -24,7 +24,12 @@ closed organs the farthest vertex lies within 4 of them), and a region of unsupp
 vertices is a cut only where it reaches ``DEPTH_FACTOR`` times as far from the points (a
 cap spans the organ's cross-section, a few millimetres at the least; a vertex that noise
 leaves a little far does not). The surface keeps its rim there, open, as
-a cut surface given as a file does.
+a cut surface given as a file does. Cut at the support radius, that rim is still a lip of
+invented surface beyond the last points (on a haustral tube cut at both ends, 40K points
+with 0.3 mm noise: 1.8 mm at RMS around its rims, its wall's outer side 0.53 mm RMS from the
+truth); the lip is eroded back to ``RIM_FACTOR`` median distances from the points, along a
+level line of the distance averaged over a few rings (:func:`_eroded`), so the rim follows
+the points smoothly (that tube's outer side 0.12 mm RMS from the truth).
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "poisson_surface", "trim_unsupported"]
+__all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "RIM_FACTOR", "poisson_surface", "trim_unsupported"]
 
 #: Octree depth of the reconstruction.
 POISSON_DEPTH = 9
@@ -48,6 +53,11 @@ POISSON_DEPTH = 9
 TRIM_FACTOR = 6.0
 #: ... and a region of them is a cut when it reaches this many support radii from the points.
 DEPTH_FACTOR = 1.5
+#: Past the trimmed rim the reconstruction still runs on as far as the support radius: its lip
+#: is eroded back to where a point lies within this many median vertex-to-point distances.
+RIM_FACTOR = 2.0
+#: Rounds of neighbour averaging of the distance to the points before the lip is cut.
+RIM_SMOOTHING = 5
 
 
 def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSON_DEPTH) -> TriangleSurface:
@@ -120,16 +130,18 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
         one of them at least ``DEPTH_FACTOR`` times as far) and every triangle touching it are removed.
     dict
         ``radius_mm``, ``regions`` (trimmed), ``triangles`` (removed), ``farthest_mm``
-        (the farthest vertex from the points before trimming).
+        (the farthest vertex from the points before trimming), ``eroded`` (vertices of the
+        rim's lip removed after).
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components as components
     from scipy.spatial import cKDTree
 
     vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
-    distance = cKDTree(np.asarray(points, float)).query(vertices)[0]
+    tree = cKDTree(np.asarray(points, float))
+    distance = tree.query(vertices)[0]
     radius = factor * float(np.median(distance[np.unique(triangles)]))
-    record = {"radius_mm": radius, "regions": 0, "triangles": 0, "farthest_mm": float(distance.max())}
+    record = {"radius_mm": radius, "regions": 0, "triangles": 0, "farthest_mm": float(distance.max()), "eroded": 0}
     far = distance > radius
     if not far.any():
         return surface, record
@@ -145,11 +157,49 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
     if not cut.any():
         return surface, record
     keep = ~cut[triangles].any(axis=1)
-    kept = TriangleSurface(vertices, triangles[keep])
-    pieces = surface_pieces(kept)
-    trimmed = pieces[0]
-    record.update(regions=int(len(np.unique(label[cut]))), triangles=int(len(triangles) - len(trimmed.triangles)))
+    trimmed = surface_pieces(TriangleSurface(vertices, triangles[keep]))[0]
+    record["regions"] = int(len(np.unique(label[cut])))
     log.info("trimmed %d region%s of the reconstruction that no point supports (%d triangles farther than %.2g mm "
              "from the points, up to %.3g mm): the surface is left open there", record["regions"],
-             "" if record["regions"] == 1 else "s", record["triangles"], radius, record["farthest_mm"])
-    return trimmed, record
+             "" if record["regions"] == 1 else "s", len(triangles) - len(trimmed.triangles), radius,
+             record["farthest_mm"])
+    eroded = _eroded(trimmed, tree, RIM_FACTOR * radius / factor)
+    record.update(triangles=int(len(triangles) - len(eroded.triangles)),
+                  eroded=int(len(trimmed.points) - len(eroded.points)))
+    return eroded, record
+
+
+def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
+    """``surface`` less its rim's lip: the vertices farther than ``reach`` from every point of
+    ``tree`` (a k-d tree of the points) that are joined to the open rim through such vertices,
+    and every triangle touching them; its largest piece. ``surface`` itself if none is."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as components
+
+    from .topology import boundary_edges
+
+    vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
+    n = len(vertices)
+    edges = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    # The distance to the nearest point rises and falls between the points; averaged over a few
+    # rings of neighbours, its level line, where the lip is cut, runs smoothly along the rim.
+    distance = tree.query(vertices)[0]
+    degree = np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
+    for _ in range(RIM_SMOOTHING):
+        distance = 0.5 * distance + 0.5 * (np.bincount(edges[:, 0], distance[edges[:, 1]], n)
+                                           + np.bincount(edges[:, 1], distance[edges[:, 0]], n)) / degree
+    far = distance > reach
+    rim = np.unique(boundary_edges(triangles))
+    if not far[rim].any():
+        return surface
+    edges = edges[far[edges].all(axis=1)]
+    label = components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
+                       directed=False)[1]
+    lip = far & np.isin(label, label[rim[far[rim]]])
+    keep = ~lip[triangles].any(axis=1)
+    if not keep.any():
+        return surface
+    eroded = surface_pieces(TriangleSurface(vertices, triangles[keep]))[0]
+    log.info("eroded the trimmed rim back to the points: %d vertices farther than %.2g mm from them removed",
+             int(lip.sum()), reach)
+    return eroded
