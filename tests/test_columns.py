@@ -86,3 +86,24 @@ def test_s_rectum_keeps_its_thickness_at_edges_sharper_than_the_wall():
     free = wall.node_thickness >= 5.5 * 0.95
     assert free.mean() > 0.9
     assert np.mean(np.abs(wall.measured_thickness[free] / 5.5 - 1) <= 0.1) >= 0.95
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_column_directions_match_the_reference(seed):
+    """The compiled rounds give the numpy reference's directions on a lens whose edges converge
+    faster than the focus (nodes jittered, thickness varying), to rounding."""
+    from thickwall.wall.offset.common import column_directions_reference
+
+    rng = np.random.default_rng(seed)
+    points, normals, quads = ring_lattice(30.0, n_theta=120, n_z=4)
+    theta = np.arctan2(points[:, 1], points[:, 0])
+    points = points * np.array([1.0, 0.2, 1.0]) + rng.normal(0, 0.05, points.shape)
+    normals = np.stack([0.2 * np.cos(theta), np.sin(theta), np.zeros(len(theta))], 1)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    springs = lattice_springs(quads)
+    t = rng.uniform(3.0, 6.0, len(points))
+    for rounds in (1, 7, 200):
+        fast = column_directions(points, normals, springs, t, 0.5, rounds)
+        slow = column_directions_reference(points, normals, springs, t, 0.5, rounds)
+        assert not np.allclose(slow, normals)
+        assert np.allclose(fast, slow, rtol=0, atol=1e-12)

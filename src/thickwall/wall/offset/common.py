@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-__all__ = ["inner_normals", "quad_normals", "quads_keep_orientation", "column_directions", "crease_cells"]
+__all__ = ["inner_normals", "quad_normals", "quads_keep_orientation", "column_directions",
+           "column_directions_reference", "crease_cells"]
 
 
 def quad_normals(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
@@ -54,6 +56,70 @@ def quads_keep_orientation(points: np.ndarray, quads: np.ndarray, reference_norm
 
 def column_directions(points: np.ndarray, normals: np.ndarray, springs: np.ndarray, thickness: np.ndarray,
                       focus: float, rounds: int = 200) -> np.ndarray:
+    """:func:`column_directions_reference`, compiled (:func:`_directions_kernel`: one pass over the
+    springs per round instead of some twenty array operations; on the rectum phantom's 3.5K
+    particles 200 rounds took 0.2-0.37 s, a third to a half of its mass-spring offset)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    springs = np.ascontiguousarray(springs, dtype=np.int64)
+    i, j = springs[:, 0], springs[:, 1]
+    vec = points[j] - points[i]
+    length2 = np.einsum("ek,ek->e", vec, vec)
+    weight = 1.0 / np.sqrt(np.maximum(length2, 1e-24))
+    total_weight = np.maximum(np.bincount(springs.ravel(), np.r_[weight, weight], len(points)), 1e-300)
+    depth = 0.5 * (np.asarray(thickness, dtype=np.float64)[i] + np.asarray(thickness, dtype=np.float64)[j])
+    m = np.array(normals, dtype=np.float64, copy=True, order="C")
+    _directions_kernel(m, springs, vec, length2, weight, total_weight, depth, float(focus), int(rounds))
+    return m
+
+
+@njit(cache=True)
+def _directions_kernel(m, springs, vec, length2, weight, total_weight, depth, focus, rounds):
+    """The rounds of :func:`column_directions_reference` on ``m`` (n, 3), in place, in its order of sums."""
+    n, e = len(m), len(springs)
+    bad = np.zeros(n, np.bool_)
+    spread = np.zeros(n, np.bool_)
+    total_i = np.zeros((n, 3))
+    total_j = np.zeros((n, 3))
+    for _ in range(rounds):
+        bad[:] = False
+        any_converging = False
+        for s in range(e):
+            a, b = springs[s, 0], springs[s, 1]
+            c = ((m[b, 0] - m[a, 0]) * vec[s, 0] + (m[b, 1] - m[a, 1]) * vec[s, 1]
+                 + (m[b, 2] - m[a, 2]) * vec[s, 2]) / length2[s] * depth[s]
+            if c > focus:
+                bad[a] = True
+                bad[b] = True
+                any_converging = True
+        if not any_converging:
+            break
+        spread[:] = bad
+        for s in range(e):
+            a, b = springs[s, 0], springs[s, 1]
+            if bad[a] or bad[b]:
+                spread[a] = True
+                spread[b] = True
+        total_i[:] = 0.0
+        total_j[:] = 0.0
+        for s in range(e):
+            a, b = springs[s, 0], springs[s, 1]
+            if spread[a]:
+                for k in range(3):
+                    total_i[a, k] += weight[s] * m[b, k]
+            if spread[b]:
+                for k in range(3):
+                    total_j[b, k] += weight[s] * m[a, k]
+        for p in range(n):
+            if spread[p]:
+                x = (total_i[p, 0] + total_j[p, 0]) / total_weight[p]
+                y = (total_i[p, 1] + total_j[p, 1]) / total_weight[p]
+                z = (total_i[p, 2] + total_j[p, 2]) / total_weight[p]
+                size = np.sqrt(x * x + y * y + z * z)
+                m[p, 0], m[p, 1], m[p, 2] = x / size, y / size, z / size
+
+
+def column_directions_reference(points: np.ndarray, normals: np.ndarray, springs: np.ndarray,
+                                thickness: np.ndarray, focus: float, rounds: int = 200) -> np.ndarray:
     """Unit directions (n, 3) along which the particles are driven: the outer normals,
     smoothed where they converge faster than to a focus at depth ``thickness / focus``.
 
