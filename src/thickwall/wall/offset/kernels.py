@@ -98,23 +98,28 @@ def cells_ok(inner, outer, quads, reference_normals, min_sine, min_jacobian):
 
 
 @njit(cache=True, inline="always")
-def _walk(x, p, best, samples, neighbours):
+def _walk_gap(x, p, best, samples, neighbours):
     """From sample ``best``, walk downhill to a sample nearer ``x[p]`` than all its neighbours.
 
-    Returns that sample and its squared distance.
+    Returns that sample, its squared distance, and the squared distance of the nearest of its
+    neighbours (the walk's last pass over them, where none was nearer, measures them all).
     """
     dx, dy, dz = _sub(samples, best, x, p)
     best_d = dx * dx + dy * dy + dz * dz
     moved = True
+    other = np.inf
     while moved:
         moved = False
+        other = np.inf
         here = best
         for s in neighbours[here]:
             dx, dy, dz = _sub(samples, s, x, p)
             d = dx * dx + dy * dy + dz * dz
             if d < best_d:
                 best, best_d, moved = s, d, True
-    return best, best_d
+            else:
+                other = min(other, d)
+    return best, best_d, other
 
 
 @njit(cache=True)
@@ -131,7 +136,7 @@ def track_nearest(x, nearest, samples, neighbours):
         The k nearest other samples of each sample.
     """
     for p in range(len(x)):
-        nearest[p] = _walk(x, p, nearest[p], samples, neighbours)[0]
+        nearest[p] = _walk_gap(x, p, nearest[p], samples, neighbours)[0]
 
 
 @njit(cache=True)
@@ -147,14 +152,9 @@ def follow_nearest(x, nearest, samples, neighbours, anchor, slack):
         dx, dy, dz = _sub(x, p, anchor, p)
         if 4.0 * (dx * dx + dy * dy + dz * dz) < slack[p] * slack[p]:
             continue
-        best, best_d = _walk(x, p, nearest[p], samples, neighbours)
+        best, best_d, other = _walk_gap(x, p, nearest[p], samples, neighbours)
         nearest[p] = best
-        best_d = np.sqrt(best_d)
-        gap = np.inf
-        for s in neighbours[best]:
-            dx, dy, dz = _sub(samples, s, x, p)
-            gap = min(gap, np.sqrt(dx * dx + dy * dy + dz * dz) - best_d)
-        slack[p] = max(gap, 0.0)
+        slack[p] = max(np.sqrt(other) - np.sqrt(best_d), 0.0)
         for k in range(3):
             anchor[p, k] = x[p, k]
 
