@@ -62,6 +62,11 @@ def test_walls_rank_validity_first_then_the_criteria_then_the_worst_cell():
     assert ranked(wall_report(worst=0.21)) > ranked(wall_report(worst=0.19))
     assert ranked(wall_report(worst=0.25)) > ranked(wall_report(worst=0.4), fitted(0.35, 1.0))
     assert ranked(wall_report(worst=0.3)) > ranked(wall_report(worst=0.25))
+    # of two invalid walls, the one with fewer invalid cells, whatever its worst cell
+    assert ranked(wall_report(inverted=51, overlapping=110, worst=-0.69)) \
+        > ranked(wall_report(inverted=1902, overlapping=4488, worst=-0.68))
+    assert ranked(wall_report(inverted=3, worst=-0.2)) > ranked(wall_report(inverted=3, worst=-0.3))
+    assert ranked(wall_report(overlapping=10, worst=0.4)) > ranked(wall_report(inverted=2, worst=-0.3))
 
 
 def stage(path="bspline", spacing=2.0, surface=True, rms=0.1):

@@ -75,12 +75,17 @@ def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
 
 
 def rank(stage, wall) -> tuple:
-    """Walls by merit: valid, on target, worst cell over MIN_SCALED_JACOBIAN, outer surface
-    within REMESH_ERROR of the input, then the worst cell's scaled Jacobian."""
+    """Walls by merit: valid; of two invalid walls, fewer inverted or degenerate cells (a solver
+    stops at the first), then fewer overlapping ones; on target, worst cell over
+    MIN_SCALED_JACOBIAN, outer surface within REMESH_ERROR of the input, then the worst cell's
+    scaled Jacobian. (Without the counts, a wall of 1902 inverted cells outranked one of 51 whose
+    worst cell was 0.01 lower: held-out set 5's tapered tube.)"""
     report, error = wall.report, stage.report.get("data_to_surface_inliers", {})
     close = error.get("rms", 0) <= REMESH_ERROR[0] and error.get("p99", 0) <= REMESH_ERROR[1]
     worst = report["scaled_jacobian"]["min"]
-    return (report["valid"], not wall_problems(report), worst >= MIN_SCALED_JACOBIAN, close, worst)
+    broken = report["inverted_cells"] + report["degenerate_cells"]
+    return (report["valid"], -broken, -report["overlapping_cells"], not wall_problems(report),
+            worst >= MIN_SCALED_JACOBIAN, close, worst)
 
 
 def wall_problems(report: dict) -> list[str]:
