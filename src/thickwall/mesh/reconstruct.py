@@ -127,7 +127,8 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
     TriangleSurface
         ``surface`` itself where nothing is trimmed; else its largest piece once each
         unsupported region (connected vertices farther than the radius from every point,
-        one of them at least ``DEPTH_FACTOR`` times as far) and every triangle touching it are removed.
+        one of them at least ``DEPTH_FACTOR`` times as far) and every triangle touching it are removed,
+        and the lip left past the last points eroded (:func:`_eroded`).
     dict
         ``radius_mm``, ``regions`` (trimmed), ``triangles`` (removed), ``farthest_mm``
         (the farthest vertex from the points before trimming), ``eroded`` (vertices of the
