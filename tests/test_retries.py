@@ -271,6 +271,24 @@ def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkey
     assert "too many grid nodes" in path["because"]
     assert built.report["valid"] and built.fit.stage.path == "remesh"
 
+
+def test_no_wall_on_either_path_says_so_for_both(monkeypatch):
+    """Where the reconstructed surface takes no wall either, the error names both surfaces."""
+    import thickwall
+    from thickwall import api
+    from thickwall.errors import FieldSizeError
+
+    def no_wall(stage, *args, **kwargs):
+        raise FieldSizeError(f"no grid on the {stage.path} path")
+
+    monkeypatch.setattr(api, "build_wall", no_wall)
+    points, _ = _sphere_points(20_000, 6)
+    with pytest.raises(FieldSizeError) as caught:
+        thickwall.build(points, 3.0, 2)
+    message = str(caught.value)
+    assert "no grid on the bspline path" in message and "no grid on the remesh path" in message
+    assert "screened Poisson surface of the remesh path" in message
+
 @pytest.mark.slow
 def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
     """The corpus's collapsed rectum (a 4 mm thick section on its middle) as a 0.8 mm label

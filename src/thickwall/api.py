@@ -476,8 +476,15 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         except GeometryError:
             raise error from None
         log.warning("the B-spline surface takes no wall: %s; building it on the remesh path", error)
-        first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                              again=(prepared, described), stages=stages)
+        try:
+            first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
+                                  again=(prepared, described), stages=stages)
+        except FieldSizeError as again:
+            # Both surfaces squeezed flat (a reconstruction through the points of a collapsed
+            # section can be too): say so for both, not only for the second.
+            raise FieldSizeError(f"no wall on the B-spline surface ({error}) nor on the {remesh_source(stage, prepared)} "
+                                 f"surface of the remesh path ({again}): the organ may be collapsed or its points "
+                                 "too sparse where it is cut; give its surface instead") from None
         early = {"used": "remesh", "switched_from": "bspline", "because": why,
                  "surface": remesh_source(stage, prepared)}
     described = first[2]
