@@ -134,8 +134,6 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
         (the farthest vertex from the points before trimming), ``eroded`` (vertices of the
         rim's lip removed after).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components as components
     from scipy.spatial import cKDTree
 
     vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
@@ -146,12 +144,7 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
     far = distance > radius
     if not far.any():
         return surface, record
-    # Regions: far vertices linked by triangle edges between far vertices.
-    edges = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    edges = edges[far[edges].all(axis=1)]
-    n = len(vertices)
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    label = components(graph, directed=False)[1]
+    label = _regions(triangles, far)
     depth = np.zeros(label.max() + 1)
     np.maximum.at(depth, label[far], distance[far])
     cut = far & (depth[label] >= DEPTH_FACTOR * radius)
@@ -174,9 +167,6 @@ def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
     """``surface`` less its rim's lip: the vertices farther than ``reach`` from every point of
     ``tree`` (a k-d tree of the points) that are joined to the open rim through such vertices,
     and every triangle touching them; its largest piece. ``surface`` itself if none is."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components as components
-
     from .topology import boundary_edges
 
     vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
@@ -193,9 +183,7 @@ def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
     rim = np.unique(boundary_edges(triangles))
     if not far[rim].any():
         return surface
-    edges = edges[far[edges].all(axis=1)]
-    label = components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
-                       directed=False)[1]
+    label = _regions(triangles, far)
     lip = far & np.isin(label, label[rim[far[rim]]])
     keep = ~lip[triangles].any(axis=1)
     if not keep.any():
@@ -204,3 +192,16 @@ def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
     log.info("eroded the trimmed rim back to the points: %d vertices farther than %.2g mm from them removed",
              int(lip.sum()), reach)
     return eroded
+
+
+def _regions(triangles: np.ndarray, far: np.ndarray) -> np.ndarray:
+    """A region label per vertex: ``far`` vertices linked by triangle edges between ``far`` vertices
+    share one (every other vertex is a region of its own)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    edges = edges[far[edges].all(axis=1)]
+    n = len(far)
+    return connected_components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
+                                directed=False)[1]
