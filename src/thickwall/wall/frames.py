@@ -231,7 +231,8 @@ def cell_frames(mesh: HexMesh, outer: QuadSurface, direction: np.ndarray, poles:
     flat = np.linalg.norm(e3, axis=1) == 0
     if flat.any():
         # A degenerate cell (an invalid wall kept with allow_invalid) whose faces share a
-        # centroid: through the wall is its outer face's normal, or z where that collapsed too.
+        # centroid: through the wall is the normal of its face 0-3 (pointing to face 4-7, as e3 does), or z
+        # where that collapsed too.
         face = corners[flat]
         e3[flat] = np.cross(face[:, 2] - face[:, 0], face[:, 3] - face[:, 1])
         e3[flat & (np.linalg.norm(e3, axis=1) == 0)] = (0.0, 0.0, 1.0)
