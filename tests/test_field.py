@@ -535,6 +535,69 @@ def test_the_wall_is_thinned_where_its_columns_fold_and_only_there(sphere, monke
     assert result.report["thinned_nodes"] == int(result.thinned.sum())
 
 
+def test_a_thinning_round_keeps_the_sites_it_mends_and_not_those_it_spoils(sphere, monkeypatch, caplog):
+    # Two folded caps: thinning mends the first (it folds only deeper than 1.7 mm) and spoils
+    # the second (thinned under 1.7 mm, a fold three times as wide). The round as a whole is
+    # worse, so a round judged only by its totals would keep both folds; judged by region, the
+    # first is thinned and mended, the second keeps its depth (and its fold).
+    from thickwall.wall.offset import geometric
+
+    stage = fit_stage(prepare(sphere), 1.0)
+    outer = stage.outer
+    mended = np.flatnonzero(outer.points[:, 0] > 0.985 * R)
+    spoiled = np.flatnonzero(outer.points[:, 0] < -0.985 * R)
+    wide = np.flatnonzero(outer.points[:, 0] < -0.95 * R)          # the spoiled cap's wider fold
+    assert 3 * len(spoiled) < len(wide) < 0.05 * len(outer.points)
+    real = geometric._columns
+
+    def folding(outer, field, levels, level_at, depth, h, options, **kwargs):
+        columns, inner, stats = real(outer, field, levels, level_at, depth, h, options, **kwargs)
+        fold = np.concatenate([mended[depth[mended] > 1.7], spoiled[depth[spoiled] > 1.7],
+                               wide if (depth[spoiled] < 1.7).any() else []]).astype(int)
+        columns = columns.copy()
+        columns[1:, fold] = columns[0, fold] + 0.5 * (columns[0, fold] - columns[-1, fold])
+        return columns, outer.with_points(columns[-1], inner.normals), stats
+
+    monkeypatch.setattr(geometric, "_columns", folding)
+    with caplog.at_level("WARNING"):
+        result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), np.linspace(0, 1, 3))
+    assert "thinned at" in caplog.text
+    depth = closest_points(result.columns[-1], stage.outer_reference.points, stage.outer_reference.triangles)[0]
+    np.testing.assert_allclose(depth[mended], 1.6, atol=2e-3)
+    assert result.thinned[mended].all() and not result.thinned[wide].any()
+    worst = scaled_jacobians(*_column_cells(result.columns, outer.quads)).reshape(2, -1).min(axis=0)
+    on_mended = np.isin(outer.quads, mended).any(axis=1)
+    on_spoiled = np.isin(outer.quads, spoiled).any(axis=1)
+    assert worst[on_mended].min() > 0.2 and worst[on_spoiled].min() < 0      # the second fold is left
+    assert not (worst[np.isin(outer.quads, wide).any(axis=1) & ~on_spoiled] < 0).any()   # and not widened
+
+
+def test_the_regions_a_thinning_round_made_worse_are_its_pieces_with_more_invalid_quads():
+    from thickwall.wall.offset.geometric import _worse_regions
+
+    # A strip of 6 quads over nodes 0-13 (top row 0-6, bottom 7-13); two pieces of changed nodes.
+    quads = np.array([[k, k + 1, k + 8, k + 7] for k in range(6)])
+    changed = np.zeros(14, bool)
+    changed[[0, 7]] = True                        # piece one: quad 0
+    changed[[4, 5, 11, 12]] = True                # piece two: quads 3, 4, 5
+    none = np.zeros(6, bool)
+
+    def masks(invalid, failing):
+        i, f = none.copy(), none.copy()
+        i[invalid], f[failing] = True, True
+        return (int(i.sum()), int((f | i).sum()), f | i, i)
+
+    before = masks([], [0, 4])
+    # piece one mended, piece two folded where it was poor: piece two is worse
+    worse = _worse_regions(quads, changed, before, masks([4], [4]))
+    assert worse.tolist() == [False] * 4 + [True, True] + [False] * 5 + [True, True, False]
+    # fewer invalid quads outweighs more poor ones; more poor ones alone are no worse, nor the same counts
+    assert not _worse_regions(quads, changed, masks([4], [0, 4]), masks([], [0, 3, 4, 5])).any()
+    assert not _worse_regions(quads, changed, masks([], [0]), masks([], [0, 3, 4, 5])).any()
+    assert not _worse_regions(quads, changed, before, before).any()
+    assert not _worse_regions(quads, np.zeros(14, bool), before, masks([0], [0])).any()
+
+
 def test_a_wall_that_would_need_more_than_its_budget_thinned_is_left_as_it_is(sphere, monkeypatch, caplog):
     stage = fit_stage(prepare(sphere), 2.0)
     outer = stage.outer

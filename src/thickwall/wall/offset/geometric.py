@@ -32,9 +32,13 @@ finer than the grid (the shared real rectum at 5.5 mm has such a site where thre
 Where cells then still fold, cross, or have a scaled Jacobian under ``thin_below`` after the
 optimisers, the wall is thinned there (depth times ``thin_factor``, spread by the slope limit)
 and solved again, while each round leaves fewer such cells and at most ``thin_budget`` of the
-nodes end over 10 % short; those nodes keep their target and count as short of it. A thin
-wall's columns end before the focus, so the fix converges to a valid wall; over a collapsed
-section the gap kept open (build's retry) is the fix instead, at the wall's thickness.
+nodes end over 10 % short; those nodes keep their target and count as short of it. A round that
+leaves no fewer such cells is judged piece by piece before it is given up: thinning one site can
+fold cells elsewhere that were only poor (on the shared real rectum at 2 mm, a second round
+thinned about its last 2 folded columns and left 14), so the pieces of thinned nodes where it
+left more invalid columns than before keep their depth, and the rest is solved again without
+them. A thin wall's columns end before the focus, so the fix converges to a valid wall; over a
+collapsed section the gap kept open (build's retry) is the fix instead, at the wall's thickness.
 """
 
 from __future__ import annotations
@@ -379,13 +383,47 @@ def _overlapping(outer: QuadSurface, inner_points: np.ndarray, h: float) -> np.n
     return out
 
 
-def _failing(outer: QuadSurface, columns: np.ndarray, h: float, below: float) -> tuple[int, int, np.ndarray]:
+def _failing(outer: QuadSurface, columns: np.ndarray, h: float, below: float
+             ) -> tuple[int, int, np.ndarray, np.ndarray, float]:
     """The quads whose column of cells is invalid (inverted, degenerate, its inner side crossing the
-    wall) or has a scaled Jacobian under ``below``: ``(invalid count, count, (m,) bool mask)``."""
+    wall) or has a scaled Jacobian under ``below``: ``(invalid count, count, (m,) bool mask, (m,) bool
+    mask of the invalid ones, the worst cell's scaled Jacobian)``."""
     worst = _cell_jacobians(columns, outer.quads)
     invalid = (worst < DEGENERATE) | _overlapping(outer, columns[-1], h)
     failing = invalid | (worst < below)
-    return int(invalid.sum()), int(failing.sum()), failing
+    return int(invalid.sum()), int(failing.sum()), failing, invalid, float(worst.min(initial=1.0))
+
+
+def _worse_regions(quads: np.ndarray, changed: np.ndarray, before: tuple, after: tuple) -> np.ndarray:
+    """(n,) bool: the nodes of the regions a thinning round made invalid where they were not.
+
+    A region is a piece of the ``changed`` nodes (those whose target the round lowered, joined
+    through the quads); its quads are those with a node in it (a quad touches one region at
+    most). It is worse when more of its quads are invalid after the round than before
+    (:func:`_failing`'s masks ``before`` and ``after``); more poor ones are not worse: they may be
+    poor for a higher worst cell, and the round's totals judge those.
+    """
+    n = len(changed)
+    worse = np.zeros(n, bool)
+    touched = np.flatnonzero(changed[quads].any(axis=1))
+    if len(touched) == 0:
+        return worse
+    tq = quads[touched]
+    a = np.repeat(tq, 4, axis=1).ravel()
+    b = np.tile(tq, (1, 4)).ravel()
+    keep = changed[a] & changed[b]
+    label = connected_components(coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n, n)),
+                                 directed=False)[1]
+    region = label[tq[np.arange(len(tq)), np.argmax(changed[tq], axis=1)]]
+    pieces, index = np.unique(region, return_inverse=True)
+    invalid0, failing0 = (np.bincount(index, before[3][touched], len(pieces)),
+                          np.bincount(index, before[2][touched], len(pieces)))
+    invalid1, failing1 = (np.bincount(index, after[3][touched], len(pieces)),
+                          np.bincount(index, after[2][touched], len(pieces)))
+    bad = invalid1 > invalid0
+    log.debug("thinning: %d of %d regions worse for it", int(bad.sum()), len(pieces))
+    worse[changed] = np.isin(label[changed], pieces[bad])
+    return worse
 
 
 
@@ -994,6 +1032,22 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
             break
         again = solve(lowered)
         after = _failing(outer, again[2], h, options.thin_below)
+        if after[:2] >= score[:2]:
+            # Thinning a site can fold its cells where they were only poor: of a round that is
+            # worse as a whole, the regions it left with more invalid columns keep their depths
+            # from before it, and the rest is solved again; kept if it leaves fewer invalid
+            # columns, or as many, fewer failing ones and no lower a worst cell. (A round better
+            # as a whole is kept whole: a region worse after one round may be mended by the next.)
+            changed = np.abs(lowered - built) > 1e-9 * built
+            worse = _worse_regions(outer.quads, changed, score, after)
+            if worse.any() and not worse[changed].all():
+                rest = np.where(worse, built, lowered)
+                rescued = solve(rest)
+                scored = _failing(outer, rescued[2], h, options.thin_below)
+                if scored[0] < score[0] or (scored[0] == score[0] and scored[1] < score[1] and scored[4] >= score[4]):
+                    log.info("geometric offset: thinned again without the %d nodes whose regions it folded more",
+                             int(worse.sum()))
+                    lowered, again, after = rest, rescued, scored
         log.warning("geometric offset: %d columns of cells fold or cross (%d invalid); thinned at %d nodes (down to "
                     "%.2f mm), %d are left (%d invalid)", score[1], score[0], int(np.sum(lowered < built * (1 - 1e-9))),
                     lowered.min(), after[1], after[0])
