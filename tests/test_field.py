@@ -535,18 +535,15 @@ def test_the_wall_is_thinned_where_its_columns_fold_and_only_there(sphere, monke
     assert result.report["thinned_nodes"] == int(result.thinned.sum())
 
 
-def test_a_thinning_round_keeps_the_sites_it_mends_and_not_those_it_spoils(sphere, monkeypatch, caplog):
-    # Two folded caps: thinning mends the first (it folds only deeper than 1.7 mm) and spoils
-    # the second (thinned under 1.7 mm, a fold three times as wide). The round as a whole is
-    # worse, so a round judged only by its totals would keep both folds; judged by region, the
-    # first is thinned and mended, the second keeps its depth (and its fold).
+def _mended_and_spoiled(monkeypatch, outer):
+    """Two folded caps of ``outer`` (the sphere's): thinning mends the first (it folds only deeper
+    than 1.7 mm) and spoils the second (thinned under 1.7 mm, a fold three times as wide).
+    Returns the nodes of the first, of the second and of the second's wider fold."""
     from thickwall.wall.offset import geometric
 
-    stage = fit_stage(prepare(sphere), 1.0)
-    outer = stage.outer
     mended = np.flatnonzero(outer.points[:, 0] > 0.985 * R)
     spoiled = np.flatnonzero(outer.points[:, 0] < -0.985 * R)
-    wide = np.flatnonzero(outer.points[:, 0] < -0.95 * R)          # the spoiled cap's wider fold
+    wide = np.flatnonzero(outer.points[:, 0] < -0.95 * R)
     assert 3 * len(spoiled) < len(wide) < 0.05 * len(outer.points)
     real = geometric._columns
 
@@ -559,6 +556,16 @@ def test_a_thinning_round_keeps_the_sites_it_mends_and_not_those_it_spoils(spher
         return columns, outer.with_points(columns[-1], inner.normals), stats
 
     monkeypatch.setattr(geometric, "_columns", folding)
+    return mended, spoiled, wide
+
+
+def test_a_thinning_round_keeps_the_sites_it_mends_and_not_those_it_spoils(sphere, monkeypatch, caplog):
+    # The round as a whole is worse, so a round judged only by its totals would keep both
+    # folds; judged by region, the first is thinned and mended, the second keeps its depth
+    # (and its fold).
+    stage = fit_stage(prepare(sphere), 1.0)
+    outer = stage.outer
+    mended, spoiled, wide = _mended_and_spoiled(monkeypatch, outer)
     with caplog.at_level("WARNING"):
         result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), np.linspace(0, 1, 3))
     assert "thinned at" in caplog.text
@@ -570,6 +577,34 @@ def test_a_thinning_round_keeps_the_sites_it_mends_and_not_those_it_spoils(spher
     on_spoiled = np.isin(outer.quads, spoiled).any(axis=1)
     assert worst[on_mended].min() > 0.2 and worst[on_spoiled].min() < 0      # the second fold is left
     assert not (worst[np.isin(outer.quads, wide).any(axis=1) & ~on_spoiled] < 0).any()   # and not widened
+
+
+def test_no_field_outlives_its_solve_while_the_thinning_rounds_solve_again(sphere, monkeypatch):
+    # Each round solves the field again while it keeps the wall it may fall back to: only that
+    # wall, not the fields it came from (at 1 mm quads of a real rectum three fields alive at
+    # once were the memory peak).
+    import gc
+    import weakref
+
+    from thickwall.wall.offset import geometric
+
+    stage = fit_stage(prepare(sphere), 1.0)
+    outer = stage.outer
+    _mended_and_spoiled(monkeypatch, outer)
+    real, fields, alive = geometric.harmonic_field, [], []
+
+    def tracked(*args, **kwargs):
+        gc.collect()
+        alive.append(sum(ref() is not None for ref in fields))
+        field = real(*args, **kwargs)
+        fields.append(weakref.ref(field))
+        return field
+
+    monkeypatch.setattr(geometric, "harmonic_field", tracked)
+    result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), np.linspace(0, 1, 3))
+    assert len(alive) >= 3 and result.report["thinned_nodes"] > 0   # the first solve, a round's and its rescue
+    assert alive == [0] * len(alive)
+    assert result.report["wall_nodes"] > 0 and result.report["solver_iterations"] > 0
 
 
 def test_the_regions_a_thinning_round_made_worse_are_its_pieces_with_more_invalid_quads():

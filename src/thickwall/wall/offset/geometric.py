@@ -998,9 +998,14 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
             return phi - band_target(x, np.einsum("nk,nk->n", wt, vertex_target[reference.triangles[tri]])), gradient
 
         columns, inner, stats = _columns(outer, field, levels, level_at, thickness, h, options)
-        return field, band_target, columns, inner, stats
+        # Only the field's summary outlives the solve: the thinning rounds keep the wall they may
+        # fall back to while they solve again, and two fields kept beside the one being solved
+        # were the memory peak of a 1 mm wall (the shared real rectum's: 2.9 M band nodes).
+        solved = {"wall_nodes": int(field.domain.sum()), "solver_iterations": field.iterations,
+                  "solver_residual": field.residual}
+        return solved, band_target, columns, inner, stats
 
-    field, band_target, columns, inner, stats = solve(thickness)
+    solved, band_target, columns, inner, stats = solve(thickness)
     planned = band_target
     t2 = time.perf_counter()
     # Where cells still fold or cross (a focus of the outer surface's normals shallower than
@@ -1054,20 +1059,19 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
         if after[:2] >= score[:2]:
             break
         built, score = lowered, after
-        field, band_target, columns, inner, stats = again
+        solved, band_target, columns, inner, stats = again
     thinned = built < thickness * (1 - 1e-9)
     # Each node's target is its inner node's, where the (limited) target may be lower than its own.
     asked = np.asarray(thickness, dtype=np.float64)
     thickness = np.minimum(thickness, planned(columns[-1], np.inf))
     sections = max(sections, int(np.sum(thickness < asked * (1 - 1e-6))))
     t3 = time.perf_counter()
-    report = {"grid_mm": h, "gap_mm": gap, "band_nodes": band.grid.size, "wall_nodes": int(field.domain.sum()),
-              "solver_iterations": field.iterations, "solver_residual": field.residual,
+    report = {"grid_mm": h, "gap_mm": gap, "band_nodes": band.grid.size, **solved,
               "thin_section_nodes": sections, "thinned_nodes": int(thinned.sum()),
               "thinned_to_mm": float(built[thinned].min()) if thinned.any() else None, **stats,
               "seconds": {"distance": t1 - t0, "wall": t2 - t1, "thinning": t3 - t2},
               "options": asdict(options)}
     log.info("geometric offset: grid %.2f mm, %d band nodes (%d in the wall), %d solver iterations, "
              "inner nodes within %.2g mm of their level set", h, band.grid.size, report["wall_nodes"],
-             field.iterations, report["level_error_mm"]["max"])
+             solved["solver_iterations"], report["level_error_mm"]["max"])
     return GeometricResult(inner, columns, thickness, report, thinned)
