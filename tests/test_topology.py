@@ -115,3 +115,23 @@ def test_row_keys_fall_back_to_row_ids_where_the_radix_overflows():
     rows = np.array([[2 ** 40, 5, 2 ** 30], [0, 0, 0], [2 ** 40, 5, 2 ** 30]])
     keys = topology.row_keys(rows)
     assert keys[0] == keys[2] != keys[1] and keys[1] < keys[0]
+
+
+def test_masked_regions_join_masked_corners_of_a_face_diagonals_included():
+    masked_regions = topology.masked_regions
+    # A strip of 3 quads over nodes 0-7 (top 0-3, bottom 4-7): nodes 0 and 5 share quad 0 only
+    # by its diagonal, node 3 is masked alone at the far end.
+    quads = np.array([[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6]])
+    mask = np.zeros(8, bool)
+    mask[[0, 5, 3]] = True
+    label, touched, piece = masked_regions(quads, mask)
+    assert label[0] == label[5] != label[3]
+    assert len(set(label[[1, 2, 4, 6, 7]]) | {label[0], label[3]}) == 7        # the others alone
+    assert touched.tolist() == [0, 1, 2]
+    assert piece.tolist() == [label[0], label[5], label[3]]
+    # on triangles, the components of the masked vertices' own edges
+    triangles = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]])
+    far = np.array([1, 1, 0, 1, 1, 0, 0], bool)
+    label = masked_regions(triangles, far)[0]
+    assert label[0] == label[1] and label[3] == label[4] and label[0] != label[3]
+    assert len(masked_regions(quads, np.zeros(8, bool))[1]) == 0

@@ -41,6 +41,7 @@ import numpy as np
 from ..errors import GeometryError
 from .geometry import enclosed_volume
 from .nesting import surface_pieces
+from .topology import masked_regions
 from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
@@ -144,7 +145,7 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
     far = distance > radius
     if not far.any():
         return surface, record
-    label = _regions(triangles, far)
+    label = masked_regions(triangles, far)[0]
     depth = np.zeros(label.max() + 1)
     np.maximum.at(depth, label[far], distance[far])
     cut = far & (depth[label] >= DEPTH_FACTOR * radius)
@@ -183,7 +184,7 @@ def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
     rim = np.unique(boundary_edges(triangles))
     if not far[rim].any():
         return surface
-    label = _regions(triangles, far)
+    label = masked_regions(triangles, far)[0]
     lip = far & np.isin(label, label[rim[far[rim]]])
     keep = ~lip[triangles].any(axis=1)
     if not keep.any():
@@ -192,16 +193,3 @@ def _eroded(surface: TriangleSurface, tree, reach: float) -> TriangleSurface:
     log.info("eroded the trimmed rim back to the points: %d vertices farther than %.2g mm from them removed",
              int(lip.sum()), reach)
     return eroded
-
-
-def _regions(triangles: np.ndarray, far: np.ndarray) -> np.ndarray:
-    """A region label per vertex: ``far`` vertices linked by triangle edges between ``far`` vertices
-    share one (every other vertex is a region of its own)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    edges = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    edges = edges[far[edges].all(axis=1)]
-    n = len(far)
-    return connected_components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
-                                directed=False)[1]

@@ -1,4 +1,5 @@
-"""Boundaries and connected components of triangle meshes; faces and edges of hexahedra."""
+"""Boundaries and connected components of triangle meshes; pieces of masked vertices of any faces; faces
+and edges of hexahedra."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
-           "connected_components", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
+           "connected_components", "masked_regions", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
            "row_ids", "row_keys", "unique_edges"]
 
 
@@ -106,6 +107,34 @@ def connected_components(triangles, n_vertices) -> np.ndarray:
     e = _triangles(triangles, n)[:, _LOCAL_EDGES].reshape(-1, 2)
     graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     return _components(graph, directed=False)[1].astype(np.int64)
+
+
+def masked_regions(faces, mask) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pieces of the ``mask`` vertices, any two masked corners of one face linked.
+
+    Parameters
+    ----------
+    faces : (m, k) int array
+        Triangles, quads or any faces of ``k`` corners.
+    mask : (p,) bool array
+
+    Returns
+    -------
+    label : (p,) int array
+        Each vertex's piece; a vertex out of the mask is a piece of its own.
+    touched : (t,) int array
+        The faces with a masked corner.
+    piece : (t,) int array
+        Each touched face's piece (its masked corners share one).
+    """
+    faces, mask = np.asarray(faces, np.int64), np.asarray(mask, bool)
+    n, k = len(mask), faces.shape[1]
+    touched = np.flatnonzero(mask[faces].any(axis=1))
+    held = faces[touched]
+    a, b = np.repeat(held, k, axis=1).ravel(), np.tile(held, (1, k)).ravel()
+    keep = mask[a] & mask[b]
+    label = _components(coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n, n)), directed=False)[1]
+    return label, touched, label[held[np.arange(len(held)), np.argmax(mask[held], axis=1)]]
 
 
 # ----------------------------------------------------------------------------- hexahedral walls

@@ -37,9 +37,8 @@ import time
 import numpy as np
 from numba import njit
 from scipy.optimize import minimize
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
+from ..mesh.topology import masked_regions
 from .quality import _CORNER_FRAMES, scaled_jacobians
 
 log = logging.getLogger(__name__)
@@ -214,14 +213,8 @@ def untangle_patches(columns: np.ndarray, quads: np.ndarray, snap, goal: float, 
     if not free.any():
         return columns, 0
     # The patch: every quad with a free node; its free nodes joined through those quads.
-    touched = np.flatnonzero(free[quads].any(axis=1))
+    label, touched, quad_patch = masked_regions(quads, free)      # each touched quad's patch
     tq = quads[touched]
-    a = np.repeat(tq, 4, axis=1).ravel()
-    b = np.tile(tq, (1, 4)).ravel()
-    keep = free[a] & free[b]
-    _, label = connected_components(coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n, n)),
-                                    directed=False)
-    quad_patch = label[tq[np.arange(len(tq)), np.argmax(free[tq], axis=1)]]   # each touched quad's patch
     nodes = np.flatnonzero(free)
     # Variables: the layer nodes of free columns in 3-D, their inner nodes in the tangent plane.
     inner_free = snap is not None

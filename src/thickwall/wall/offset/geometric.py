@@ -60,7 +60,7 @@ from ..field import ascent_values, distance_band, harmonic_field, slope_limited,
 from ..thickness import DEFAULT_SLOPE, gradient_limited
 from ..quality import DEGENERATE, intersections, scaled_jacobians
 from ..untangle import column_cells, untangle_patches
-from ...mesh.topology import quad_boundary_edges
+from ...mesh.topology import masked_regions, quad_boundary_edges
 from .common import inner_normals
 from .rims import MIN_JACOBIAN
 
@@ -403,24 +403,12 @@ def _worse_regions(quads: np.ndarray, changed: np.ndarray, before: tuple, after:
     (:func:`_failing`'s masks ``before`` and ``after``); more poor ones are not worse: they may be
     poor for a higher worst cell, and the round's totals judge those.
     """
-    n = len(changed)
-    worse = np.zeros(n, bool)
-    touched = np.flatnonzero(changed[quads].any(axis=1))
+    worse = np.zeros(len(changed), bool)
+    label, touched, region = masked_regions(quads, changed)
     if len(touched) == 0:
         return worse
-    tq = quads[touched]
-    a = np.repeat(tq, 4, axis=1).ravel()
-    b = np.tile(tq, (1, 4)).ravel()
-    keep = changed[a] & changed[b]
-    label = connected_components(coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n, n)),
-                                 directed=False)[1]
-    region = label[tq[np.arange(len(tq)), np.argmax(changed[tq], axis=1)]]
     pieces, index = np.unique(region, return_inverse=True)
-    invalid0, failing0 = (np.bincount(index, before[3][touched], len(pieces)),
-                          np.bincount(index, before[2][touched], len(pieces)))
-    invalid1, failing1 = (np.bincount(index, after[3][touched], len(pieces)),
-                          np.bincount(index, after[2][touched], len(pieces)))
-    bad = invalid1 > invalid0
+    bad = (np.bincount(index, after[3][touched], len(pieces)) > np.bincount(index, before[3][touched], len(pieces)))
     log.debug("thinning: %d of %d regions worse for it", int(bad.sum()), len(pieces))
     worse[changed] = np.isin(label[changed], pieces[bad])
     return worse
