@@ -310,17 +310,21 @@ def test_a_collapsed_rectum_segmented_at_08_mm_is_valid(tmp_path):
     assert built.report["thickness_vs_target"]["share_within_10pct"] >= 0.9
 
 
-def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp_path):
+def test_a_collapsed_section_under_a_voxel_is_walled_by_the_geometric_offset(tmp_path, caplog):
     """The collapsed capsule as a label volume: its lumen (0.6 mm asked) is under a voxel of the
-    geometric offset's grid, and the wall misses at 2 and 1 mm. build then builds it again with
-    the gap kept open at two voxels: the two sides of the slit stay apart in the field, and the
-    geometric wall is valid (before, the mass-spring wall was kept)."""
+    geometric offset's grid, and the wall misses at 2 mm (and at 1 mm). build then builds it again
+    with the gap kept open at two voxels, at the same spacing before any finer quads: the two
+    sides of the slit stay apart in the field, the geometric wall is valid (before, the
+    mass-spring wall was kept), and no wall on 1 mm quads is built for it."""
     import nibabel as nib
     import thickwall
 
     volume, affine = flattened_capsule_volume()
     nib.save(nib.Nifti1Image(volume, affine), tmp_path / "collapsed.nii.gz")
-    built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(tmp_path / "collapsed.nii.gz", 3.0, 2)
+    assert "building it again with the lumen gap kept open" in caplog.text
+    assert "quads of 1 mm" not in caplog.text and built.report["spacing"] == {"mm": 2.0, "given": False}
     wall = built.report["wall"]
     assert built.report["method"]["used"] == "geometric" and built.report["method"]["gap_kept_open"] == "two voxels"
     assert wall["offset"]["gap_mm"] == pytest.approx(2 * wall["offset"]["grid_mm"]) and wall["offset"]["gap_mm"] > 0.6

@@ -53,7 +53,7 @@ from .pipeline.walls import gap_asked
 from .pipeline.stages import on_remesh_path
 from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fit_summary
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
-    method_reason, rank, remesh_source, wall_problems
+    method_reason, rank, refine_reason, remesh_source, wall_problems
 from .wall.layers import LayerSpec, layer_spec, parse_list
 from .wall.offset import GeometricOptions
 
@@ -383,9 +383,11 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the input than
         :data:`REMESH_ERROR` is built again (a warning says why), the better kept:
         a wall on the B-spline path on the remesh path (a cloud on a surface reconstructed
-        through it) unless ``path`` (``route``) was given; then a remeshed wall on quads half
-        as wide unless ``spacing`` was given (:func:`thickwall.pipeline.acceptance.better_wall`;
-        report.json ``path`` and ``spacing`` say what was tried). Only for ``method="mss"``
+        through it) unless ``path`` (``route``) was given; a geometric wall with the lumen
+        gap kept open at two voxels; then a remeshed wall on quads half as wide unless
+        ``spacing`` was given (:func:`thickwall.pipeline.acceptance.better_wall`; report.json
+        ``path``, ``method`` and ``spacing`` say what was tried); last, for a geometric wall
+        that still misses, the mass-spring wall with the same retries. Only for ``method="mss"``
         and ``"geometric"``: the normal and B-spline offsets fold wherever the organ is
         sharper than the wall, on any surface.
     allow_invalid : bool
@@ -489,23 +491,19 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
                  "surface": remesh_source(stage, prepared)}
     described = first[2]
 
-    def attempt(prepared, at):
-        return _fit_and_wall(source, thickness, layers, method, at, progress, options, again=(prepared, described),
-                             stages=stages)
+    def attempt_with(wall_method, wall_options, check=None):
+        """Builds the wall by ``wall_method`` with ``wall_options`` from a Prepared at a spacing."""
+        def again(prepared, at):
+            return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
+                                 again=(prepared, described), check=check, stages=stages)
+        return again
 
-    best, tried = better_wall(first, attempt, switch_path=switch, refine=auto and retry, remesh=remesh)
-    if early is not None:
-        tried["path"] = early
-    tried["method"] = {"used": method}
-    why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
-    given = options.get("options")
+    attempt = attempt_with(method, options)
 
     def other_wall(wall_method, wall_options, what, check=None):
         """The wall again by ``wall_method`` with ``wall_options`` and the same retries, or None;
         ``check(stage)`` may refuse a stage before its wall is built (GeometryError)."""
-        def again(prepared, at):
-            return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
-                                 again=(prepared, described), check=check, stages=stages)
+        again = attempt_with(wall_method, wall_options, check)
         try:
             return better_wall(again(first[0].prepared, spacing), again, switch_path=switch, refine=auto,
                                remesh=remesh)
@@ -513,6 +511,16 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
             log.warning("no %s (%s)", what, error)
             return None
 
+    # The retries, cheapest first: the other path at this spacing; for a geometric wall that
+    # misses, the gap kept open at this spacing (one more wall of the same size); only then,
+    # for each of the two while the better still misses, quads half as wide (four times the
+    # cells; for a geometric wall four to eight times the time and memory); last the
+    # mass-spring wall (pipeline.acceptance's docstring).
+    best, tried = better_wall(first, attempt, switch_path=switch, refine=False, remesh=remesh)
+    variants = [[best, attempt, tried]]
+    why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
+    given = options.get("options")
+    gap_why = ""
     if why and (given is None or isinstance(given, GeometricOptions)) and not (given and given.open_voxels):
         # A slit narrower than two voxels of the field's grid (a collapsed section): the
         # geometric wall again, with the gap kept open at two voxels, if it is better.
@@ -527,13 +535,36 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
                     raise GeometryError(f"the gap asked ({asked:.2g} mm) is already two voxels of the grid on "
                                         f"quads of {stage.spacing:g} mm: it would be the same wall")
 
-        found = other_wall(method, {**options, "options": opened}, "geometric wall with the gap kept open", widens)
-        if found and rank(found[0][0], found[0][1]) > rank(best[0], best[1]):
-            best, tried = found[0], {**found[1], "method": {"used": method, "gap_kept_open": "two voxels",
-                                                             "because": why}}
-            why = method_reason(best[1].report)
-        elif found:
-            tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
+        again = attempt_with(method, {**options, "options": opened}, widens)
+        try:
+            chosen, record = better_wall(again(first[0].prepared, spacing), again, switch_path=switch,
+                                         refine=False, remesh=remesh)
+            variants.append([chosen, again, record])
+            gap_why = why
+        except (GeometryError, FitError) as error:
+            log.warning("no geometric wall with the gap kept open (%s)", error)
+
+    def ranked(variant):
+        return rank(variant[0][0], variant[0][1])
+
+    leader = max(variants, key=ranked)           # the first of equals: the wall as asked
+    if auto and retry and refine_reason(leader[0][1].report, leader[0][0].report, finer=True):
+        for k, variant in enumerate(variants):
+            if k and not method_reason(max(variants, key=ranked)[0][1].report):
+                break                            # the wall as asked, refined, is the one asked for
+            chosen, record = better_wall(variant[0], variant[1], switch_path=False, refine=True)
+            variant[0], variant[2] = chosen, {**variant[2], "spacing": record["spacing"]}
+    leader = max(variants, key=ranked)
+    best, tried = leader[0], dict(leader[2])
+    if gap_why and leader is variants[1]:
+        tried["method"] = {"used": method, "gap_kept_open": "two voxels", "because": gap_why}
+    elif gap_why:
+        tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
+    else:
+        tried["method"] = {"used": method}
+    if early is not None:
+        tried["path"] = early
+    why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
     if why:
         # Where the geometric wall still misses, the mass-spring wall with the same retries, if
         # it is better.

@@ -6,9 +6,9 @@ rules of its retries (:func:`thickwall.api.build`, by :func:`better_wall`): a wa
 problem, a cell under :data:`MIN_SCALED_JACOBIAN` or an outer surface farther from the
 input than :data:`REMESH_ERROR` is worth building again, and the better wall is kept.
 
-The retries (which :func:`thickwall.api.build` asks for on the default mass-spring offset
-only: the normal and B-spline offsets fold where the organ is sharper than the wall, on any
-surface), each at most once and only while the wall still misses:
+The retries (which :func:`thickwall.api.build` asks for on the geometric and mass-spring
+offsets only: the normal and B-spline offsets fold where the organ is sharper than the wall, on
+any surface), each at most once and only while the wall still misses:
 
 1. **Another path.** An input that took the B-spline path by itself is built again on the
    remesh path, at the same spacing (:func:`thickwall.pipeline.stages.on_remesh_path`): a
@@ -17,6 +17,11 @@ surface), each at most once and only while the wall still misses:
    to a collapsed section folds over at its edges; the remeshed surface follows them.
 2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
    as wide (organs with edges far sharper than the quads).
+
+:func:`thickwall.api.build` calls :func:`better_wall` for each step apart, cheapest first: a
+geometric wall that misses is built again at the same spacing with the lumen gap kept open
+before either is refined (refining costs four times the cells), and the better of the two
+decides whether to refine; the mass-spring wall comes last, with both steps.
 
 A wall to a segmented lumen (``report["lumen"]``) is not built again for a low cell alone
 (only for a problem or an outer surface far from the input): its lowest cells are inner quads
