@@ -41,8 +41,9 @@ sources moved and warped with seeds 41-44, never built before that set's run), `
 ``--set heldout5`` (5 clouds of cut organs, added with the trimmed reconstruction, before its
 first run: two real colons and three corpus shapes cut at one or both ends, moved and warped
 with seeds 61-64, 40K points with 0.3 mm noise), ``--set heldout6`` (8 cases, added before its first
-run, after the thinning judged piece by piece: the fourth set's sources warped with seeds 71-74) and
-``--set dev`` (6 cases: the README's commands). Run
+run, after the thinning judged piece by piece: the fourth set's sources warped with seeds 71-74),
+``--set heldout7`` (8 cases, added before its first run, to judge build's retries made cheapest
+first: the same sources warped with seeds 81-84) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -686,6 +687,9 @@ def cases() -> dict:
         # held out, sixth set (2026-12-24, written before any build of it, with the thinning judged
         # piece by piece): new warps with seeds 71-74
         *warped_set("heldout6", 71),
+        # held out, seventh set (2026-12-24, written before any build of it, to judge build's
+        # retries made cheapest first against the order before): new warps with seeds 81-84
+        *warped_set("heldout7", 81),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -868,7 +872,8 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "dev"), default="heldout")
+    parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
+                                          "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
