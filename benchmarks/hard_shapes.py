@@ -10,11 +10,12 @@ the capped share, the MSS's steps and stiffened particles, the input's distance 
 outer surface (RMS, 99th percentile: the remesh path's accuracy, the fit's on clouds). The
 judge's criteria are a valid wall, a minimum scaled Jacobian of at least 0.2 and at least
 90 % within 10 %. A case whose wall misses is built again as ``thickwall build`` does with
-no ``--spacing`` (:func:`thickwall.pipeline.acceptance.better_wall`): a B-spline-path case
+no ``--spacing`` (:func:`thickwall.pipeline.acceptance.retried_wall`): a B-spline-path case
 on the remesh path (``NAME@remesh``; a cloud on a surface reconstructed through it), a
 remeshed one at 1 mm (``NAME@1mm``); the better wall counts. With ``--method geometric``, a case
 that still misses is built again, as build does, with the lumen gap kept open at two voxels of
-the field's grid (``NAME@open``, then its own retries; ``GeometricOptions(open_voxels=2)``).
+the field's grid (``NAME@open``, then its own retries; ``GeometricOptions(open_voxels=2)``),
+before either is refined (:func:`thickwall.pipeline.acceptance.retried_wall`, build's order).
 
 Cases (no timing is asserted; the seconds are the wall alone):
 
@@ -46,7 +47,7 @@ from thickwall.io.volumes import label_surface  # noqa: E402
 from thickwall.mesh import TriangleSurface  # noqa: E402
 from thickwall.phantoms import corpus  # noqa: E402
 from thickwall.pipeline import Prepared, build_wall, fit_stage, prepare  # noqa: E402
-from thickwall.pipeline.acceptance import better_wall, rank  # noqa: E402
+from thickwall.pipeline.acceptance import retried_wall  # noqa: E402
 from thickwall.wall.offset import GeometricOptions, MSSOptions  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -167,9 +168,8 @@ def main(argv=None) -> int:
                 line, wall = run(name + tag, again, truth, d, layers, options, args.method)
                 print(line, flush=True)
                 return again, wall
-            (best_stage, wall), _ = better_wall((stage, wall), attempt, switch_path=args.path == "auto")
-            ok = meets(wall.report)
-            if not ok and args.method == "geometric":
+            attempt_open = None
+            if args.method == "geometric":
                 # as build does: the geometric wall again with the lumen gap kept open at two voxels
                 opened = GeometricOptions(open_voxels=2.0)
 
@@ -180,11 +180,9 @@ def main(argv=None) -> int:
                                      layers, opened, args.method)
                     print(line, flush=True)
                     return again, wall
-                (other_stage, other), _ = better_wall(attempt_open(stage.prepared, stage.spacing), attempt_open,
-                                                      switch_path=args.path == "auto")
-                if rank(other_stage, other) > rank(best_stage, wall):
-                    wall = other
-                ok = meets(wall.report)
+            (best_stage, wall), _ = retried_wall((stage, wall), attempt, attempt_open,
+                                                 switch_path=args.path == "auto")
+            ok = meets(wall.report)
         except Exception as error:  # a benchmark reports every case
             print(f"{name:18s} FAILED {type(error).__name__}: {error}")
             ok = False

@@ -8,7 +8,7 @@ import numpy as np
 
 from thickwall.errors import GeometryError
 from thickwall.pipeline import Prepared
-from thickwall.pipeline.acceptance import better_wall, rank, refine_reason, wall_problems
+from thickwall.pipeline.acceptance import better_wall, rank, refine_reason, retried_wall, wall_problems
 
 
 def wall_report(inverted=0, overlapping=0, worst=0.4, share=0.97):
@@ -153,3 +153,52 @@ def test_a_missed_cloud_wall_is_remeshed_on_a_reconstructed_surface(monkeypatch,
     cut.prepared = Prepared(cut.prepared.points, "cylinder")
     attempt, asked = walls()
     assert better_wall(first, attempt)[0] is first and asked == []
+
+
+def test_the_gap_kept_open_is_tried_at_the_same_spacing_before_finer_quads():
+    """retried_wall, a geometric wall's retries cheapest first: where the remeshed wall misses,
+    the wall with the gap kept open at the same spacing; it meets, so no finer quads are built."""
+    first = (stage("remesh"), SimpleNamespace(report=wall_report(overlapping=6, worst=0.0)), "first")
+    attempt, asked = walls()
+    opened, asked_open = walls(wall_report(worst=0.3))
+    chosen, record = retried_wall(first, attempt, opened)
+    assert asked == [] and asked_open == [("remesh", 2.0)]
+    assert chosen[0].spacing == 2.0 and record["gap"] == {"because": "6 overlapping cells; a cell with a scaled "
+                                                          "Jacobian of 0.00 (under 0.2)", "kept": True}
+    assert record["spacing"] == {"mm": 2.0}
+
+
+def test_finer_quads_for_the_wall_as_asked_first_then_for_the_gap_kept_open_while_it_misses():
+    first = (stage("remesh"), SimpleNamespace(report=wall_report(overlapping=6, worst=0.0)), "first")
+    # both walls at 2 mm miss; the wall as asked meets at 1 mm: the gap's is not refined
+    attempt, asked = walls(wall_report(worst=0.3))
+    opened, asked_open = walls(wall_report(overlapping=2, worst=0.05))
+    chosen, record = retried_wall(first, attempt, opened)
+    assert asked == [("remesh", 1.0)] and asked_open == [("remesh", 2.0)]
+    assert chosen[0].spacing == 1.0 and record["gap"]["kept"] is False and record["spacing"]["refined_from_mm"] == 2.0
+    # the wall as asked still misses at 1 mm: the gap kept open is refined too, and wins
+    attempt, asked = walls(wall_report(overlapping=1, worst=0.02))
+    opened, asked_open = walls(wall_report(overlapping=2, worst=0.05), wall_report(worst=0.25))
+    chosen, record = retried_wall(first, attempt, opened)
+    assert asked == [("remesh", 1.0)] and asked_open == [("remesh", 2.0), ("remesh", 1.0)]
+    assert chosen[0].spacing == 1.0 and record["gap"]["kept"] is True
+    # a valid wall on target thinned where it folded is not refined for a low cell alone
+    thinned = {**wall_report(worst=0.05), "offset": {"thinned_nodes": 300}}
+    attempt, asked = walls()
+    opened, asked_open = walls(thinned)
+    chosen, record = retried_wall(first, attempt, opened)
+    assert asked == [] and asked_open == [("remesh", 2.0)] and record["gap"]["kept"] is True
+
+
+def test_a_gap_retry_that_cannot_be_built_is_dropped(caplog):
+    first = (stage("remesh"), SimpleNamespace(report=wall_report(overlapping=6, worst=0.0)), "first")
+    attempt, asked = walls(wall_report(worst=0.3))
+    opened, asked_open = walls(GeometryError("it would be the same wall"))
+    with caplog.at_level("WARNING"):
+        chosen, record = retried_wall(first, attempt, opened)
+    assert "it would be the same wall" in caplog.text and record["gap"] is None
+    assert asked == [("remesh", 1.0)] and chosen[0].spacing == 1.0
+    # no gap retry at all (not a geometric wall): better_wall's two steps
+    attempt, asked = walls(wall_report(worst=0.3))
+    chosen, record = retried_wall(first, attempt)
+    assert asked == [("remesh", 1.0)] and record["gap"] is None

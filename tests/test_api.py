@@ -289,10 +289,12 @@ def test_only_the_mss_and_geometric_walls_are_built_again(cloud, monkeypatch, me
     which folds wherever the organ is sharper than the wall: those are built once."""
     asked = []
 
-    def better_wall(first, attempt, switch_path=True, refine=True, remesh=None):
+    def retried_wall(first, attempt, opened=None, switch_path=True, refine=True, remesh=None):
         asked.append((switch_path, refine))
+        # the gap kept open is a retry of the geometric wall only
+        assert (opened is not None) == (method == "geometric")
         raise _Reached
-    monkeypatch.setattr(api, "better_wall", better_wall)
+    monkeypatch.setattr(api, "retried_wall", retried_wall)
     monkeypatch.setattr(api, "_fit_and_wall", lambda *args, **kwargs: (None, None, "points", None))
     with pytest.raises(_Reached):
         thickwall.build(cloud, 2.0, 2, method=method, **options)

@@ -53,7 +53,7 @@ from .pipeline.walls import gap_asked
 from .pipeline.stages import on_remesh_path
 from .pipeline.summary import FIT_ERROR, REMESH_DISTANCE, fit_error_at_nodes, fit_summary
 from .pipeline.acceptance import MIN_SCALED_JACOBIAN, MIN_SHARE_ON_TARGET, REMESH_ERROR, better_wall, \
-    method_reason, rank, refine_reason, remesh_source, wall_problems
+    method_reason, rank, remesh_source, retried_wall, wall_problems
 from .wall.layers import LayerSpec, layer_spec, parse_list
 from .wall.offset import GeometricOptions
 
@@ -511,54 +511,30 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
             log.warning("no %s (%s)", what, error)
             return None
 
-    # The retries, cheapest first: the other path at this spacing; for a geometric wall that
-    # misses, the gap kept open at this spacing (one more wall of the same size); only then,
-    # for each of the two while the better still misses, quads half as wide (four times the
-    # cells; for a geometric wall four to eight times the time and memory); last the
-    # mass-spring wall (pipeline.acceptance's docstring).
-    best, tried = better_wall(first, attempt, switch_path=switch, refine=False, remesh=remesh)
-    variants = [[best, attempt, tried]]
-    why = method_reason(best[1].report) if method == "geometric" and "lumen" not in options else ""
+    # The retries, cheapest first (pipeline.acceptance.retried_wall): the other path; for a
+    # geometric wall, the gap kept open at the same spacing; then finer quads.
     given = options.get("options")
-    gap_why = ""
-    if why and (given is None or isinstance(given, GeometricOptions)) and not (given and given.open_voxels):
+    opened = None
+    if method == "geometric" and "lumen" not in options and (given is None or isinstance(given, GeometricOptions)) \
+            and not (given and given.open_voxels):
         # A slit narrower than two voxels of the field's grid (a collapsed section): the
         # geometric wall again, with the gap kept open at two voxels, if it is better.
-        log.warning("the geometric wall has %s; building it again with the lumen gap kept open at two voxels", why)
-        opened = replace(given or GeometricOptions(), open_voxels=2.0)
+        kept_open = replace(given or GeometricOptions(), open_voxels=2.0)
 
         def widens(stage):
             # Where the gap asked is two voxels of this spacing's grid already, the retry is the same wall.
             if options.get("thickness_map") is None:
-                asked, h = gap_asked(stage.outer, nominal, options.get("gap"), opened)
-                if opened.open_voxels * h <= asked:
+                asked, h = gap_asked(stage.outer, nominal, options.get("gap"), kept_open)
+                if kept_open.open_voxels * h <= asked:
                     raise GeometryError(f"the gap asked ({asked:.2g} mm) is already two voxels of the grid on "
                                         f"quads of {stage.spacing:g} mm: it would be the same wall")
 
-        again = attempt_with(method, {**options, "options": opened}, widens)
-        try:
-            chosen, record = better_wall(again(first[0].prepared, spacing), again, switch_path=switch,
-                                         refine=False, remesh=remesh)
-            variants.append([chosen, again, record])
-            gap_why = why
-        except (GeometryError, FitError) as error:
-            log.warning("no geometric wall with the gap kept open (%s)", error)
-
-    def ranked(variant):
-        return rank(variant[0][0], variant[0][1])
-
-    leader = max(variants, key=ranked)           # the first of equals: the wall as asked
-    if auto and retry and refine_reason(leader[0][1].report, leader[0][0].report, finer=True):
-        for k, variant in enumerate(variants):
-            if k and not method_reason(max(variants, key=ranked)[0][1].report):
-                break                            # the wall as asked, refined, is the one asked for
-            chosen, record = better_wall(variant[0], variant[1], switch_path=False, refine=True)
-            variant[0], variant[2] = chosen, {**variant[2], "spacing": record["spacing"]}
-    leader = max(variants, key=ranked)
-    best, tried = leader[0], dict(leader[2])
-    if gap_why and leader is variants[1]:
-        tried["method"] = {"used": method, "gap_kept_open": "two voxels", "because": gap_why}
-    elif gap_why:
+        opened = attempt_with(method, {**options, "options": kept_open}, widens)
+    best, tried = retried_wall(first, attempt, opened, switch_path=switch, refine=auto and retry, remesh=remesh)
+    gap = tried.pop("gap")
+    if gap and gap["kept"]:
+        tried["method"] = {"used": method, "gap_kept_open": "two voxels", "because": gap["because"]}
+    elif gap:
         tried["method"] = {"used": method, "tried": ["gap kept open at two voxels"]}
     else:
         tried["method"] = {"used": method}

@@ -46,7 +46,7 @@ from ..errors import FitError, GeometryError
 from .stages import on_remesh_path
 
 __all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason",
-           "method_reason", "rank", "better_wall"]
+           "method_reason", "rank", "better_wall", "retried_wall"]
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +176,63 @@ def better_wall(first, attempt, switch_path: bool = True, refine: bool = True, r
             spacing = ({"mm": finer, "refined_from_mm": stage.spacing, "because": why} if won
                        else {"mm": stage.spacing, "refinement_tried_mm": finer})
     return best, {"path": path, "spacing": spacing}
+
+
+def retried_wall(first, attempt, opened=None, switch_path: bool = True, refine: bool = True, remesh=None):
+    """The better of a wall and all its retries at one offset method, cheapest first.
+
+    :func:`better_wall`'s two steps, with a third between them for a geometric wall
+    (``opened``): where the better wall of the first step still misses (:func:`method_reason`),
+    the wall again with the lumen gap kept open at two voxels of its field's grid, at the
+    same spacing and with the same change of path. Only then finer quads, which cost four
+    times the cells (for a geometric wall four to eight times the time and memory), and only
+    if the better of the two still has a :func:`refine_reason`: the wall as asked first, then
+    the one with the gap kept open while the better still misses. Of equals, the wall as
+    asked.
+
+    Parameters
+    ----------
+    first, attempt, switch_path, refine, remesh
+        As :func:`better_wall`'s.
+    opened : callable(prepared, spacing) -> tuple like ``first``, optional
+        Builds the wall with the gap kept open; may raise GeometryError or FitError (where it
+        would be the same wall, say), and that retry is then dropped with a warning.
+
+    Returns
+    -------
+    chosen : tuple like ``first``
+    record : dict
+        :func:`better_wall`'s record of the chosen wall, and ``gap``: ``None`` where the gap
+        kept open was not tried, else ``{"because": why, "kept": bool}``.
+    """
+    best, record = better_wall(first, attempt, switch_path=switch_path, refine=False, remesh=remesh)
+    variants = [[best, attempt, record]]
+    why = method_reason(best[1].report) if opened is not None else ""
+    gap = None
+    if why:
+        log.warning("the geometric wall has %s; building it again with the lumen gap kept open at two voxels", why)
+        try:
+            chosen, other = better_wall(opened(first[0].prepared, first[0].spacing), opened,
+                                        switch_path=switch_path, refine=False, remesh=remesh)
+            variants.append([chosen, opened, other])
+            gap = {"because": why}
+        except (GeometryError, FitError) as error:
+            log.warning("no geometric wall with the gap kept open (%s)", error)
+
+    def ranked(variant):
+        return rank(variant[0][0], variant[0][1])
+
+    leader = max(variants, key=ranked)           # the first of equals: the wall as asked
+    if refine and refine_reason(leader[0][1].report, leader[0][0].report, finer=True):
+        for k, variant in enumerate(variants):
+            if k and not method_reason(max(variants, key=ranked)[0][1].report):
+                break                            # the wall as asked, refined, is the one asked for
+            chosen, other = better_wall(variant[0], variant[1], switch_path=False, refine=True)
+            variant[0], variant[2] = chosen, {**variant[2], "spacing": other["spacing"]}
+    leader = max(variants, key=ranked)
+    if gap is not None:
+        gap["kept"] = leader is variants[1]
+    return leader[0], {**leader[2], "gap": gap}
 
 
 def method_reason(report: dict) -> str:
