@@ -115,7 +115,7 @@ def test_arrays_and_meshio_meshes_in(cloud, caplog):
     # A sphere of radius 20 mm as a meshio triangle mesh: 10K vertices (the sphere phantom's truth, 41K,
     # took 4 times as long to remesh, 9 s, for the same check)
     vertices, triangles = phantoms._icosphere(5)
-    with caplog.at_level(logging.INFO, logger="thickwall"):
+    with caplog.at_level(logging.DEBUG, logger="thickwall"):       # -v: debug lines too, none twice
         fitted = thickwall.fit(meshio.Mesh(RADIUS * vertices, [("triangle", triangles)]), spacing=3.0)
     outer = fitted.outer.points
     assert np.abs(np.linalg.norm(outer - RADIUS * vertices.mean(axis=0), axis=1) - RADIUS).max() < 0.2

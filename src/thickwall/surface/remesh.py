@@ -365,5 +365,7 @@ def remesh_quads(surface: TriangleSurface, spacing: float, iterations: int = REL
     normals = quad_node_normals(points, quads)
     outer = QuadSurface(points, quads, normals)
     reference = TriangleSurface(points, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
-    log.debug("remeshed %d triangles into %d quads of about %.2g mm", len(surface.triangles), len(quads), spacing)
+    # (the stage says "remeshed N triangles into M quads"; this line only what it does not)
+    log.debug("remesh: %d triangles of %.2g mm edges, %d pairs of them quads, %d left over and split",
+              len(triangles.triangles), TRIANGLE_EDGE * spacing, len(paired), len(single))
     return Remeshed(outer, reference, surface)
