@@ -43,7 +43,8 @@ first run: two real colons and three corpus shapes cut at one or both ends, move
 with seeds 61-64, 40K points with 0.3 mm noise), ``--set heldout6`` (8 cases, added before its first
 run, after the thinning judged piece by piece: the fourth set's sources warped with seeds 71-74),
 ``--set heldout7`` (8 cases, added before its first run, to judge build's retries made cheapest
-first: the same sources warped with seeds 81-84) and ``--set dev`` (6 cases: the README's commands). Run
+first: the same sources warped with seeds 81-84), ``--set heldout8`` (8 cases, added before its
+first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-94) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -690,6 +691,9 @@ def cases() -> dict:
         # held out, seventh set (2026-12-24, written before any build of it, to judge build's
         # retries made cheapest first against the order before): new warps with seeds 81-84
         *warped_set("heldout7", 81),
+        # held out, eighth set (2026-12-24, written before any build of it, to judge whether a
+        # valid geometric wall on target is worth finer quads for a low cell alone): seeds 91-94
+        *warped_set("heldout8", 91),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -873,7 +877,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
-                                          "dev"), default="heldout")
+                                          "heldout8", "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
