@@ -154,6 +154,7 @@ def main(argv=None) -> int:
         parser.error(f"unknown case(s) {', '.join(unknown)}; choose from {', '.join(table)}")
     options = eval(f"MSSOptions({args.options})", {"MSSOptions": MSSOptions})  # the user's own keywords
     print(f"# method {args.method}; MSS options: {args.options or 'defaults'}")
+    opened = GeometricOptions(open_voxels=2.0)        # the retry with the lumen gap kept open
     failed = []
     for name in names:
         make, d, layers = table[name]
@@ -171,8 +172,6 @@ def main(argv=None) -> int:
             attempt_open = None
             if args.method == "geometric":
                 # as build does: the geometric wall again with the lumen gap kept open at two voxels
-                opened = GeometricOptions(open_voxels=2.0)
-
                 def attempt_open(prepared, spacing, name=name, first=stage, truth=truth, d=d, layers=layers):
                     again = fit_stage(prepared, spacing) if spacing != first.spacing or prepared is not \
                         first.prepared else first

@@ -385,7 +385,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         a wall on the B-spline path on the remesh path (a cloud on a surface reconstructed
         through it) unless ``path`` (``route``) was given; a geometric wall with the lumen
         gap kept open at two voxels; then a remeshed wall on quads half as wide unless
-        ``spacing`` was given (:func:`thickwall.pipeline.acceptance.better_wall`; report.json
+        ``spacing`` was given (:func:`thickwall.pipeline.acceptance.retried_wall`; report.json
         ``path``, ``method`` and ``spacing`` say what was tried); last, for a geometric wall
         that still misses, the mass-spring wall with the same retries. Only for ``method="mss"``
         and ``"geometric"``: the normal and B-spline offsets fold wherever the organ is

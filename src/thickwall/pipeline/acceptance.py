@@ -18,10 +18,10 @@ any surface), each at most once and only while the wall still misses:
 2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
    as wide (organs with edges far sharper than the quads).
 
-:func:`thickwall.api.build` calls :func:`better_wall` for each step apart, cheapest first: a
-geometric wall that misses is built again at the same spacing with the lumen gap kept open
-before either is refined (refining costs four times the cells), and the better of the two
-decides whether to refine; the mass-spring wall comes last, with both steps.
+:func:`thickwall.api.build` makes them by :func:`retried_wall`, cheapest first: a geometric
+wall that misses is built again at the same spacing with the lumen gap kept open before either
+is refined (refining costs four times the cells), and the better of the two decides whether to
+refine; the mass-spring wall comes last, with both steps (:func:`better_wall`).
 
 A wall to a segmented lumen (``report["lumen"]``) is not built again for a low cell alone
 (only for a problem or an outer surface far from the input): its lowest cells are inner quads

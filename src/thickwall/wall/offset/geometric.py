@@ -947,7 +947,6 @@ def offset_geometric(outer: QuadSurface, reference: TriangleSurface, thickness: 
     reach = float(thickness.max()) + max(2 * h, 0.5 * (gap or 0.0) + 1.5 * h)
     band = distance_band(reference, outer.points, h, inside=reach, outside=2 * h)
     sections = 0
-    thin = None
     if gap is not None:
         ascent = ascent_values(band)
         grid = band.grid
