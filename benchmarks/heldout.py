@@ -44,7 +44,9 @@ with seeds 61-64, 40K points with 0.3 mm noise), ``--set heldout6`` (8 cases, ad
 run, after the thinning judged piece by piece: the fourth set's sources warped with seeds 71-74),
 ``--set heldout7`` (8 cases, added before its first run, to judge build's retries made cheapest
 first: the same sources warped with seeds 81-84), ``--set heldout8`` (8 cases, added before its
-first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-94) and ``--set dev`` (6 cases: the README's commands). Run
+first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-94), ``--set heldout9``
+(5 clouds of cut organs, added before its first run, to judge their normals oriented along the
+sheet: the fifth set's sources warped with seeds 101-105) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -630,6 +632,28 @@ def warped_set(name: str, seed: int) -> list:
     ]
 
 
+def cut_cloud_set(name: str, seed: int) -> list:
+    """A held-out set of five clouds of cut organs with seeds ``seed`` .. ``seed + 4``: the fifth
+    set's sources (two real colons, three corpus shapes cut at one or both ends), each with its
+    seed's new warp, as 40K points with 0.3 mm noise."""
+    s = lambda k: seed + k  # noqa: E731
+    return [
+        Case(f"w{s(0)}_segment_cloud", name, "cloud", f"colon segment (one cut end), warped (seed {s(0)}), 40K points",
+             f"colon_segment_w{s(0)}.xyz", [], 2.5, 2, warped_cloud(shared_source("colon_segment_open.vtk"), s(0))),
+        Case(f"w{s(1)}_descending_cloud", name, "cloud", f"descending colon (cut), warped (seed {s(1)}), 40K points",
+             f"colon_descending_w{s(1)}.xyz", [], 2.5, 2,
+             warped_cloud(shared_source("colon_descending_open.vtk"), s(1))),
+        Case(f"w{s(2)}_haustral_cut_cloud", name, "cloud", f"corpus haustral tube cut at both ends, warped (seed "
+             f"{s(2)}), 40K points", f"haustral_cut2_w{s(2)}.xyz", [], 2.5, 2,
+             warped_cloud(corpus_source("haustral_tube", 2), s(2))),
+        Case(f"w{s(3)}_tapered_cut1_cloud", name, "cloud", f"corpus tapered tube cut at one end, warped (seed "
+             f"{s(3)}), 40K points", f"tapered_cut1_w{s(3)}.xyz", [], 2.5, 2,
+             warped_cloud(corpus_source("tapered_tube", 1), s(3))),
+        Case(f"w{s(4)}_s_rectum_cut1_cloud", name, "cloud", f"corpus S-rectum cut at one end, warped (seed {s(4)}), "
+             "40K points", f"s_rectum_cut1_w{s(4)}.xyz", [], 5.5, 3, warped_cloud(corpus_source("s_rectum", 1), s(4))),
+    ]
+
+
 def cases() -> dict:
     """Every case of both sets, by name."""
     ts = DATA / "abdomen_totalsegmentator"
@@ -694,6 +718,9 @@ def cases() -> dict:
         # held out, eighth set (2026-12-24, written before any build of it, to judge whether a
         # valid geometric wall on target is worth finer quads for a low cell alone): seeds 91-94
         *warped_set("heldout8", 91),
+        # held out, ninth set (2026-12-24, written before any build of it, to judge the cut clouds'
+        # normals oriented along the sheet): the fifth set's clouds of cut organs, seeds 101-105
+        *cut_cloud_set("heldout9", 101),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -877,7 +904,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
-                                          "heldout8", "dev"), default="heldout")
+                                          "heldout8", "heldout9", "dev"), default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
