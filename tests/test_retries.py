@@ -174,6 +174,45 @@ def test_normals_follow_the_points_and_take_each_sheets_majority_sign():
     flat = np.abs(points[:, 0]) < 0.9 * a
     assert np.mean(cos[flat] > 0) > 0.9995 and np.median(cos) > 0.99 and np.mean(cos > 0) > 0.99
 
+def test_a_block_of_inward_guides_is_outvoted_by_the_whole_sheet():
+    """A cup (a sphere of 20 mm cut at z = 10 mm, 0.1 mm noise) whose guide normals point
+    inward over a whole region, over a third of its points (as a closed spline lying on the
+    cup twice gives them): every neighbourhood there agrees on the wrong sign, but the sheet
+    as a whole does not, and nearly every oriented normal points outward."""
+    from thickwall.mesh.cloud import oriented_normals
+
+    points, outward = _sphere_points(12_000, 8, below=10.0)
+    guide = outward.copy()
+    block = points[:, 0] > 5.0
+    assert 0.3 < block.mean() < 0.45
+    guide[block] *= -1
+    oriented = oriented_normals(points, guide, noise=0.1)
+    cos = np.einsum("ij,ij->i", oriented, outward)
+    assert np.mean(cos > 0) > 0.995 and np.mean(cos[block] > 0) > 0.99
+
+
+def test_where_the_facing_walls_touch_the_signs_do_not_flip_across():
+    """A flattened tube (walls 2 mm apart) whose walls touch over 6 mm of its length (0.06 mm
+    apart, within the noise: the sheet's graph steps across there), guided by the true outward
+    normals with 5 % of them flipped: a sign passed on along the tree alone flips the whole
+    far wall; chosen with the guides, nearly every normal away from the touching stretch points
+    outward."""
+    from thickwall.mesh.cloud import oriented_normals
+
+    rng = np.random.default_rng(3)
+    theta, z = rng.uniform(0, 2 * np.pi, 30_000), rng.uniform(0, 80, 30_000)
+    a, b = 15.0, np.where(np.abs(z - 40) < 3, 0.03, 1.0)
+    points = np.stack([a * np.cos(theta), b * np.sin(theta), z], 1)
+    outward = np.stack([b * np.cos(theta), a * np.sin(theta), np.zeros_like(z)], 1)
+    outward /= np.linalg.norm(outward, axis=1)[:, None]
+    points += rng.normal(0.0, 0.05, (len(z), 1)) * outward
+    guide = outward.copy()
+    guide[rng.choice(len(z), 1500, replace=False)] *= -1
+    cos = np.einsum("ij,ij->i", oriented_normals(points, guide, noise=0.05), outward)
+    away = (np.abs(z - 40) > 6) & (np.abs(points[:, 0]) < 0.9 * a)
+    assert np.mean(cos[away] > 0) > 0.999
+
+
 def test_a_closed_cloud_keeps_its_whole_reconstruction():
     """On a sphere sampled all over no vertex is unsupported: the surface comes back itself."""
     from thickwall.mesh.reconstruct import trim_unsupported

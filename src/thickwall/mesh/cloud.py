@@ -10,20 +10,23 @@ parameterisation walks on (:mod:`thickwall.surface.parameterise`), and what
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse import csr_matrix, hstack as sp_hstack, vstack as sp_vstack
+from scipy.sparse.csgraph import breadth_first_order, connected_components, maximum_flow, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 from .topology import row_keys
 
 __all__ = ["principal_axes", "graph_nodes", "pieces", "oriented_normals", "GRAPH_NODES", "NORMAL_POINTS",
-           "VOTE_POINTS"]
+           "GUIDE_WEIGHT"]
 
 GRAPH_NODES = 4000
-#: Neighbours whose scatter gives a point's normal line ...
+#: Neighbours whose scatter gives a point's normal line, and among which its sign is passed on.
 NORMAL_POINTS = 16
-#: ... and neighbours whose guide normals vote on its sign.
-VOTE_POINTS = 64
+#: Weight of a point's guide against one same-sheet edge when the signs are chosen
+#: (:func:`oriented_normals`); the clouds it was set on are right from 0.05 to 0.5.
+GUIDE_WEIGHT = 0.15
+#: Capacities of the minimum cut in units of 1 / CUT_SCALE (scipy's maximum flow takes integers).
+CUT_SCALE = 1000
 
 
 def principal_axes(points: np.ndarray) -> np.ndarray:
@@ -90,18 +93,36 @@ def pieces(nodes: np.ndarray) -> np.ndarray:
 
 
 def oriented_normals(points: np.ndarray, guide: np.ndarray, noise: float) -> np.ndarray:
-    """Outward unit normals of a cloud from a guide that may turn away from the points.
+    """Outward unit normals of a cloud, signed along its sheet, from a guide that may turn away.
 
     A fitted surface's normals at the points (the guide: the closed B-spline's) are outward
-    where the surface follows the points, but not where it turns away from them: near the
-    poles a closed spline puts on a cloud's cut ends they lie along the organ, and their signs
-    there are a toss (1.4 % wrong on the corpus's haustral tube cut at both ends). Each point's
-    own normal line is the least-spread axis of its :data:`NORMAL_POINTS` nearest; its
-    *same-sheet* neighbours are those of its :data:`VOTE_POINTS` nearest with a parallel line
-    (|cos| > 0.7) within ``2 noise`` of its tangent plane, so that the facing wall of a narrow
-    section does not count. The guide's normal is kept where it lies within 60 degrees of the
-    line (it is smoother than a line from a few noisy points), flipped where the same-sheet
-    neighbours' guides point the other way; elsewhere the line is taken, signed by them.
+    where the surface follows the points, but not everywhere: near the poles a closed spline
+    puts on a cloud's cut ends they lie along the organ; over a cup (an organ cut at one end)
+    the closed spline may lie on the points twice, front and back, so that whole regions of
+    its normals point inward (28.7 % of the points of a warped real colon segment's cloud);
+    where it does not follow a narrow section, patches of them do (3.3 % on the shared real
+    rectum's cloud).
+
+    Each point's own normal line is the least-spread axis of its :data:`NORMAL_POINTS`
+    nearest; its *same-sheet* neighbours are those of them with a parallel line (|cos| > 0.7)
+    within ``2 noise`` of its tangent plane (the facing wall of a narrow section is mostly
+    not one). The signs are chosen to agree with the sheet and with the guide at once:
+
+    1. propagated along a minimum spanning tree of the same-sheet graph, its edges weighted
+       ``1 - |cos|`` (Hoppe et al. 1992, *Surface reconstruction from unorganized points*):
+       consistent along the sheet wherever the tree does not step onto a facing wall;
+    2. then the labelling that minimises the weight ``|cos|`` of the same-sheet edges those
+       signs satisfy but the labelling breaks, plus :data:`GUIDE_WEIGHT` ``|guide . line|``
+       at each point whose sign disagrees with its guide (the edges the propagated signs
+       break, across a facing wall, are left out: the rest is a binary labelling with
+       submodular terms, solved exactly by a minimum cut, Boykov & Kolmogorov 2004). A whole
+       region of wrong guides is outvoted by the sheet around it (its cut would be a long
+       seam of same-sheet edges), and a region the tree flipped across a facing wall goes
+       back to its guides (its seam is the few edges across).
+
+    The guide's direction is kept where it lies within 60 degrees of the line (it is smoother
+    than a line from a few noisy points), elsewhere the line is taken; either is then put on
+    the signed line's side.
 
     Parameters
     ----------
@@ -114,21 +135,74 @@ def oriented_normals(points: np.ndarray, guide: np.ndarray, noise: float) -> np.
     Returns
     -------
     (n, 3) float array
-        Unit normals; where the neighbours' vote ties, the guide's sign is kept.
+        Unit normals.
     """
     points = np.asarray(points, float)
     guide = np.asarray(guide, float)
     guide = guide / np.linalg.norm(guide, axis=1, keepdims=True)
-    if len(points) <= VOTE_POINTS:
+    n = len(points)
+    if n <= NORMAL_POINTS:
         return guide
-    near = cKDTree(points).query(points, k=VOTE_POINTS)[1]
-    local = points[near[:, :NORMAL_POINTS]]
-    local = local - local.mean(axis=1, keepdims=True)
+    near = cKDTree(points).query(points, k=NORMAL_POINTS)[1]
+    local = points[near] - points[near].mean(axis=1, keepdims=True)
     line = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
-    offset = np.abs(np.einsum("nkj,nj->nk", points[near] - points[:, None], line))
-    same = (offset < 2.0 * noise) & (np.abs(np.einsum("nkj,nj->nk", line[near], line)) > 0.7)
+    others = near[:, 1:]
+    cos = np.einsum("nkj,nj->nk", line[others], line)
+    offset = np.abs(np.einsum("nkj,nj->nk", points[others] - points[:, None], line))
+    same = (offset < 2.0 * noise) & (np.abs(cos) > 0.7)
+    tail, head, cos = np.repeat(np.arange(n), others.shape[1])[same.ravel()], others[same], cos[same]
+    graph = csr_matrix((1.0 - np.abs(cos) + 1e-9, (tail, head)), shape=(n, n))
+    tree = minimum_spanning_tree(graph.maximum(graph.T))
+    propagated = _propagated_signs(tree + tree.T, line)
     along = np.einsum("ij,ij->i", guide, line)
-    kept = np.abs(along) >= 0.5
-    axis = np.where(kept[:, None], guide, line * np.where(along < 0, -1.0, 1.0)[:, None])  # each on the guide's side
-    vote = np.einsum("nk,nkj,nj->n", same, guide[near], axis)
-    return axis * np.where(vote < 0, -1.0, 1.0)[:, None]
+    kept = propagated[tail] * propagated[head] * cos > 0
+    flipped = _minimum_cut_flips(n, tail[kept], head[kept], np.abs(cos[kept]),
+                                 GUIDE_WEIGHT * np.abs(along), (along < 0) != (propagated < 0))
+    signed = line * (propagated * np.where(flipped, -1.0, 1.0))[:, None]
+    axis = np.where((np.abs(along) >= 0.5)[:, None], guide, line)
+    return axis * np.where(np.einsum("ij,ij->i", axis, signed) < 0, -1.0, 1.0)[:, None]
+
+
+def _propagated_signs(tree, line: np.ndarray) -> np.ndarray:
+    """+-1 per node: each piece of the (symmetric, sparse) spanning forest ``tree`` walked
+    breadth first from its first node, a node's sign its parent's times the sign of the dot
+    product of their ``line`` (n, 3)."""
+    n = tree.shape[0]
+    count, piece = connected_components(tree, directed=False)
+    roots = np.unique(piece, return_index=True)[1]
+    # One walk over every piece: a virtual node joined to each piece's root.
+    joined = sp_vstack([sp_hstack([tree, csr_matrix((n, 1))]),
+                        csr_matrix((np.ones(count), (np.zeros(count, int), roots)), shape=(1, n + 1))]).tocsr()
+    order, parent = breadth_first_order(joined, n, directed=False, return_predecessors=True)
+    order, parent = order[1:], parent[order[1:]]
+    step = np.where(parent == n, 1.0,
+                    np.where(np.einsum("ij,ij->i", line[order], line[np.minimum(parent, n - 1)]) < 0, -1.0, 1.0))
+    sign = np.ones(n + 1)
+    for node, up, s in zip(order.tolist(), parent.tolist(), step.tolist()):
+        sign[node] = sign[up] * s
+    return sign[:n]
+
+
+def _minimum_cut_flips(n: int, tail: np.ndarray, head: np.ndarray, weight: np.ndarray, cost: np.ndarray,
+                       wants_flip: np.ndarray) -> np.ndarray:
+    """Which of ``n`` nodes to flip: the least total ``weight`` of edges (tail, head) with one
+    end flipped, plus ``cost`` at each node flipped against its ``wants_flip`` or kept against
+    it; a minimum s-t cut (scipy's maximum flow, capacities in units of 1/:data:`CUT_SCALE`).
+
+    Returns
+    -------
+    (n,) bool array
+    """
+    source, sink = n, n + 1
+    nodes = np.arange(n)
+    rows = np.concatenate([tail, head, np.full(n, source), nodes])
+    cols = np.concatenate([head, tail, nodes, np.full(n, sink)])
+    capacity = np.concatenate([weight, weight, np.where(wants_flip, 0.0, cost), np.where(wants_flip, cost, 0.0)])
+    network = csr_matrix((np.round(CUT_SCALE * capacity).astype(np.int32), (rows, cols)), shape=(n + 2, n + 2))
+    network.sum_duplicates()
+    residual = (network - maximum_flow(network, source, sink).flow).tocsr()
+    residual.data = (residual.data > 0).astype(np.int8)
+    residual.eliminate_zeros()
+    kept = np.zeros(n + 2, bool)
+    kept[breadth_first_order(residual, source, directed=True, return_predecessors=False)] = True
+    return ~kept[:n]

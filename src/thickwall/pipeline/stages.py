@@ -206,8 +206,9 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     if not trimmed["regions"]:
         return replace(prepared, path="remesh", surface=surface)
     # Cut ends: the closed spline's normals turn along the organ near the poles it puts on
-    # them, so the points are oriented again (their own normal lines where the spline's turn
-    # away, signs by the majority of each sheet) and reconstructed again.
+    # them (and over a cup it may lie on the points twice), so the points are oriented again
+    # (their own normal lines where the spline's turn away, signs chosen along the sheet
+    # against the spline's by a minimum cut) and reconstructed again.
     normals = oriented_normals(inliers, guide, float(stage.fit.report["data_to_surface_inliers"]["rms"]))
     log.info("the points stop at %d cut end%s: reconstructing again with normals oriented from the points",
              trimmed["regions"], "" if trimmed["regions"] == 1 else "s")
