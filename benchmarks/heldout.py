@@ -46,7 +46,9 @@ run, after the thinning judged piece by piece: the fourth set's sources warped w
 first: the same sources warped with seeds 81-84), ``--set heldout8`` (8 cases, added before its
 first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-94), ``--set heldout9``
 (5 clouds of cut organs, added before its first run, to judge their normals oriented along the
-sheet: the fifth set's sources warped with seeds 101-105) and ``--set dev`` (6 cases: the README's commands). Run
+sheet: the fifth set's sources warped with seeds 101-105), ``--set heldout10`` (the same five sources,
+added before its first run, to judge the reconstruction decimated before it is remeshed: seeds
+111-115) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -721,6 +723,9 @@ def cases() -> dict:
         # held out, ninth set (2026-12-24, written before any build of it, to judge the cut clouds'
         # normals oriented along the sheet): the fifth set's clouds of cut organs, seeds 101-105
         *cut_cloud_set("heldout9", 101),
+        # held out, tenth set (2026-12-24, written before any build of it, to judge the cut
+        # clouds' reconstruction decimated before it is remeshed): the same sources, seeds 111-115
+        *cut_cloud_set("heldout10", 111),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -904,7 +909,8 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
-                                          "heldout8", "heldout9", "dev"), default="heldout")
+                                          "heldout8", "heldout9", "heldout10", "dev"),
+                        default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
     parser.add_argument("--cases", default=None, help="comma-separated case names of the set (default: all)")
