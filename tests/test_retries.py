@@ -149,7 +149,7 @@ def _sphere_points(n: int, seed: int, below: float = np.inf) -> tuple[np.ndarray
 
 
 
-def test_normals_follow_the_points_and_take_each_sheets_majority_sign():
+def test_normals_follow_the_points_and_take_their_sheets_sign():
     """Points on a flattened tube (a section 2 mm across: the facing walls within the vote's
     reach but off its tangent plane), guided by the true outward normals with 10 % of them
     flipped and 10 % turned along the tube: all but a few in 10 000 oriented normals on the
@@ -245,6 +245,30 @@ def test_the_cap_over_a_cut_cloud_is_trimmed_open_at_the_cut():
     assert len(trimmed.triangles) == len(surface.triangles) - record["triangles"]
 
 
+def test_a_trimmed_reconstruction_is_decimated_rim_and_all():
+    """The cut cup's trimmed reconstruction (edges of the octree's cells) decimated to 2 mm:
+    its rim's edges too are collapsed (the remesh would keep them; the quadric's boundary term
+    leaves them about half the edge asked), it keeps its one rim, and every vertex stays on
+    the reconstruction."""
+    from thickwall.mesh.geometry import closest_points
+    from thickwall.mesh.reconstruct import decimated, trim_unsupported
+    from thickwall.mesh.topology import boundary_components, boundary_edges
+
+    points, normals = _sphere_points(8000, 5, below=10.0)
+    trimmed = trim_unsupported(poisson_surface(points, normals, depth=7), points)[0]
+
+    def rim_edge(surface):
+        rim = boundary_edges(np.asarray(surface.triangles))
+        return float(np.median(np.linalg.norm(surface.points[rim[:, 0]] - surface.points[rim[:, 1]], axis=1)))
+
+    coarse = decimated(trimmed, 2.0)
+    assert len(coarse.triangles) < len(trimmed.triangles) / 4
+    assert rim_edge(coarse) > 1.3 * rim_edge(trimmed) and rim_edge(coarse) > 0.4 * 2.0
+    assert len(boundary_components(coarse.triangles, len(coarse.points))) == 1
+    assert closest_points(coarse.points, trimmed.points, trimmed.triangles)[0].max() < 0.3
+    assert decimated(coarse, 0.5) is coarse                      # already coarser than asked
+
+
 def test_the_lip_past_a_trimmed_cut_is_eroded_back_to_the_points():
     """The cut cup's rim, trimmed at the support radius, is eroded back: no rim vertex is then
     farther than half the support radius from a point (the lip reached the radius itself), the
@@ -271,7 +295,7 @@ def test_the_lip_past_a_trimmed_cut_is_eroded_back_to_the_points():
 def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     """A cup (one round end, cut at the other) as 20K noisy points: the closed B-spline squeezes
     the cut, the wall on the reconstructed surface is trimmed open there, valid, with an END
-    set on its rim."""
+    set on its rim, on quads of the spacing asked."""
     import thickwall
     from thickwall.phantoms import corpus, sample_cloud
 
@@ -283,6 +307,10 @@ def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     assert built.report["valid"], built.report["problems"]
     assert built.fit.stage.prepared.topology == "open"
     assert np.any(built.wall.mesh.point_data["end"] > 0)
+    # decimated before the remesh, its rim no longer borders the wall with slivers: the first
+    # wall, on 2 mm quads, is the one kept (with the octree's rim it took 1 mm quads)
+    assert "decimated the reconstruction" in caplog.text
+    assert built.fit.stage.spacing == 2.0
 
 
 def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkeypatch):

@@ -46,7 +46,8 @@ from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
 
-__all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "RIM_FACTOR", "poisson_surface", "trim_unsupported"]
+__all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "RIM_FACTOR", "RECONSTRUCTION_EDGE", "poisson_surface",
+           "trim_unsupported", "decimated"]
 
 #: Octree depth of the reconstruction.
 POISSON_DEPTH = 9
@@ -59,6 +60,8 @@ DEPTH_FACTOR = 1.5
 RIM_FACTOR = 2.0
 #: Rounds of neighbour averaging of the distance to the points before the lip is cut.
 RIM_SMOOTHING = 5
+#: Edge (mm) a trimmed reconstruction is decimated to before it is remeshed (:func:`decimated`).
+RECONSTRUCTION_EDGE = 1.0
 
 
 def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSON_DEPTH) -> TriangleSurface:
@@ -108,6 +111,50 @@ def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSO
     if enclosed_volume(vertices, triangles) < 0:
         triangles = triangles[:, ::-1]
     return TriangleSurface(vertices, np.ascontiguousarray(triangles))
+
+
+def decimated(surface: TriangleSurface, edge: float = RECONSTRUCTION_EDGE) -> TriangleSurface:
+    """``surface`` with triangles of about ``edge`` mm: quadric edge collapse (Garland & Heckbert
+    1997; pymeshlab's ``meshing_decimation_quadric_edge_collapse``), its rims collapsed too.
+
+    The reconstruction's triangles are the octree's cells (0.3 mm on a 150 mm organ), and a
+    trimmed rim keeps that zigzag; the isotropic remesh of the remesh path splits a rim's
+    edges but does not collapse them, so a rim of 0.3 mm edges would border the wall with
+    quads a fraction of the asked spacing (on a warped real colon segment's cloud, 1 836
+    rim nodes of 5 470 at 2 mm quads). Collapsed to ``edge``, the surface comes as the
+    segmentations' surfaces the remesh path is made for (0.7 to 1.2 mm on the shared files).
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+    edge : float
+        Wanted edge length (mm); a surface already that coarse comes back itself.
+
+    Returns
+    -------
+    TriangleSurface
+    """
+    import pymeshlab
+
+    vertices, triangles = np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)
+    corners = vertices[triangles]
+    area = 0.5 * float(np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                      axis=1).sum())
+    wanted = int(area / (np.sqrt(3) / 4 * edge ** 2))
+    if wanted >= len(triangles) or wanted < 4:
+        return surface
+    meshes = pymeshlab.MeshSet()
+    meshes.add_mesh(pymeshlab.Mesh(vertices, triangles))
+    # Every parameter is given (pymeshlab keeps a filter's last values as its next defaults).
+    meshes.meshing_decimation_quadric_edge_collapse(targetfacenum=wanted, targetperc=0.0, qualitythr=0.3,
+                                                    preserveboundary=False, boundaryweight=1.0, preservenormal=True,
+                                                    preservetopology=True, optimalplacement=True, planarquadric=True,
+                                                    planarweight=0.001, qualityweight=False, autoclean=True,
+                                                    selected=False)
+    mesh = meshes.current_mesh()
+    log.info("decimated the reconstruction to edges of about %g mm: %d -> %d triangles", edge, len(triangles),
+             mesh.face_number())
+    return TriangleSurface(np.asarray(mesh.vertex_matrix(), float), np.asarray(mesh.face_matrix(), np.int64))
 
 
 def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
