@@ -176,6 +176,33 @@ def test_a_band_too_large_is_refused(sphere):
         distance_band(sphere, sphere.points, 0.05, inside=3.0, outside=0.5, max_nodes=10_000)
 
 
+def test_a_band_far_over_its_budget_is_refused_before_it_is_grown(sphere):
+    """A band whose volume is over 16 budgets (the sphere's 1 257 mm^2, 3.5 mm deep, at 0.02 mm:
+    about 5.5e8 nodes for 1.2e7) is refused at once, in a few megabytes; grown, it took the
+    budget's 12 million nodes (about a gigabyte) before it was found too large."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        with pytest.raises(GeometryError, match="about 5.5e"):
+            distance_band(sphere, sphere.points, 0.02, inside=3.0, outside=0.5)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50e6
+
+
+def test_the_band_grown_in_chunks_is_the_band(sphere, band, monkeypatch):
+    """Measured a few thousand frontier nodes at a time, the band is node for node the same."""
+    import thickwall.wall.field.distance as distance
+
+    monkeypatch.setattr(distance, "BAND_CHUNK", 2_000)
+    chunked = distance_band(sphere, sphere.points[::7], 0.5, inside=3.0, outside=1.0)
+    assert np.array_equal(chunked.grid.index, band.grid.index)
+    for name in ("phi", "foot", "triangle", "weights", "beyond"):
+        assert np.array_equal(getattr(chunked, name), getattr(band, name)), name
+
+
 def _box_stage(edge_radius: float):
     """A 30 x 30 x 12 mm box with rounded edges of ``edge_radius`` (sharper than the wall), remeshed."""
     v, f = meshes.icosphere(5, 1.0)

@@ -30,15 +30,22 @@ from numba import njit
 
 from ...errors import FieldSizeError, GeometryError
 from ...mesh import TriangleSurface
-from ...mesh.geometry import star_closest_finder, vertex_normals
+from ...mesh.geometry import star_closest_finder, triangle_areas, vertex_normals
 from ...mesh.topology import boundary_edges
 from ..thickness import min_plus
 from .grid import NEIGHBOURS, BandGrid, ijk_at, node_at
 
-__all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE"]
+__all__ = ["DistanceBand", "distance_band", "ascent_values", "slope_limited", "MAX_BAND_NODES", "BEYOND_SINE",
+           "BAND_OVERLAP"]
 
 #: Band nodes at most (each costs a closest-point query and about 200 bytes).
 MAX_BAND_NODES = 12_000_000
+#: A band whose volume (area times depth) holds this many times ``max_nodes`` is refused before
+#: it is grown: only an organ flat over nearly all of it (its inside far shallower than the
+#: band's depth) or a surface lying on itself as many times over would take fewer nodes.
+BAND_OVERLAP = 16.0
+#: Frontier nodes measured at once while the band grows (bounds the closest-point queries' memory).
+BAND_CHUNK = 1_000_000
 #: A node whose foot is on a cut rim is beyond the wall when its offset from the foot
 #: leans past the normal by more than this sine (about 15 degrees).
 BEYOND_SINE = 0.25
@@ -95,6 +102,12 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
     if not (h > 0 and inside > 0 and outside >= 0):
         raise GeometryError("the distance band needs a positive spacing and depth")
     v, t = reference.points, reference.triangles
+    # The band's nodes are about its volume over h^3; grown, a band far over the budget would
+    # take gigabytes before it is found so (a closed spline squeezed over a cut: 2.4 GB).
+    estimate = float(triangle_areas(v, t).sum()) * (inside + outside) / h ** 3
+    if estimate > BAND_OVERLAP * max_nodes:
+        raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
+                             f"{h:.2g} mm (about {estimate:.2g}); choose a thicker wall or coarser quads")
     origin, shape = BandGrid.covering(v, h, max(inside, outside) + 2 * h)
     grid = BandGrid(origin, float(h), shape, np.zeros(0, np.int64))
     find = star_closest_finder(v, t)
@@ -134,14 +147,18 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
     kept = []
     count = 0
     while len(frontier):
-        phi, foot, tri, w, beyond = measure(frontier)
-        keep = (phi <= inside) & (phi >= -outside)
-        kept.append((frontier[keep], phi[keep], foot[keep], tri[keep], w[keep], beyond[keep]))
-        count += int(keep.sum())
-        if count > max_nodes:
-            raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
-                                f"{h:.2g} mm; choose a thicker wall or coarser quads")
-        ijk = grid.ijk(frontier[keep])
+        grown = []
+        for start in range(0, len(frontier), BAND_CHUNK):
+            chunk = frontier[start:start + BAND_CHUNK]
+            phi, foot, tri, w, beyond = measure(chunk)
+            keep = (phi <= inside) & (phi >= -outside)
+            kept.append((chunk[keep], phi[keep], foot[keep], tri[keep], w[keep], beyond[keep]))
+            grown.append(chunk[keep])
+            count += int(keep.sum())
+            if count > max_nodes:
+                raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
+                                     f"{h:.2g} mm; choose a thicker wall or coarser quads")
+        ijk = grid.ijk(np.concatenate(grown))
         candidates = []
         for axis, step in NEIGHBOURS:
             moved = ijk.copy()
