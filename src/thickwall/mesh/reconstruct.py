@@ -29,7 +29,9 @@ invented surface beyond the last points (on a haustral tube cut at both ends, 40
 with 0.3 mm noise: 1.8 mm at RMS around its rims, its wall's outer side 0.53 mm RMS from the
 truth); the lip is eroded back to ``RIM_FACTOR`` median distances from the points, along a
 level line of the distance averaged over a few rings (:func:`_eroded`), so the rim follows
-the points smoothly (that tube's outer side 0.12 mm RMS from the truth).
+the points smoothly (that tube's outer side 0.12 mm RMS from the truth). A trimmed surface
+is then decimated (:func:`decimated`): its triangles, rims included, are the octree's cells,
+and the remesh path would keep a rim's vertices that fine.
 """
 
 from __future__ import annotations
