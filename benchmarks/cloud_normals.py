@@ -7,7 +7,10 @@ cloud case of ``benchmarks/heldout.py`` (inputs and judge's surfaces written as 
 writes them), the cloud is fitted as ``thickwall build`` fits it, and three sets of normals at
 its inlier points are compared with the truth's (the judge's surface normal at the nearest of
 its vertices): the spline's (the guide), and what ``oriented_normals`` makes of them with the
-``--src`` given (default: this checkout's). A normal is *inward* where its dot product with the
+``--src`` given (default: the installed thickwall). It also gives the share of the spline's
+fine reference surface that no point supports by :func:`thickwall.mesh.reconstruct.trim_unsupported`'s
+rule (farther from every inlier than 1.5 x 6 median distances): the cap a closed spline puts
+over a cut. A normal is *inward* where its dot product with the
 truth's is negative, *clearly inward* where it is under -0.5 (the truth's own normal at a fold
 or a coarse vertex may lie across the sheet).
 
@@ -54,7 +57,9 @@ guide = stage.project(inliers)[1]
 noise = float(stage.fit.report["data_to_surface_inliers"]["rms"])
 oriented = oriented_normals(inliers, guide, noise)
 true = normals[cKDTree(points).query(inliers)[1]]
-out = {"points": int(len(inliers)), "fit_rms_mm": noise}
+far = cKDTree(inliers).query(stage.outer_reference.points)[0]
+radius = 6.0 * float(np.median(far))
+out = {"points": int(len(inliers)), "fit_rms_mm": noise, "spline_unsupported": float(np.mean(far > 1.5 * radius))}
 for name, values in (("guide", guide), ("oriented", oriented)):
     cos = np.einsum("ij,ij->i", values / np.linalg.norm(values, axis=1, keepdims=True), true)
     out[name] = {"inward": float(np.mean(cos < 0)), "clearly_inward": float(np.mean(cos < -0.5))}
@@ -102,12 +107,13 @@ def main(argv=None) -> int:
         print(f"{case.name:26s} guide inward {100 * row['guide']['inward']:5.2f} % (clearly {100 * row['guide']['clearly_inward']:5.2f} %)"
               f"  oriented {100 * row['oriented']['inward']:5.2f} % (clearly {100 * row['oriented']['clearly_inward']:5.2f} %)",
               flush=True)
-    print("\n| case | points | fit RMS (mm) | spline's normals inward (clearly) | oriented inward (clearly) |")
-    print("|---|---|---|---|---|")
+    print("\n| case | points | fit RMS (mm) | spline's normals inward (clearly) | oriented inward (clearly) | "
+          "spline unsupported |")
+    print("|---|---|---|---|---|---|")
     for row in rows:
         print(f"| {row['case']} | {row['points']} | {row['fit_rms_mm']:.2f} | {100 * row['guide']['inward']:.2f} % "
               f"({100 * row['guide']['clearly_inward']:.2f} %) | {100 * row['oriented']['inward']:.2f} % "
-              f"({100 * row['oriented']['clearly_inward']:.2f} %) |")
+              f"({100 * row['oriented']['clearly_inward']:.2f} %) | {100 * row['spline_unsupported']:.2f} % |")
     if args.json:
         Path(args.json).write_text(json.dumps({"src": args.src, "rows": rows}, indent=1))
     return 0
