@@ -41,7 +41,7 @@ import logging
 import numpy as np
 
 from ..errors import GeometryError
-from .geometry import enclosed_volume
+from .geometry import enclosed_volume, triangle_areas
 from .nesting import surface_pieces
 from .topology import masked_regions
 from .types import TriangleSurface
@@ -139,10 +139,7 @@ def decimated(surface: TriangleSurface, edge: float = RECONSTRUCTION_EDGE) -> Tr
     import pymeshlab
 
     vertices, triangles = np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)
-    corners = vertices[triangles]
-    area = 0.5 * float(np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
-                                      axis=1).sum())
-    wanted = int(area / (np.sqrt(3) / 4 * edge ** 2))
+    wanted = int(float(triangle_areas(vertices, triangles).sum()) / (np.sqrt(3) / 4 * edge ** 2))
     if wanted >= len(triangles) or wanted < 4:
         return surface
     meshes = pymeshlab.MeshSet()

@@ -106,8 +106,7 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
     # take gigabytes before it is found so (a closed spline squeezed over a cut: 2.4 GB).
     estimate = float(triangle_areas(v, t).sum()) * (inside + outside) / h ** 3
     if estimate > BAND_OVERLAP * max_nodes:
-        raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
-                             f"{h:.2g} mm (about {estimate:.2g}); choose a thicker wall or coarser quads")
+        raise _too_large(max_nodes, h, f" (about {estimate:.2g})")
     origin, shape = BandGrid.covering(v, h, max(inside, outside) + 2 * h)
     grid = BandGrid(origin, float(h), shape, np.zeros(0, np.int64))
     find = star_closest_finder(v, t)
@@ -153,11 +152,10 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
             phi, foot, tri, w, beyond = measure(chunk)
             keep = (phi <= inside) & (phi >= -outside)
             kept.append((chunk[keep], phi[keep], foot[keep], tri[keep], w[keep], beyond[keep]))
-            grown.append(chunk[keep])
-            count += int(keep.sum())
+            grown.append(kept[-1][0])
+            count += len(grown[-1])
             if count > max_nodes:
-                raise FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at "
-                                     f"{h:.2g} mm; choose a thicker wall or coarser quads")
+                raise _too_large(max_nodes, h)
         ijk = grid.ijk(np.concatenate(grown))
         candidates = []
         for axis, step in NEIGHBOURS:
@@ -170,6 +168,11 @@ def distance_band(reference: TriangleSurface, seeds: np.ndarray, h: float, insid
     order = np.argsort(linear, kind="stable")
     parts = [np.concatenate([k[i] for k in kept])[order] for i in range(1, 6)]
     return DistanceBand(BandGrid(origin, float(h), shape, linear[order]), *parts)
+
+
+def _too_large(max_nodes: int, h: float, about: str = "") -> FieldSizeError:
+    return FieldSizeError(f"the wall's distance field would need over {max_nodes:.3g} grid nodes at {h:.2g} mm"
+                          f"{about}; choose a thicker wall or coarser quads")
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
