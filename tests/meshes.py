@@ -127,6 +127,28 @@ def brute_rays(o, d, v, f, lmax, ignore=1e-6):
     return t.min(axis=1)
 
 
+def moller_trumbore_rays(o, d, v, f, lmax, ignore=1e-6, exits_only=False, eps=1e-10):
+    """First hit of each ray by the Moeller-Trumbore test of every ray against every triangle
+    (the tolerances :func:`thickwall.mesh.intersect.ray_hits` documents), ``inf`` if none."""
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    a = v[f[:, 0]][None]
+    e1, e2 = v[f[:, 1]][None] - a, v[f[:, 2]][None] - a
+    s = o[:, None] - a
+    p, qv = np.cross(d[:, None], e2), np.cross(s, e1)
+    det = np.einsum("rtj,rtj->rt", np.broadcast_to(e1, p.shape), p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.einsum("rtj,rtj->rt", s, p) / det
+        w = np.einsum("rtj,rtj->rt", np.broadcast_to(d[:, None], qv.shape), qv) / det
+        t = np.einsum("rtj,rtj->rt", np.broadcast_to(e2, qv.shape), qv) / det
+    size = np.sqrt(np.sum(e1 * e1, axis=2) * np.sum(e2 * e2, axis=2))
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(det) > 1e-12 * size) & (u >= -eps) & (w >= -eps) & (u + w <= 1 + eps)
+    if exits_only:
+        ok &= det < 0
+    ok &= (t > ignore) & (t <= np.broadcast_to(lmax, len(o))[:, None])
+    return np.where(ok, t, np.inf).min(axis=1, initial=np.inf)
+
+
 def winding_numbers(q, v, f):
     """Generalised winding number (Van Oosterom-Strackee solid angles): ~1 inside, ~0 outside."""
     a, b, c = (v[f[:, k]][None] - q[:, None] for k in range(3))

@@ -332,3 +332,35 @@ def test_sphere_pairs_are_every_overlapping_pair(seed, n, k, big):
 
     assert {tuple(x) for x in g._overlap_pairs(ca, ra)} == brute(ca, ra, ca, ra, True)
     assert {tuple(x) for x in g._overlap_pairs(ca, ra, cb, rb)} == brute(ca, ra, cb, rb, False)
+
+
+def test_a_surfaces_hierarchy_is_built_once_and_only_for_arrays_that_cannot_change(monkeypatch):
+    """Rays and closest points on a TriangleSurface's (read-only, owned) arrays share one
+    hierarchy; writeable arrays, or a read-only view of writeable ones, get a fresh one each
+    time, so an edit between two calls is always seen."""
+    from thickwall.mesh import TriangleSurface
+
+    built = []
+    real = g.build_bvh
+
+    def counting(v, t):
+        built.append(len(t))
+        return real(v, t)
+
+    monkeypatch.setattr(g, "build_bvh", counting)
+    v, f = icosphere(2)
+    surface = TriangleSurface(v, f)
+    o, d = np.zeros((5, 3)), RNG.normal(size=(5, 3))
+    first = intersect.ray_hits(o, d, surface.points, surface.triangles, 2.0)
+    g.closest_points(o, surface.points, surface.triangles)
+    g.closest_point_finder(surface.points, surface.triangles)(o)
+    np.testing.assert_array_equal(intersect.ray_hits(o, d, surface.points, surface.triangles, 2.0), first)
+    assert built == [len(f)]
+    writeable = v.copy()
+    np.testing.assert_allclose(intersect.ray_hits(o, d, writeable, f, 2.0), first, rtol=1e-12)
+    writeable *= 2.0                                    # edited in place: seen by the next call
+    np.testing.assert_allclose(intersect.ray_hits(o, d, writeable, f, 3.0), 2 * first, rtol=1e-12)
+    view = writeable.view()
+    view.setflags(write=False)
+    g.closest_points(o, view, f)
+    assert len(built) == 4

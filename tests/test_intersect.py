@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from thickwall.mesh import intersect
 
-from meshes import icosphere, grid, box, bumpy_sphere, merge, brute_rays, brute_pairs, as_set
+from meshes import icosphere, grid, box, bumpy_sphere, merge, brute_rays, brute_pairs, as_set, moller_trumbore_rays
 
 RNG = np.random.default_rng(12345)
 
@@ -58,6 +60,26 @@ def test_ray_hits_exits_only():
     np.testing.assert_array_equal(intersect.ray_hits(np.zeros((300, 3)), d, vs, fs, 20.0, exits_only=True),
                                   intersect.ray_hits(np.zeros((300, 3)), d, vs, fs, 20.0))
     assert np.all(np.isinf(intersect.ray_hits(o + 20.0 * outward[:100], -outward[:100], vs, fs, 10.0, exits_only=True)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), shift=st.floats(-1e3, 1e3), scale=st.floats(0.01, 100.0),
+       on_surface=st.booleans(), exits_only=st.booleans(), axis_aligned=st.booleans())
+def test_ray_hits_kernel_matches_every_pair(seed, shift, scale, on_surface, exits_only, axis_aligned):
+    """The hierarchy's descent (thickwall.mesh.kernels.bvh_first_hits) finds the first hit an
+    exhaustive test of every ray against every triangle finds, also for rays that start on
+    the surface, only exits, and directions along the axes (flat slabs)."""
+    rng = np.random.default_rng(seed)
+    v, f = merge(bumpy_sphere(1), icosphere(1, 0.4, (0.3, 0.2, 1.8)))
+    v = v * scale + shift
+    n = 120
+    o = v[rng.integers(0, len(v), n)] if on_surface else rng.uniform(-2, 2.5, (n, 3)) * scale + shift
+    d = np.eye(3)[rng.integers(0, 3, n)] * rng.choice([-1.0, 1.0], (n, 1)) if axis_aligned \
+        else rng.normal(size=(n, 3))
+    lmax = rng.uniform(0.05, 4.0, n) * scale
+    ignore = 1e-6 * scale
+    np.testing.assert_allclose(intersect.ray_hits(o, d, v, f, lmax, ignore_within=ignore, exits_only=exits_only),
+                               moller_trumbore_rays(o, d, v, f, lmax, ignore, exits_only), rtol=1e-9)
 
 
 # ----------------------------------------------------------------- intersections

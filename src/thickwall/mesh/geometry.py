@@ -11,9 +11,15 @@ surfaces.  Closest points descend a bounding volume hierarchy of the triangles
 bounding spheres meet, descend one of their spheres
 (:func:`thickwall.mesh.kernels.sphere_pairs`). Every candidate left is tested exactly,
 so pruning never changes a result.  Work is done in chunks to bound memory.
+
+A mesh's hierarchy is built once for read-only arrays that own their data (those of
+:class:`~thickwall.mesh.TriangleSurface`): a build asks for the reference surface's
+hierarchy four times, by rays and by closest points (:func:`triangle_hierarchy`).
 """
 
 from __future__ import annotations
+
+import weakref
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -23,7 +29,7 @@ from .kernels import best_triangles, box_tree, build_bvh, bvh_closest, sphere_pa
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
            "signed_distance_finder", "triangle_normals", "triangle_areas", "vertex_normals",
-           "enclosed_volume"]
+           "enclosed_volume", "triangle_hierarchy"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
 _BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
@@ -105,12 +111,37 @@ def query_workers(count: int) -> int:
     return 1 if count < 4096 else -1
 
 
+#: Meshes whose search structures are remembered (the most recent ones).
+_REMEMBERED = 4
+_structures: list = []
+
+
+def _remembered(kind: str, v, t, make):
+    """``make(v, t)``, kept for the same read-only arrays ``v`` and ``t`` (which own their data,
+    so nothing can change them behind the cache's back) while they live; recomputed otherwise."""
+    if v.flags.writeable or t.flags.writeable or v.base is not None or t.base is not None:
+        return make(v, t)
+    live = [entry for entry in _structures if entry[1]() is not None and entry[2]() is not None]
+    for key, rv, rt, value in live:
+        if key == kind and rv() is v and rt() is t:
+            return value
+    value = make(v, t)
+    _structures[:] = (live + [(kind, weakref.ref(v), weakref.ref(t), value)])[-_REMEMBERED:]
+    return value
+
+
+def triangle_hierarchy(v, t):
+    """:func:`thickwall.mesh.kernels.build_bvh` of contiguous ``v`` (p, 3) and ``t`` (m, 3),
+    built once for read-only arrays (see the module's notes)."""
+    return _remembered("hierarchy", v, t, build_bvh)
+
+
 def _prepare_closest(v, t):
     """What :func:`_closest` needs of a mesh, whatever the queries: the triangles' bounding
     spheres and normals, and their bounding volume hierarchy."""
     v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
     cent, rad = _spheres(v, t)
-    return cent, rad, triangle_normals(v, t), build_bvh(v, t)
+    return cent, rad, triangle_normals(v, t), triangle_hierarchy(v, t)
 
 
 def _closest(q, v, t, prepared=None):

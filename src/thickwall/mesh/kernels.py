@@ -6,7 +6,9 @@ rule out exactly; :func:`sphere_pairs` finds the triangles whose bounding sphere
 (the candidates of the self-intersection and ray tests) in a hierarchy of the spheres.
 Written as numpy array expressions, the exact test is some sixty passes over (3, N)
 temporaries, about a microsecond a pair; here one pair is one pass of scalar code, and
-the best triangle of each query is kept as the pairs go by. A box or a triangle's
+the best triangle of each query is kept as the pairs go by. :func:`bvh_first_hits` casts
+rays down the same hierarchy, nearer boxes first, and stops entering boxes beyond the
+nearest hit so far. A box or a triangle's
 bounding disk is skipped only when it is farther than the best so far, so pruning never
 changes a result. Compiled on first use and cached on disk by numba (a compile cache:
 results never depend on it).
@@ -24,7 +26,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["closest_on_triangle", "best_triangles", "build_bvh", "box_tree", "bvh_closest", "sphere_pairs",
-           "BVH_LEAF"]
+           "bvh_first_hits", "BVH_LEAF"]
 
 #: A triangle whose angle at ``a`` has a squared sine at most this is a sliver: its
 #: region tests lose their digits, so it is taken as its three edges, which are within
@@ -333,3 +335,98 @@ def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
             stack[depth], stack[depth + 1] = first[node], first[node] + 1
             depth += 2
     return out[:found].copy()
+
+
+@njit(cache=True, inline="always")
+def _slab_enter(o, inv, flat, lo, hi, node, pad, t0, t1):
+    """Ray parameter where the ray ``o + t d`` (``inv`` = 1 / d, ``flat`` where d is 0) enters
+    the box of ``node`` grown by ``pad``, within ``[t0, t1]``; ``inf`` if it misses it there."""
+    for k in range(3):
+        a, b = lo[node, k] - pad, hi[node, k] + pad
+        if flat[k]:
+            if o[k] < a or o[k] > b:
+                return np.inf
+            continue
+        ta, tb = (a - o[k]) * inv[k], (b - o[k]) * inv[k]
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t0:
+            t0 = ta
+        if tb < t1:
+            t1 = tb
+        if t0 > t1:
+            return np.inf
+    return t0
+
+
+@njit(cache=True)
+def bvh_first_hits(o, d, lmax, ignore, v, t, lo, hi, first, count, order, pad, exits_only, out):
+    """The first triangle hit by each unit ray ``o + s d`` (n, 3) with ``s`` in
+    ``(ignore, lmax[r]]``, by Moeller-Trumbore, descending :func:`build_bvh`'s hierarchy.
+
+    ``out`` (n,) is filled in place: the ray parameter of the first hit, ``inf`` if none. A
+    box (grown by ``pad``, which bounds the barycentric tolerance's reach outside a triangle)
+    is entered only if the ray meets it before the nearest hit so far, so the result is the
+    nearest hit of all. The test is :func:`thickwall.mesh.intersect._moller_trumbore`'s:
+    barycentric tolerance 1e-10, rays in a triangle's plane (``|det|`` under 1e-12 of the
+    edges' product) miss it, and with ``exits_only`` only triangles the ray leaves through
+    (``det < 0``) count.
+    """
+    eps = 1e-10
+    stack = np.empty(_STACK, np.int64)
+    enter = np.empty(_STACK)
+    inv = np.empty(3)
+    flat = np.zeros(3, np.bool_)
+    for r in range(len(o)):
+        p, q = o[r], d[r]
+        for k in range(3):
+            flat[k] = q[k] == 0.0
+            inv[k] = 1.0 / q[k] if not flat[k] else 0.0
+        best = np.inf
+        limit = lmax[r]
+        stack[0] = 0
+        enter[0] = _slab_enter(p, inv, flat, lo, hi, 0, pad, ignore - pad, limit + pad)
+        depth = 1 if enter[0] < np.inf else 0
+        while depth:
+            depth -= 1
+            node = stack[depth]
+            if enter[depth] > best:
+                continue
+            if count[node] > 0:
+                for s in range(first[node], first[node] + count[node]):
+                    c = order[s]
+                    ia, ib, ic = t[c, 0], t[c, 1], t[c, 2]
+                    e1x, e1y, e1z = v[ib, 0] - v[ia, 0], v[ib, 1] - v[ia, 1], v[ib, 2] - v[ia, 2]
+                    e2x, e2y, e2z = v[ic, 0] - v[ia, 0], v[ic, 1] - v[ia, 1], v[ic, 2] - v[ia, 2]
+                    sx, sy, sz = p[0] - v[ia, 0], p[1] - v[ia, 1], p[2] - v[ia, 2]
+                    # p = d x e2, qv = s x e1
+                    px, py, pz = q[1] * e2z - q[2] * e2y, q[2] * e2x - q[0] * e2z, q[0] * e2y - q[1] * e2x
+                    qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+                    det = e1x * px + e1y * py + e1z * pz
+                    if exits_only and not det < 0.0:
+                        continue
+                    size = np.sqrt((e1x * e1x + e1y * e1y + e1z * e1z) * (e2x * e2x + e2y * e2y + e2z * e2z))
+                    if not abs(det) > 1e-12 * size:
+                        continue
+                    u = (sx * px + sy * py + sz * pz) / det
+                    w = (q[0] * qx + q[1] * qy + q[2] * qz) / det
+                    if not (u >= -eps and w >= -eps and u + w <= 1.0 + eps):
+                        continue
+                    hit = (e2x * qx + e2y * qy + e2z * qz) / det
+                    if hit > ignore and hit <= limit and hit < best:
+                        best = hit
+                continue
+            left, right = first[node], first[node] + 1
+            top = min(best, limit) + pad
+            el = _slab_enter(p, inv, flat, lo, hi, left, pad, ignore - pad, top)
+            er = _slab_enter(p, inv, flat, lo, hi, right, pad, ignore - pad, top)
+            # the nearer child on top: it is searched first and its hit prunes the other
+            if el > er:
+                left, right, el, er = right, left, er, el
+            if er < np.inf:
+                stack[depth], enter[depth] = right, er
+                depth += 1
+            if el < np.inf:
+                stack[depth], enter[depth] = left, el
+                depth += 1
+        out[r] = best
