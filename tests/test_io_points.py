@@ -31,6 +31,23 @@ def test_csv_header_comments_blank_lines(tmp_path):
     np.testing.assert_allclose(read(path).points, PTS)
 
 
+@pytest.mark.parametrize("separator, header", [(" ", ""), ("\t", ""), (",", ""), (";", ""), (", ", ""),
+                                               (",", "x,y,z\n"), (" ", "x y z\n"), (";", "# a\n\n")])
+def test_the_compiled_reader_and_the_line_reader_agree(tmp_path, separator, header):
+    """numpy's reader takes what it can (one separator, no header), the line-by-line reader the
+    rest: the same values, bit for bit, whichever reads the file."""
+    from thickwall.io.points import _parsed_rows
+
+    rng = np.random.default_rng(7)
+    data = np.round(rng.normal(scale=50.0, size=(500, 3)), rng.integers(0, 17))
+    text = header + "\n".join(separator.join(repr(v) for v in row) for row in data.tolist()) + "\n"
+    path = tmp_path / "cloud.txt"
+    path.write_text(text)
+    np.testing.assert_array_equal(read_text_points(path).points, data)
+    assert (_parsed_rows(text, (3, 6)) is None) == bool(header.strip("#\n a"))
+    assert _parsed_rows("1 2 3\n1,2,3\n", (3,)) is None and _parsed_rows("1 2\n", (3,)) is None
+
+
 def test_txt_six_columns_gives_unit_normals(tmp_path):
     path = tmp_path / "cloud.txt"
     path.write_text("\n".join(" ".join(map(repr, np.r_[p, n].tolist())) for p, n in zip(PTS, NRM, strict=True)))

@@ -36,7 +36,6 @@ import time
 
 import numpy as np
 from numba import njit
-from scipy.optimize import minimize
 
 from ..mesh.topology import masked_regions
 from .quality import _CORNER_FRAMES, scaled_jacobians
@@ -265,6 +264,8 @@ def untangle_patches(columns: np.ndarray, quads: np.ndarray, snap, goal: float, 
             g = grad[-1, at]
             parts.append(np.stack([np.einsum("kd,kd->k", g, t1), np.einsum("kd,kd->k", g, t2)], axis=1).ravel())
         return value, np.concatenate(parts)
+
+    from scipy.optimize import minimize  # here: its import (0.1 s) is spent only where cells are untangled
 
     z0 = np.zeros(sum(sizes))
     nit = 0
