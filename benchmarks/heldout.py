@@ -48,7 +48,8 @@ first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-
 (5 clouds of cut organs, added before its first run, to judge their normals oriented along the
 sheet: the fifth set's sources warped with seeds 101-105), ``--set heldout10`` (the same five sources,
 added before its first run, to judge the reconstruction decimated before it is remeshed: seeds
-111-115) and ``--set dev`` (6 cases: the README's commands). Run
+111-115), ``--set heldout11`` (the same five sources, added before its first run, to judge the
+reconstruction's rims smoothed before it is remeshed: seeds 121-125) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -726,6 +727,9 @@ def cases() -> dict:
         # held out, tenth set (2026-12-24, written before any build of it, to judge the cut
         # clouds' reconstruction decimated before it is remeshed): the same sources, seeds 111-115
         *cut_cloud_set("heldout10", 111),
+        # held out, eleventh set (2026-12-25, written before any build of it, to judge the cut
+        # clouds' reconstruction with its rims smoothed before it is remeshed): seeds 121-125
+        *cut_cloud_set("heldout11", 121),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -909,7 +913,7 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
-                                          "heldout8", "heldout9", "heldout10", "dev"),
+                                          "heldout8", "heldout9", "heldout10", "heldout11", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
