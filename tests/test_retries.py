@@ -269,6 +269,33 @@ def test_a_trimmed_reconstruction_is_decimated_rim_and_all():
     assert decimated(coarse, 0.5) is coarse                      # already coarser than asked
 
 
+def test_a_smoothed_rim_is_remeshed_to_the_spacing_asked():
+    """The cut cup's trimmed and decimated reconstruction: its zigzag rim, smoothed, lets the
+    isotropic remesh collapse rim edges to about the triangles asked (it kept them unsmoothed),
+    the rim moves by less than a decimated edge, and a closed surface comes back itself."""
+    from thickwall.mesh.reconstruct import decimated, smoothed_rims, trim_unsupported
+    from thickwall.mesh.topology import boundary_edges
+    from thickwall.surface.remesh import isotropic_remesh
+
+    points, normals = _sphere_points(8000, 5, below=10.0)
+    coarse = decimated(trim_unsupported(poisson_surface(points, normals, depth=7), points)[0], 1.0)
+
+    def rim_edges(surface):
+        rim = boundary_edges(np.asarray(surface.triangles))
+        return np.linalg.norm(surface.points[rim[:, 0]] - surface.points[rim[:, 1]], axis=1)
+
+    smooth = smoothed_rims(coarse)
+    moved = np.linalg.norm(smooth.points - coarse.points, axis=1)
+    on_rim = np.unique(boundary_edges(np.asarray(coarse.triangles)))
+    assert moved[on_rim].max() < 1.0 and np.all(moved[np.setdiff1d(np.arange(len(moved)), on_rim)] == 0)
+    before, after = rim_edges(isotropic_remesh(coarse, 4.0)), rim_edges(isotropic_remesh(smooth, 4.0))
+    assert np.median(after) > 0.7 * 4.0 and np.median(after) > 1.5 * np.median(before)
+    from meshes import icosphere
+    from thickwall.mesh import TriangleSurface
+    sphere = TriangleSurface(*icosphere(2, 10.0))
+    assert smoothed_rims(sphere) is sphere
+
+
 def test_the_lip_past_a_trimmed_cut_is_eroded_back_to_the_points():
     """The cut cup's rim, trimmed at the support radius, is eroded back: no rim vertex is then
     farther than half the support radius from a point (the lip reached the radius itself), the

@@ -49,7 +49,7 @@ from .types import TriangleSurface
 log = logging.getLogger(__name__)
 
 __all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "RIM_FACTOR", "RECONSTRUCTION_EDGE", "poisson_surface",
-           "trim_unsupported", "decimated"]
+           "trim_unsupported", "decimated", "smoothed_rims", "RIM_ROUNDS"]
 
 #: Octree depth of the reconstruction.
 POISSON_DEPTH = 9
@@ -64,6 +64,8 @@ RIM_FACTOR = 2.0
 RIM_SMOOTHING = 5
 #: Edge (mm) a trimmed reconstruction is decimated to before it is remeshed (:func:`decimated`).
 RECONSTRUCTION_EDGE = 1.0
+#: Rounds of half-way moves of each rim vertex towards its two rim neighbours (:func:`smoothed_rims`).
+RIM_ROUNDS = 3
 
 
 def poisson_surface(points: np.ndarray, normals: np.ndarray, depth: int = POISSON_DEPTH) -> TriangleSurface:
@@ -154,6 +156,50 @@ def decimated(surface: TriangleSurface, edge: float = RECONSTRUCTION_EDGE) -> Tr
     log.info("decimated the reconstruction to edges of about %g mm: %d -> %d triangles", edge, len(triangles),
              mesh.face_number())
     return TriangleSurface(np.asarray(mesh.vertex_matrix(), float), np.asarray(mesh.face_matrix(), np.int64))
+
+
+def smoothed_rims(surface: TriangleSurface, rounds: int = RIM_ROUNDS, step: float = 0.5) -> TriangleSurface:
+    """``surface`` with each rim's zigzag smoothed: ``rounds`` moves of every rim vertex
+    ``step`` of the way to the midpoint of its two rim neighbours (a vertex where rims
+    touch stays).
+
+    A trimmed reconstruction's lip zigzags across the octree's cells, and even decimated
+    it turns by tens of degrees from edge to edge; the isotropic remesh collapses a rim
+    edge only where the rim runs on nearly straight, so it kept most of them (on a warped
+    colon segment's cloud, 406 rim edges of median 0.72 mm at 4 mm triangles; after three
+    rounds, 102 of 3.6 mm), and the wall's quads along the cut were a fifth of the spacing
+    asked. The lip moves by a fraction of the zigzag (under a millimetre there): where the
+    points stop is known no better than that.
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+    rounds : int
+    step : float
+
+    Returns
+    -------
+    TriangleSurface
+        ``surface`` itself when it has no rim.
+    """
+    from scipy.sparse import coo_matrix
+
+    from .topology import boundary_edges
+
+    rim = boundary_edges(surface.triangles)
+    if len(rim) == 0 or rounds <= 0:
+        return surface
+    n = len(surface.points)
+    degree = np.bincount(rim.ravel(), minlength=n)
+    moving = np.flatnonzero(degree == 2)
+    neighbours = coo_matrix((np.ones(2 * len(rim)), (np.r_[rim[:, 0], rim[:, 1]], np.r_[rim[:, 1], rim[:, 0]])),
+                            shape=(n, n)).tocsr()[moving]
+    points = np.array(surface.points)
+    for _ in range(rounds):
+        points[moving] += step * (neighbours @ points / 2.0 - points[moving])
+    log.info("smoothed the reconstruction's rims (%d vertices, %d rounds): moved %.2f mm at most", len(moving),
+             rounds, float(np.linalg.norm(points[moving] - surface.points[moving], axis=1).max()))
+    return TriangleSurface(points, surface.triangles)
 
 
 def trim_unsupported(surface: TriangleSurface, points: np.ndarray,

@@ -18,7 +18,7 @@ from ..surface.project import project as project_on_spline
 from ..surface.quadsample import project_onto_quads, quad_samples
 from ..surface.remesh import Remeshed, remesh_quads
 from ..mesh.cloud import oriented_normals
-from ..mesh.reconstruct import decimated, poisson_surface, trim_unsupported
+from ..mesh.reconstruct import decimated, poisson_surface, smoothed_rims, trim_unsupported
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects
 
@@ -186,7 +186,8 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     over the cuts are trimmed off (:func:`thickwall.mesh.reconstruct.trim_unsupported`), the
     points reconstructed again with normals oriented from themselves
     (:func:`thickwall.mesh.cloud.oriented_normals`), decimated to the edges a segmentation's
-    surface has (:func:`thickwall.mesh.reconstruct.decimated`), and prepared as a cut surface
+    surface has (:func:`thickwall.mesh.reconstruct.decimated`), its rims smoothed
+    (:func:`thickwall.mesh.reconstruct.smoothed_rims`), and prepared as a cut surface
     given as a file is (:func:`prepare`): its rims stay open, the wall open at each.
 
     Raises
@@ -216,6 +217,6 @@ def on_remesh_path(stage: FitStage) -> Prepared:
     surface, trimmed = trim_unsupported(poisson_surface(inliers, normals), inliers)
     if not trimmed["regions"]:
         return replace(prepared, path="remesh", surface=surface)
-    # Its rims at the octree's cells would stay so through the remesh: collapsed first.
-    opened = prepare(decimated(surface), route="remesh")
+    # Its rims at the octree's cells would stay so through the remesh: collapsed and smoothed first.
+    opened = prepare(smoothed_rims(decimated(surface)), route="remesh")
     return replace(opened, points=prepared.points, source=prepared.source)
