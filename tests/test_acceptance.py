@@ -69,6 +69,21 @@ def test_walls_rank_validity_first_then_the_criteria_then_the_worst_cell():
     assert ranked(wall_report(overlapping=10, worst=0.4)) > ranked(wall_report(inverted=2, worst=-0.3))
 
 
+def test_a_spline_capping_a_cut_is_a_reason_to_remesh_and_ranks_below_an_open_wall():
+    """A closed spline over a cloud's cut end (the fit stage's ``unsupported`` record) is a reason
+    to build the wall on the remesh path, and an uncapped wall on target outranks it whatever
+    their worst cells; of two capped or two uncapped walls the old order holds."""
+    capped = {**fitted(), "unsupported": {"regions": 1, "share": 0.046, "radius_mm": 1.9}}
+    assert "caps 1 region where no point lies (4.6 % of it" in refine_reason(wall_report(), capped)
+    assert refine_reason(wall_report(), {**fitted(), "unsupported": {"regions": 0, "share": 0.0}}) == ""
+
+    def ranked(report, stage_report):
+        return rank(SimpleNamespace(report=stage_report), SimpleNamespace(report=report))
+    assert ranked(wall_report(worst=0.21), fitted()) > ranked(wall_report(worst=0.5), capped)
+    assert ranked(wall_report(worst=0.5), capped) > ranked(wall_report(worst=0.21, share=0.8), fitted())
+    assert ranked(wall_report(worst=0.5), capped) > ranked(wall_report(worst=0.3), capped)
+
+
 def stage(path="bspline", spacing=2.0, surface=True, rms=0.1):
     prepared = Prepared(np.zeros((1, 3)), "sphere", path=path, surface=object() if surface else None)
     return SimpleNamespace(path=path, spacing=spacing, prepared=prepared, report=fitted(rms))

@@ -269,6 +269,20 @@ def test_a_trimmed_reconstruction_is_decimated_rim_and_all():
     assert decimated(coarse, 0.5) is coarse                      # already coarser than asked
 
 
+def test_the_closed_splines_cap_over_a_cut_is_found_and_a_closed_cloud_has_none():
+    """fit_stage records where a closed spline fitted to a cloud lies over no point: one region
+    on the cut cup (the cut's cap, about the area of the missing cap over the sphere), none on
+    the whole sphere's points."""
+    from thickwall.mesh import Cloud
+    from thickwall.pipeline import fit_stage, prepare
+
+    cup = fit_stage(prepare(Cloud(_sphere_points(8000, 5, below=10.0)[0])), 2.0).report["unsupported"]
+    missing = (20.0 - 10.0) / 40.0                 # the spherical cap above z = 10 over the whole sphere
+    assert cup["regions"] == 1 and 0.3 * missing < cup["share"] < 1.2 * missing
+    whole = fit_stage(prepare(Cloud(_sphere_points(8000, 5)[0])), 2.0).report["unsupported"]
+    assert whole["regions"] == 0 and whole["share"] == 0.0
+
+
 def test_a_smoothed_rim_is_remeshed_to_the_spacing_asked():
     """The cut cup's trimmed and decimated reconstruction: its zigzag rim, smoothed, lets the
     isotropic remesh collapse rim edges to about the triangles asked (it kept them unsmoothed),

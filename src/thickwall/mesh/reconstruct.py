@@ -49,7 +49,7 @@ from .types import TriangleSurface
 log = logging.getLogger(__name__)
 
 __all__ = ["POISSON_DEPTH", "TRIM_FACTOR", "DEPTH_FACTOR", "RIM_FACTOR", "RECONSTRUCTION_EDGE", "poisson_surface",
-           "trim_unsupported", "decimated", "smoothed_rims", "RIM_ROUNDS"]
+           "trim_unsupported", "unsupported_regions", "decimated", "smoothed_rims", "RIM_ROUNDS"]
 
 #: Octree depth of the reconstruction.
 POISSON_DEPTH = 9
@@ -202,6 +202,47 @@ def smoothed_rims(surface: TriangleSurface, rounds: int = RIM_ROUNDS, step: floa
     return TriangleSurface(points, surface.triangles)
 
 
+def unsupported_regions(surface: TriangleSurface, tree, factor: float = TRIM_FACTOR) -> tuple[np.ndarray, dict]:
+    """The vertices of ``surface`` in regions that no point supports: :func:`trim_unsupported`'s rule.
+
+    A vertex is unsupported farther than ``factor`` median vertex-to-point distances (the
+    support radius) from every point; a connected region of them is a cut when one of its
+    vertices is at least :data:`DEPTH_FACTOR` radii away (a cap over a cut end, not the gap
+    between two points).
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+    tree : scipy.spatial.cKDTree
+        Of the points (n, 3).
+    factor : float
+
+    Returns
+    -------
+    cut : (p,) bool array
+        The vertices of the cut regions.
+    record : dict
+        ``radius_mm``, ``regions`` (how many), ``share`` (of the surface's area the cut
+        regions' triangles cover), ``farthest_mm`` (the farthest vertex from the points).
+    """
+    vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
+    distance = tree.query(vertices)[0]
+    radius = factor * float(np.median(distance[np.unique(triangles)]))
+    record = {"radius_mm": radius, "regions": 0, "share": 0.0, "farthest_mm": float(distance.max())}
+    far = distance > radius
+    if not far.any():
+        return far, record
+    label = masked_regions(triangles, far)[0]
+    depth = np.zeros(label.max() + 1)
+    np.maximum.at(depth, label[far], distance[far])
+    cut = far & (depth[label] >= DEPTH_FACTOR * radius)
+    if cut.any():
+        areas = triangle_areas(vertices, triangles)
+        record.update(regions=int(len(np.unique(label[cut]))),
+                      share=float(areas[cut[triangles].any(axis=1)].sum() / max(areas.sum(), 1e-300)))
+    return cut, record
+
+
 def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
                      factor: float = TRIM_FACTOR) -> tuple[TriangleSurface, dict]:
     """``surface`` without the regions that no point supports (caps over a cloud's cut ends).
@@ -231,21 +272,14 @@ def trim_unsupported(surface: TriangleSurface, points: np.ndarray,
 
     vertices, triangles = np.asarray(surface.points, float), np.asarray(surface.triangles, np.int64)
     tree = cKDTree(np.asarray(points, float))
-    distance = tree.query(vertices)[0]
-    radius = factor * float(np.median(distance[np.unique(triangles)]))
-    record = {"radius_mm": radius, "regions": 0, "triangles": 0, "farthest_mm": float(distance.max()), "eroded": 0}
-    far = distance > radius
-    if not far.any():
-        return surface, record
-    label = masked_regions(triangles, far)[0]
-    depth = np.zeros(label.max() + 1)
-    np.maximum.at(depth, label[far], distance[far])
-    cut = far & (depth[label] >= DEPTH_FACTOR * radius)
+    cut, found = unsupported_regions(surface, tree, factor)
+    radius = found["radius_mm"]
+    record = {"radius_mm": radius, "regions": found["regions"], "triangles": 0, "farthest_mm": found["farthest_mm"],
+              "eroded": 0}
     if not cut.any():
         return surface, record
     keep = ~cut[triangles].any(axis=1)
     trimmed = surface_pieces(TriangleSurface(vertices, triangles[keep]))[0]
-    record["regions"] = int(len(np.unique(label[cut])))
     log.info("trimmed %d region%s of the reconstruction that no point supports (%d triangles farther than %.2g mm "
              "from the points, up to %.3g mm): the surface is left open there", record["regions"],
              "" if record["regions"] == 1 else "s", len(triangles) - len(trimmed.triangles), radius,

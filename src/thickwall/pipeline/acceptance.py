@@ -14,7 +14,10 @@ any surface), each at most once and only while the wall still misses:
    remesh path, at the same spacing (:func:`thickwall.pipeline.stages.on_remesh_path`): a
    cut surface capped by ``topology="sphere"`` is remeshed as capped; a closed organ's
    point cloud is first reconstructed into a surface (screened Poisson). A B-spline fitted
-   to a collapsed section folds over at its edges; the remeshed surface follows them.
+   to a collapsed section folds over at its edges; the remeshed surface follows them. A
+   closed spline that caps a cloud's cut end (:func:`thickwall.pipeline.stages.spline_cap`)
+   is a reason too, whatever its wall: the reconstruction is trimmed open where the points
+   stop, and of two walls on target the one that caps no cut ranks first.
 2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
    as wide (organs with edges far sharper than the quads).
 
@@ -63,6 +66,11 @@ REMESH_ERROR = (0.3, 1.5)
 def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
     """Why a wall is worth building again, on the remesh path or (``finer``) on finer quads ("" if it is not)."""
     reasons = wall_problems(report)
+    cap = stage_report.get("unsupported", {})
+    if cap.get("regions"):
+        # A closed spline over a cloud's cut end: the wall under the cap is where the organ is not.
+        reasons.append(f"an outer surface that caps {cap['regions']} region{'' if cap['regions'] == 1 else 's'} "
+                       f"where no point lies ({100 * cap['share']:.1f} % of it: a cut end)")
     # The remesh path's distances to the input surface; a B-spline fit's residuals hold
     # the cloud's noise, so they are no reason to build again.
     error = stage_report.get("data_to_surface_inliers", {})
@@ -81,15 +89,17 @@ def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
 
 def rank(stage, wall) -> tuple:
     """Walls by merit: valid; of two invalid walls, fewer inverted or degenerate cells (a solver
-    stops at the first), then fewer overlapping ones; on target, worst cell over
-    MIN_SCALED_JACOBIAN, outer surface within REMESH_ERROR of the input, then the worst cell's
-    scaled Jacobian. (Without the counts, a wall of 1902 inverted cells outranked one of 51 whose
+    stops at the first), then fewer overlapping ones; on target; an outer surface that caps no
+    cut end (``stage.report["unsupported"]``, a closed spline over a cloud's cut,
+    :func:`thickwall.pipeline.stages.spline_cap`); worst cell over MIN_SCALED_JACOBIAN, outer
+    surface within REMESH_ERROR of the input, then the worst cell's scaled Jacobian. (Without the counts, a wall of 1902 inverted cells outranked one of 51 whose
     worst cell was 0.01 lower: held-out set 5's tapered tube.)"""
     report, error = wall.report, stage.report.get("data_to_surface_inliers", {})
     close = error.get("rms", 0) <= REMESH_ERROR[0] and error.get("p99", 0) <= REMESH_ERROR[1]
     worst = report["scaled_jacobian"]["min"]
     broken = report["inverted_cells"] + report["degenerate_cells"]
-    return (report["valid"], -broken, -report["overlapping_cells"], not wall_problems(report),
+    capped = bool(stage.report.get("unsupported", {}).get("regions"))
+    return (report["valid"], -broken, -report["overlapping_cells"], not wall_problems(report), not capped,
             worst >= MIN_SCALED_JACOBIAN, close, worst)
 
 

@@ -18,7 +18,7 @@ from ..surface.project import project as project_on_spline
 from ..surface.quadsample import project_onto_quads, quad_samples
 from ..surface.remesh import Remeshed, remesh_quads
 from ..mesh.cloud import oriented_normals
-from ..mesh.reconstruct import decimated, poisson_surface, smoothed_rims, trim_unsupported
+from ..mesh.reconstruct import decimated, poisson_surface, smoothed_rims, trim_unsupported, unsupported_regions
 from ..mesh.topology import boundary_components
 from ..mesh.validate import surface_defects
 
@@ -27,7 +27,7 @@ from .prepare import Prepared, prepare
 log = logging.getLogger(__name__)
 
 __all__ = ["REFERENCE_MIN_SPACING", "reference_spacing", "FitStage", "fit_stage", "check_remesh_count",
-           "on_remesh_path"]
+           "on_remesh_path", "spline_cap"]
 
 #: The reference triangulation (thickness measures, lumen casts) is 4 times finer than the
 #: quads, but no finer than this (mm): its chord error, h^2 / (8 R), is then below 3 um
@@ -132,8 +132,38 @@ def fit_stage(prepared: Prepared, spacing: float = DEFAULT_SPACING, progress=Non
                     "have inverted cells there", len(folds), ", ".join(f"{c:.1f}" for c in where))
     fine = sample_quads(fitted.surface, fine_spacing)
     reference = TriangleSurface(fine.points, fine.triangles())
+    report = fitted.report
+    if prepared.surface is None and prepared.topology == "sphere":
+        report = {**report, "unsupported": spline_cap(reference, prepared.points[fitted.weights > 0])}
     t2 = time.perf_counter()
-    return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1})
+    return FitStage(prepared, fitted, outer, float(spacing), reference, {"fit": t1 - t0, "sample": t2 - t1},
+                    report=report)
+
+
+def spline_cap(reference: TriangleSurface, points: np.ndarray) -> dict:
+    """Where a closed spline fitted to a cloud caps a cut: the regions of its fine
+    ``reference`` that no point of ``points`` (its inliers) supports, by the rule a
+    reconstruction is trimmed by (:func:`thickwall.mesh.reconstruct.unsupported_regions`).
+
+    A closed spline lies over a cloud's cut end as a cap, and a wall under it is walled
+    where the organ is not (on held-out clouds of a cut S-shaped rectum, a valid wall 1 mm RMS
+    from the true surface, 76-81 % on target). ``regions`` > 0 makes the wall worth building
+    on the remesh path, whose reconstruction is trimmed open there
+    (:func:`thickwall.pipeline.acceptance.refine_reason`, :func:`~thickwall.pipeline.acceptance.rank`).
+
+    Returns
+    -------
+    dict
+        ``regions``, ``share`` (of the reference's area), ``radius_mm`` (the support radius).
+    """
+    from scipy.spatial import cKDTree
+
+    found = unsupported_regions(reference, cKDTree(np.asarray(points, float)))[1]
+    if found["regions"]:
+        log.info("the closed spline caps %d region%s that no point supports (%.1f %% of it, farther than %.2g mm "
+                 "from the points): a cut end", found["regions"], "" if found["regions"] == 1 else "s",
+                 100 * found["share"], found["radius_mm"])
+    return {"regions": found["regions"], "share": found["share"], "radius_mm": found["radius_mm"]}
 
 
 def check_remesh_count(surface: TriangleSurface, spacing: float) -> None:
