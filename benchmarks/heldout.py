@@ -49,7 +49,9 @@ first run, to judge finer quads for a valid geometric wall's low cell: seeds 91-
 sheet: the fifth set's sources warped with seeds 101-105), ``--set heldout10`` (the same five sources,
 added before its first run, to judge the reconstruction decimated before it is remeshed: seeds
 111-115), ``--set heldout11`` (the same five sources, added before its first run, to judge the
-reconstruction's rims smoothed before it is remeshed: seeds 121-125) and ``--set dev`` (6 cases: the README's commands). Run
+reconstruction's rims smoothed before it is remeshed: seeds 121-125), ``--set heldout12`` (the
+same five sources, added before its first run, to judge a closed spline's cap over a cut as a
+reason to remesh: seeds 131-135) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -730,6 +732,9 @@ def cases() -> dict:
         # held out, eleventh set (2026-12-25, written before any build of it, to judge the cut
         # clouds' reconstruction with its rims smoothed before it is remeshed): seeds 121-125
         *cut_cloud_set("heldout11", 121),
+        # held out, twelfth set (2026-12-25, written before any build of it, to judge a closed
+        # spline's cap over a cloud's cut end as a reason to remesh): seeds 131-135
+        *cut_cloud_set("heldout12", 131),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -913,7 +918,8 @@ def check_inputs(selected: list, inputs: Path, manifest: dict) -> None:
 def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
-                                          "heldout8", "heldout9", "heldout10", "heldout11", "dev"),
+                                          "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
+                                          "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
