@@ -364,3 +364,10 @@ def test_a_surfaces_hierarchy_is_built_once_and_only_for_arrays_that_cannot_chan
     view.setflags(write=False)
     g.closest_points(o, view, f)
     assert len(built) == 4
+    # a surface's structure goes with its arrays
+    import gc
+    assert any(entry[1]() is surface.points for entry in g._structures)
+    kept = len(g._structures)
+    del surface
+    gc.collect()
+    assert len(g._structures) < kept and all(entry[1]() is not None for entry in g._structures)

@@ -116,17 +116,22 @@ _REMEMBERED = 4
 _structures: list = []
 
 
+def _forget(_=None) -> None:
+    """Drop the structures of meshes whose arrays are gone (called as their arrays die)."""
+    _structures[:] = [entry for entry in _structures if entry[1]() is not None and entry[2]() is not None]
+
+
 def _remembered(kind: str, v, t, make):
     """``make(v, t)``, kept for the same read-only arrays ``v`` and ``t`` (which own their data,
-    so nothing can change them behind the cache's back) while they live; recomputed otherwise."""
+    so nothing can change them behind the cache's back) while they live, and dropped when
+    either is freed; recomputed otherwise."""
     if v.flags.writeable or t.flags.writeable or v.base is not None or t.base is not None:
         return make(v, t)
-    live = [entry for entry in _structures if entry[1]() is not None and entry[2]() is not None]
-    for key, rv, rt, value in live:
+    for key, rv, rt, value in _structures:
         if key == kind and rv() is v and rt() is t:
             return value
     value = make(v, t)
-    _structures[:] = (live + [(kind, weakref.ref(v), weakref.ref(t), value)])[-_REMEMBERED:]
+    _structures[:] = (_structures + [(kind, weakref.ref(v, _forget), weakref.ref(t, _forget), value)])[-_REMEMBERED:]
     return value
 
 
