@@ -4,9 +4,9 @@ The same conventions as :mod:`thickwall.mesh.geometry` (row-major ``vertices`` (
 ``triangles`` (m, 3), every candidate tested exactly). A ray descends the triangles'
 bounding volume hierarchy, nearer boxes first, up to its nearest hit so far
 (:func:`thickwall.mesh.kernels.bvh_first_hits`); it replaced covering each ray with
-spheres and testing every triangle they met, about 10 times slower on the rays across an
-organ that plan the wall. Crossing triangles are found among those whose bounding
-spheres meet, in chunks.
+spheres and testing every triangle they met (the rays across the 40K-point rectum that
+plan its wall: 0.55-0.59 s -> 0.36-0.37 s with the hierarchy built once). Crossing
+triangles are found among those whose bounding spheres meet, in chunks.
 """
 
 from __future__ import annotations
