@@ -31,7 +31,10 @@ truth); the lip is eroded back to ``RIM_FACTOR`` median distances from the point
 level line of the distance averaged over a few rings (:func:`_eroded`), so the rim follows
 the points smoothly (that tube's outer side 0.12 mm RMS from the truth). A trimmed surface
 is then decimated (:func:`decimated`): its triangles, rims included, are the octree's cells,
-and the remesh path would keep a rim's vertices that fine.
+and the remesh path would keep a rim's vertices that fine; and its rims are smoothed
+(:func:`smoothed_rims`), whose zigzag the remesh would keep too. The same rule,
+:func:`unsupported_regions`, finds the cap a closed B-spline puts over a cloud's cut
+(:func:`thickwall.pipeline.stages.spline_cap`).
 """
 
 from __future__ import annotations
