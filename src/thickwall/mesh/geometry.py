@@ -111,8 +111,9 @@ def query_workers(count: int) -> int:
     return 1 if count < 4096 else -1
 
 
-#: Meshes whose search structures are remembered (the most recent ones).
-_REMEMBERED = 4
+#: Search structures remembered (the most recent ones: a mesh's hierarchy and its closest-point set-up
+#: are two).
+_REMEMBERED = 8
 _structures: list = []
 
 
@@ -143,10 +144,15 @@ def triangle_hierarchy(v, t):
 
 def _prepare_closest(v, t):
     """What :func:`_closest` needs of a mesh, whatever the queries: the triangles' bounding
-    spheres and normals, and their bounding volume hierarchy."""
+    spheres and normals, and their bounding volume hierarchy (all built once for read-only
+    arrays, as the hierarchy is)."""
     v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
-    cent, rad = _spheres(v, t)
-    return cent, rad, triangle_normals(v, t), triangle_hierarchy(v, t)
+
+    def make(v, t):
+        cent, rad = _spheres(v, t)
+        return cent, rad, triangle_normals(v, t), triangle_hierarchy(v, t)
+
+    return _remembered("closest", v, t, make)
 
 
 def _closest(q, v, t, prepared=None):
