@@ -142,17 +142,17 @@ def triangle_hierarchy(v, t):
     return _remembered("hierarchy", v, t, build_bvh)
 
 
+def _triangle_bounds(v, t):
+    """The triangles' bounding spheres (centres (m, 3), radii (m,)) and unit normals (m, 3) of
+    contiguous ``v``, ``t``, built once for read-only arrays (as the hierarchy is)."""
+    return _remembered("bounds", v, t, lambda v, t: (*_spheres(v, t), triangle_normals(v, t)))
+
+
 def _prepare_closest(v, t):
     """What :func:`_closest` needs of a mesh, whatever the queries: the triangles' bounding
-    spheres and normals, and their bounding volume hierarchy (all built once for read-only
-    arrays, as the hierarchy is)."""
+    spheres and normals, and their bounding volume hierarchy."""
     v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
-
-    def make(v, t):
-        cent, rad = _spheres(v, t)
-        return cent, rad, triangle_normals(v, t), triangle_hierarchy(v, t)
-
-    return _remembered("closest", v, t, make)
+    return (*_triangle_bounds(v, t), triangle_hierarchy(v, t))
 
 
 def _closest(q, v, t, prepared=None):
@@ -251,8 +251,7 @@ def star_closest_finder(vertices, triangles, k: int = 3):
     tree = cKDTree(v[used])
     owner = np.argsort(t.ravel(), kind="stable") // 3        # triangles by corner vertex
     start = np.searchsorted(np.sort(t.ravel()), np.arange(len(v) + 1))
-    cent, rad = _spheres(v, t)
-    normals = triangle_normals(v, t)
+    cent, rad, normals = _triangle_bounds(np.ascontiguousarray(v), np.ascontiguousarray(t))
     k = int(min(k, len(used)))
 
     def find(queries):
