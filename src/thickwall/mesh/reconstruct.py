@@ -185,9 +185,7 @@ def smoothed_rims(surface: TriangleSurface, rounds: int = RIM_ROUNDS, step: floa
     TriangleSurface
         ``surface`` itself when it has no rim.
     """
-    from scipy.sparse import coo_matrix
-
-    from .topology import boundary_edges
+    from .topology import boundary_edges, edge_adjacency
 
     rim = boundary_edges(surface.triangles)
     if len(rim) == 0 or rounds <= 0:
@@ -195,8 +193,7 @@ def smoothed_rims(surface: TriangleSurface, rounds: int = RIM_ROUNDS, step: floa
     n = len(surface.points)
     degree = np.bincount(rim.ravel(), minlength=n)
     moving = np.flatnonzero(degree == 2)
-    neighbours = coo_matrix((np.ones(2 * len(rim)), (np.r_[rim[:, 0], rim[:, 1]], np.r_[rim[:, 1], rim[:, 0]])),
-                            shape=(n, n)).tocsr()[moving]
+    neighbours = edge_adjacency(rim, n)[moving]
     points = np.array(surface.points)
     for _ in range(rounds):
         points[moving] += step * (neighbours @ points / 2.0 - points[moving])

@@ -12,7 +12,7 @@ from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
 __all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
            "connected_components", "masked_regions", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
-           "row_ids", "row_keys", "unique_edges"]
+           "row_ids", "row_keys", "unique_edges", "edge_adjacency"]
 
 
 def boundary_edges(triangles) -> np.ndarray:
@@ -192,6 +192,15 @@ def row_keys(rows) -> np.ndarray:
     for j in range(1, r.shape[1]):
         key = key * size[j] + r[:, j]
     return key
+
+
+def edge_adjacency(edges, n: int):
+    """The symmetric 0/1 adjacency of ``n`` nodes joined by the distinct ``edges`` (e, 2): an
+    (n, n) CSR matrix (``adjacency @ x`` sums each node's neighbours' rows of ``x``, its row
+    sums are the valences)."""
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    return coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                      shape=(n, n)).tocsr()
 
 
 def unique_edges(edges) -> np.ndarray:

@@ -20,9 +20,8 @@ on a fixed set of trial moves instead of a gradient):
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
 
-from ..mesh.topology import unique_edges
+from ..mesh.topology import edge_adjacency, unique_edges
 
 __all__ = ["optimise_quads", "corner_sines", "WORTH_MOVING"]
 
@@ -97,8 +96,7 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
                             quads[:, [0, 2]], quads[:, [1, 3]]])
     edges = np.concatenate([quads[:, [0, 1]], quads[:, [1, 2]], quads[:, [2, 3]], quads[:, [3, 0]]])
     edges = unique_edges(np.sort(edges, axis=1))
-    adjacency = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
-                                                       np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
+    adjacency = edge_adjacency(edges, n)
     valence = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1)
     on_rim = np.zeros(n, bool) if rim_tangent is None else np.linalg.norm(rim_tangent, axis=1) > 0.5
     # Two tangent directions per node.

@@ -44,7 +44,7 @@ from scipy.spatial import cKDTree
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
 from ..mesh.geometry import closest_point_finder, enclosed_volume, triangle_normals, vertex_normals
-from ..mesh.topology import boundary_edges, quad_boundary_edges, unique_edges
+from ..mesh.topology import boundary_edges, edge_adjacency, quad_boundary_edges, unique_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
 
@@ -170,12 +170,10 @@ def relax(points: np.ndarray, quads: np.ndarray, source: TriangleSurface, iterat
     x = np.array(points, np.float64)
     n = len(x)
     edges = unique_edges(np.sort(_quad_edges(quads), axis=1))
-    adjacency = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
-                                                       np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
+    adjacency = edge_adjacency(edges, n)
     valence = np.asarray(adjacency.sum(axis=1)).ravel()
     rim, role = _rim_structure(quads, n)
-    rim_adj = coo_matrix((np.ones(2 * len(rim)), (np.r_[rim[:, 0], rim[:, 1]], np.r_[rim[:, 1], rim[:, 0]])),
-                         shape=(n, n)).tocsr()
+    rim_adj = edge_adjacency(rim, n)
     source_rim = boundary_edges(source.triangles)
     on_rim = role == 1
     inside = role == 0

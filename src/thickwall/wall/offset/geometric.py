@@ -60,7 +60,7 @@ from ..field import ascent_values, distance_band, harmonic_field, slope_limited,
 from ..thickness import DEFAULT_SLOPE, gradient_limited
 from ..quality import DEGENERATE, intersections, scaled_jacobians
 from ..untangle import column_cells, untangle_patches
-from ...mesh.topology import masked_regions, quad_boundary_edges
+from ...mesh.topology import edge_adjacency, masked_regions, quad_boundary_edges
 from .common import inner_normals
 from .rims import MIN_JACOBIAN
 
@@ -480,7 +480,7 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     n = len(outer.points)
     edges = outer.edges()
     rim = _rim_mask(quads, n)
-    adjacency = coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
+    adjacency = edge_adjacency(edges, n)
     moved = np.zeros(n, bool)
     columns = columns.copy()
     worst = _cell_jacobians(columns, quads)
