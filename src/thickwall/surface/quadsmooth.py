@@ -14,7 +14,12 @@ on a fixed set of trial moves instead of a gradient):
   mean of its neighbours), keeps the best if it beats where it is, and is projected back
   onto the surface (rim nodes slide along the rim only, onto the rim polyline);
 * the nodes that move together form an independent set (no two share a quad: Luby's
-  rule on random priorities), so every accepted move is judged against fixed neighbours.
+  rule on random priorities), so every accepted move is judged against fixed neighbours;
+* the sine does not see lengths: a node dragged next to its neighbour leaves a quad that
+  looks like a good triangle (a quad with an edge of 0.02 mm among 2 mm ones next to a
+  tube's rim), and a hexahedron over it is as fragile as a degenerate one. So no move
+  may make an edge at the node shorter than ``MIN_EDGE`` of the node's mean edge, unless
+  it lengthens the node's shortest edge.
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ __all__ = ["optimise_quads", "corner_sines", "WORTH_MOVING"]
 
 #: Nodes move only while a corner of one of their quads has a sine below this (30 or 150 degrees).
 WORTH_MOVING = 0.5
+#: No move leaves an edge at the node shorter than this share of the node's mean edge
+#: (unless the node's shortest edge gets longer).
+MIN_EDGE = 0.25
 
 
 def corner_sines(points: np.ndarray, quads: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -111,7 +119,9 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
     free = ~np.asarray(fixed, bool)
 
     def local_quality(nodes, trial):
-        """Worst corner sine of the quads around ``nodes`` with each moved to ``trial`` (k, c, 3)."""
+        """Worst corner sine of the quads around ``nodes`` with each moved to ``trial`` (k, c, 3),
+        -inf where a move shortens an edge at the node below ``MIN_EDGE`` of its mean edge
+        (the first candidate, where the node is, is the measure of "shortens")."""
         q = around[nodes]                                   # (k, w)
         valid = q >= 0
         corners = quads[np.where(valid, q, 0)]              # (k, w, 4)
@@ -125,7 +135,13 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
         s = np.einsum("kcwqd,kcwqd->kcwq", np.cross(a, b), nrm)
         s = s / np.maximum(np.linalg.norm(a, axis=4) * np.linalg.norm(b, axis=4), 1e-300)
         s = np.where(valid[:, None, :, None], s, np.inf)
-        return s.min(axis=(2, 3))                           # (k, c)
+        quality = s.min(axis=(2, 3))                        # (k, c)
+        # The edges at the node are a and b at its own corners.
+        own = valid[:, None, :, None] & is_node[:, None]
+        length = np.minimum(np.linalg.norm(a, axis=4), np.linalg.norm(b, axis=4))
+        shortest = np.where(own, length, np.inf).min(axis=(2, 3))     # (k, c)
+        floor = np.minimum(MIN_EDGE * scale[nodes, None], shortest[:, :1])
+        return np.where(shortest >= floor, quality, -np.inf)
 
     scale = np.zeros(n)
     for _ in range(rounds):
