@@ -275,6 +275,32 @@ def test_kernel_keeps_the_first_of_equally_near_triangles_and_prunes_exactly():
     assert tri[0] == 1 and abs(dist[0] - 1.0) < 1e-12
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), level=st.integers(0, 2), k=st.integers(1, 5), spread=st.floats(0.0, 3.0))
+def test_star_best_is_best_triangles_over_the_expanded_stars(seed, level, k, spread):
+    """star_best against best_triangles given the pairs its loops stand for (each query's k
+    nearest vertices' triangles, in order, pruned): the same distance, triangle and weights
+    to the last bit, ties kept by the first tested as there."""
+    from thickwall.mesh.kernels import best_triangles, star_best
+
+    rng = np.random.default_rng(seed)
+    v, f = bumpy_sphere(level)
+    q = rng.normal(size=(50, 3)) * spread
+    owner = np.argsort(f.ravel(), kind="stable") // 3
+    start = np.searchsorted(np.sort(f.ravel()), np.arange(len(v) + 1))
+    near = rng.integers(0, len(v), size=(len(q), k))
+    idx = rng.permutation(len(q))[:40]
+    cent, rad, normals = g._prepare_closest(v, f)[:3]
+    got = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
+    star_best(q, v, f, idx, near[idx], start, owner, cent, rad, normals, *got)
+    rows = [r for r in idx for u in near[r] for _ in range(start[u + 1] - start[u])]
+    cand = [c for r in idx for u in near[r] for c in owner[start[u]:start[u + 1]]]
+    want = np.full(len(q), np.inf), np.zeros(len(q), np.int64), np.zeros((len(q), 3))
+    best_triangles(q, v, f, np.array(rows, np.int64), np.array(cand, np.int64), cent, rad, normals, True, *want)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("m", [1, 5, 8, 9, 12, 13, 47, 48, 49, 200])
 def test_closest_points_whatever_the_triangle_count(m):
     """Meshes of one leaf of the hierarchy (8 triangles), just over it, and deeper."""

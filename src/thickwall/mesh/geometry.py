@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
-from .kernels import best_triangles, box_tree, build_bvh, bvh_closest, sphere_pairs
+from .kernels import box_tree, build_bvh, bvh_closest, sphere_pairs, star_best
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
            "signed_distance_finder", "triangle_normals", "triangle_areas", "vertex_normals",
@@ -261,12 +261,7 @@ def star_closest_finder(vertices, triangles, k: int = 3):
         for s in range(0, n, _BUDGET):
             idx = np.arange(s, min(n, s + _BUDGET))
             near = used[tree.query(q[idx], k=k, workers=query_workers(len(idx)))[1].reshape(len(idx), k)]
-            counts = start[near + 1] - start[near]                        # (c, k)
-            total = counts.sum(axis=1)
-            rows = np.repeat(idx, total)
-            first = np.repeat(start[near].ravel(), counts.ravel())
-            offset = np.arange(len(first)) - np.repeat(np.cumsum(counts.ravel()) - counts.ravel(), counts.ravel())
-            best_triangles(q, v, t, rows, owner[first + offset], cent, rad, normals, True, dist, tri, weights)
+            star_best(q, v, t, idx, near, start, owner, cent, rad, normals, dist, tri, weights)
         points = np.einsum("nk,nkd->nd", weights, v[t[tri]])
         return dist, points, tri, weights
 

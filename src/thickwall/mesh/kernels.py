@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["closest_on_triangle", "best_triangles", "build_bvh", "box_tree", "bvh_closest", "sphere_pairs",
+__all__ = ["closest_on_triangle", "best_triangles", "star_best", "build_bvh", "box_tree", "bvh_closest", "sphere_pairs",
            "bvh_first_hits", "BVH_LEAF"]
 
 #: A triangle whose angle at ``a`` has a squared sine at most this is a sliver: its
@@ -149,6 +149,30 @@ def best_triangles(q, v, t, rows, cand, cent, rad, normals, prune, dist, tri, we
         if d < dist[r]:
             dist[r], tri[r] = d, c
             weights[r, 0], weights[r, 1], weights[r, 2] = wu, wv, ww
+
+
+@njit(cache=True)
+def star_best(q, v, t, idx, near, start, owner, cent, rad, normals, dist, tri, weights):
+    """:func:`best_triangles` over the stars of each query's nearest vertices, pruned.
+
+    Query ``idx[i]`` is tested against the triangles around each vertex ``near[i, j]``, in
+    that order, each vertex's triangles ``owner[start[v]:start[v + 1]]`` in their order:
+    the pairs, in the order, that ``best_triangles`` would be given after expanding them
+    (so the same result), without building them.
+    """
+    for i in range(len(idx)):
+        r = idx[i]
+        p = q[r]
+        for j in range(near.shape[1]):
+            u = near[i, j]
+            for a in range(start[u], start[u + 1]):
+                c = owner[a]
+                if _disk_farther(p, c, cent, rad, normals, dist[r]):
+                    continue
+                d, wu, wv, ww = _to_triangle(p, v, t, c)
+                if d < dist[r]:
+                    dist[r], tri[r] = d, c
+                    weights[r, 0], weights[r, 1], weights[r, 2] = wu, wv, ww
 
 
 # ----------------------------------------------------------------------------- bounding volume hierarchy
