@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["closest_on_triangle", "best_triangles", "star_best", "build_bvh", "box_tree", "bvh_closest", "sphere_pairs",
-           "bvh_first_hits", "BVH_LEAF"]
+__all__ = ["closest_on_triangle", "best_triangles", "star_best", "build_bvh", "box_tree", "bvh_closest",
+           "sphere_pairs", "bvh_first_hits", "BVH_LEAF"]
 
 #: A triangle whose angle at ``a`` has a squared sine at most this is a sliver: its
 #: region tests lose their digits, so it is taken as its three edges, which are within
@@ -155,8 +155,8 @@ def best_triangles(q, v, t, rows, cand, cent, rad, normals, prune, dist, tri, we
 def star_best(q, v, t, idx, near, start, owner, cent, rad, normals, dist, tri, weights):
     """:func:`best_triangles` over the stars of each query's nearest vertices, pruned.
 
-    Query ``idx[i]`` is tested against the triangles around each vertex ``near[i, j]``, in
-    that order, each vertex's triangles ``owner[start[v]:start[v + 1]]`` in their order:
+    Query ``idx[i]`` is tested against the triangles around each vertex ``u = near[i, j]``,
+    in that order, each vertex's triangles ``owner[start[u]:start[u + 1]]`` in their order:
     the pairs, in the order, that ``best_triangles`` would be given after expanding them
     (so the same result), without building them.
     """
