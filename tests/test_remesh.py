@@ -116,12 +116,6 @@ def test_tube_from_5_to_40_mm_radius():
     rim = wall.mesh.point_data["end"] > 0
     off_plane = np.abs(np.abs(wall.mesh.points[rim, 2] - 50.0) - 50.0)
     assert np.percentile(off_plane, 90) < 0.15 * 2.0 and off_plane.max() < 0.5 * 2.0
-    # The corner optimiser shortens no edge to nothing: next to the narrow rim it dragged inner
-    # nodes within 0.02 mm of rim nodes (good sines, a quad shaped like a triangle) before
-    # its floors (the relaxed quads it starts from have edges of a tenth of the median and more).
-    points, quads = stage.outer.points, stage.outer.quads
-    edges = np.linalg.norm(points[np.roll(quads, -1, axis=1)] - points[quads], axis=2)
-    assert edges.min() >= 0.08 * np.median(edges), edges.min() / np.median(edges)
 
 
 @pytest.mark.slow

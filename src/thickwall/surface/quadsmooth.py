@@ -14,14 +14,7 @@ on a fixed set of trial moves instead of a gradient):
   mean of its neighbours), keeps the best if it beats where it is, and is projected back
   onto the surface (rim nodes slide along the rim only, onto the rim polyline);
 * the nodes that move together form an independent set (no two share a quad: Luby's
-  rule on random priorities), so every accepted move is judged against fixed neighbours;
-* the sine does not see lengths: a node dragged next to its neighbour leaves a quad that
-  looks like a good triangle (a quad with an edge of 0.02 mm among 2 mm ones next to a
-  tube's rim), and a hexahedron over it is as fragile as a degenerate one. So no move
-  may make an edge at the node shorter than ``MIN_EDGE`` of the node's mean edge
-  (``MIN_RIM_EDGE`` where the edge touches a rim or the row of nodes next to it, where
-  the wall's columns end and the knots were), unless it lengthens the node's shortest
-  edge. The floor is low inside (a fold of a collapsed section needs short edges).
+  rule on random priorities), so every accepted move is judged against fixed neighbours.
 """
 
 from __future__ import annotations
@@ -34,11 +27,6 @@ __all__ = ["optimise_quads", "corner_sines", "WORTH_MOVING"]
 
 #: Nodes move only while a corner of one of their quads has a sine below this (30 or 150 degrees).
 WORTH_MOVING = 0.5
-#: No move leaves an edge at the node shorter than this share of the node's mean edge
-#: (unless the node's shortest edge gets longer) ...
-MIN_EDGE = 0.1
-#: ... or than this share where the edge touches a rim or a rim's next row of nodes.
-MIN_RIM_EDGE = 0.25
 
 
 def corner_sines(points: np.ndarray, quads: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -121,16 +109,9 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
     if rim_tangent is not None:
         unit_moves[on_rim] = np.where((np.arange(8) % 2 == 0)[:, None], 1.0, -1.0)[None] * rim_tangent[on_rim][:, None]
     free = ~np.asarray(fixed, bool)
-    # The floor of an edge's length, as a share of its moving node's mean edge: stricter
-    # where either end is on a rim or next to one.
-    near_rim = on_rim | (adjacency @ on_rim.astype(float) > 0)
-    share = np.where(near_rim, MIN_RIM_EDGE, MIN_EDGE)
 
     def local_quality(nodes, trial):
-        """Worst corner sine of the quads around ``nodes`` with each moved to ``trial`` (k, c, 3),
-        -inf where a move shortens an edge at the node below its floor (``MIN_EDGE`` or
-        ``MIN_RIM_EDGE`` of the node's mean edge; the first candidate, where the node is,
-        is the measure of "shortens")."""
+        """Worst corner sine of the quads around ``nodes`` with each moved to ``trial`` (k, c, 3)."""
         q = around[nodes]                                   # (k, w)
         valid = q >= 0
         corners = quads[np.where(valid, q, 0)]              # (k, w, 4)
@@ -144,16 +125,7 @@ def optimise_quads(points: np.ndarray, quads: np.ndarray, normals: np.ndarray, p
         s = np.einsum("kcwqd,kcwqd->kcwq", np.cross(a, b), nrm)
         s = s / np.maximum(np.linalg.norm(a, axis=4) * np.linalg.norm(b, axis=4), 1e-300)
         s = np.where(valid[:, None, :, None], s, np.inf)
-        quality = s.min(axis=(2, 3))                        # (k, c)
-        # The edges at the node are a and b at its own corners.
-        own = valid[:, None, :, None] & is_node[:, None]
-        # Each edge's length over its share, so one floor (the node's mean edge) serves both.
-        mine = share[nodes][:, None, None]
-        la = np.linalg.norm(a, axis=4) / np.maximum(mine, share[np.roll(corners, -1, axis=2)])[:, None]
-        lb = np.linalg.norm(b, axis=4) / np.maximum(mine, share[np.roll(corners, 1, axis=2)])[:, None]
-        shortest = np.where(own, np.minimum(la, lb), np.inf).min(axis=(2, 3))     # (k, c)
-        floor = np.minimum(scale[nodes, None], shortest[:, :1])
-        return np.where(shortest >= floor, quality, -np.inf)
+        return s.min(axis=(2, 3))                           # (k, c)
 
     scale = np.zeros(n)
     for _ in range(rounds):
