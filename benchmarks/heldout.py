@@ -52,8 +52,8 @@ added before its first run, to judge the reconstruction decimated before it is r
 reconstruction's rims smoothed before it is remeshed: seeds 121-125), ``--set heldout12`` (the
 same five sources, added before its first run, to judge a closed spline's cap over a cut as a
 reason to remesh: seeds 131-135), ``--set heldout13`` (13 cases, added before its first run, to
-judge the remesher's corner optimiser kept from shortening edges: the cut clouds with seeds 141-145,
-the warped surfaces with seeds 151-154) and ``--set dev`` (6 cases: the README's commands). Run
+judge the remesher's corner optimiser kept from shortening edges, since reverted on its evidence: the
+cut clouds with seeds 141-145, the warped surfaces with seeds 151-154) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::

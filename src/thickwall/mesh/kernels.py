@@ -158,7 +158,8 @@ def star_best(q, v, t, idx, near, start, owner, cent, rad, normals, dist, tri, w
     Query ``idx[i]`` is tested against the triangles around each vertex ``u = near[i, j]``,
     in that order, each vertex's triangles ``owner[start[u]:start[u + 1]]`` in their order:
     the pairs, in the order, that ``best_triangles`` would be given after expanding them
-    (so the same result), without building them.
+    (so the same result), without building them. The pair's test is written out as in
+    ``best_triangles``: one inlined helper for both made this loop 1.7 times slower.
     """
     for i in range(len(idx)):
         r = idx[i]
