@@ -53,7 +53,8 @@ reconstruction's rims smoothed before it is remeshed: seeds 121-125), ``--set he
 same five sources, added before its first run, to judge a closed spline's cap over a cut as a
 reason to remesh: seeds 131-135), ``--set heldout13`` (13 cases, added before its first run, to
 judge the remesher's corner optimiser kept from shortening edges, since reverted on its evidence: the
-cut clouds with seeds 141-145, the warped surfaces with seeds 151-154) and ``--set dev`` (6 cases: the README's commands). Run
+cut clouds with seeds 141-145, the warped surfaces with seeds 151-154), ``--set heldout14`` (13 cases, added before its first run, to
+judge the change since 647bcfc at its review: seeds 161-165 and 171-174) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -742,6 +743,10 @@ def cases() -> dict:
         # seeds 141-145 and the warped surfaces' sources with seeds 151-154
         *cut_cloud_set("heldout13", 141),
         *warped_set("heldout13", 151),
+        # held out, fourteenth set (2026-12-25, written before any build of it, to judge the
+        # change since 647bcfc as it stands, at the review): seeds 161-165 and 171-174
+        *cut_cloud_set("heldout14", 161),
+        *warped_set("heldout14", 171),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -926,7 +931,7 @@ def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
-                                          "heldout13", "dev"),
+                                          "heldout13", "heldout14", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
