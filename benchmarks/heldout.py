@@ -54,7 +54,9 @@ same five sources, added before its first run, to judge a closed spline's cap ov
 reason to remesh: seeds 131-135), ``--set heldout13`` (13 cases, added before its first run, to
 judge the remesher's corner optimiser kept from shortening edges, since reverted on its evidence: the
 cut clouds with seeds 141-145, the warped surfaces with seeds 151-154), ``--set heldout14`` (13 cases, added before its first run, to
-judge the change since 647bcfc at its review: seeds 161-165 and 171-174) and ``--set dev`` (6 cases: the README's commands). Run
+judge the change since 647bcfc at its review: seeds 161-165 and 171-174), ``--set heldout15`` (13 cases, added before
+its first run, to judge a cut cloud walled on the remesh path first and its closed spline's cap last: seeds 181-185 and
+191-194) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -747,6 +749,10 @@ def cases() -> dict:
         # change since 647bcfc as it stands, at the review): seeds 161-165 and 171-174
         *cut_cloud_set("heldout14", 161),
         *warped_set("heldout14", 171),
+        # held out, fifteenth set (2026-12-25, written before any build of it, to judge a cut
+        # cloud walled on the remesh path first, its closed spline's cap last): seeds 181-185 and 191-194
+        *cut_cloud_set("heldout15", 181),
+        *warped_set("heldout15", 191),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -931,7 +937,7 @@ def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
-                                          "heldout13", "heldout14", "dev"),
+                                          "heldout13", "heldout14", "heldout15", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
