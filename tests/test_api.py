@@ -238,7 +238,8 @@ def stopped_before_the_fit(monkeypatch):
     """What build passes to the fit and wall (its layers and options); the fit itself is not run."""
     seen = {}
 
-    def fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, stages=None):
+    def fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None,
+                     stages=None):
         seen.update(thickness=thickness, layers=layers, options=options)
         raise _Reached
     monkeypatch.setattr(api, "_fit_and_wall", fit_and_wall)

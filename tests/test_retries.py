@@ -354,6 +354,86 @@ def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     assert built.fit.stage.spacing == 2.0
 
 
+def _cut_cup_points():
+    from thickwall.phantoms import corpus, sample_cloud
+
+    return np.asarray(sample_cloud(corpus.cup(), 20_000, noise=0.2, outliers=0.0, seed=3).points)
+
+
+def test_a_spline_that_caps_a_cut_is_not_walled_first(caplog, monkeypatch):
+    """Where the closed spline fitted to a cut cloud caps the cut, no wall is built on it: the
+    remesh path comes first (rank puts a capped wall below any valid wall on target that caps
+    nothing), the reconstruction along the spline's normals is skipped (the points stop), and
+    report.json says why."""
+    import thickwall
+    from thickwall import api
+    from thickwall.mesh import reconstruct
+    from thickwall.pipeline import stages
+
+    real, reconstructions, paths = api.build_wall, [], []
+
+    def counted(points, normals, *args, **kwargs):
+        reconstructions.append(len(points))
+        return real_poisson(points, normals, *args, **kwargs)
+
+    def recorded(stage, *args, **kwargs):
+        paths.append(stage.path)
+        return real(stage, *args, **kwargs)
+
+    real_poisson = reconstruct.poisson_surface
+    monkeypatch.setattr(stages, "poisson_surface", counted)
+    monkeypatch.setattr(api, "build_wall", recorded)
+    with caplog.at_level("INFO"):
+        built = thickwall.build(_cut_cup_points(), 3.0, 2)
+    path = built.report["path"]
+    assert path["used"] == "remesh" and path["switched_from"] == "bspline" and "caps" in path["because"]
+    assert path["surface"] == "screened Poisson, trimmed open where the points stop"
+    assert "bspline" not in paths and len(reconstructions) == 1
+    assert "reconstructing with normals oriented from the points" in caplog.text
+    assert built.report["valid"] and built.fit.stage.prepared.topology == "open"
+
+
+def test_the_capped_spline_is_walled_last_where_the_remesh_path_has_no_valid_wall(caplog, monkeypatch):
+    """Where every wall on the remesh path has a problem (made so here), the wall under the
+    spline's cap is built last and kept when it ranks higher."""
+    import dataclasses
+
+    import thickwall
+    from thickwall import api
+
+    real = api.build_wall
+
+    def invalid_when_remeshed(stage, *args, **kwargs):
+        wall = real(stage, *args, **kwargs)
+        if stage.path == "remesh":
+            wall = dataclasses.replace(wall, report={**wall.report, "inverted_cells": 3, "valid": False})
+        return wall
+
+    monkeypatch.setattr(api, "build_wall", invalid_when_remeshed)
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(_cut_cup_points(), 3.0, 2, method="mss", spacing=2.0, allow_invalid=True)
+    assert "building it on the closed spline over the cut as well" in caplog.text
+    assert built.report["path"] == {"used": "bspline", "tried": ["remesh"]}
+    assert built.fit.stage.path == "bspline" and built.report["wall"]["inverted_cells"] == 0
+
+
+def test_no_reconstruction_falls_back_to_the_capped_spline(caplog, monkeypatch):
+    """Where the points cannot be reconstructed for the remesh path, the capped spline is walled."""
+    import thickwall
+    from thickwall import api
+    from thickwall.errors import GeometryError
+
+    def no_surface(stage):
+        raise GeometryError("no surface through these points")
+
+    monkeypatch.setattr(api, "on_remesh_path", no_surface)
+    with caplog.at_level("WARNING"):
+        built = thickwall.build(_cut_cup_points(), 3.0, 2, method="mss", spacing=2.0, allow_invalid=True)
+    assert "no wall on the remesh path (no surface through these points); building it on the closed spline" \
+        in caplog.text
+    assert built.fit.stage.path == "bspline"
+
+
 def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkeypatch):
     """Where no wall can be built on the B-spline surface at all (here made to: its wall raises,
     as a spline squeezed flat over a cloud's cut ends does when its field's grid would be finer

@@ -17,7 +17,9 @@ any surface), each at most once and only while the wall still misses:
    to a collapsed section folds over at its edges; the remeshed surface follows them. A
    closed spline that caps a cloud's cut end (:func:`thickwall.pipeline.stages.spline_cap`)
    is a reason too, whatever its wall: the reconstruction is trimmed open where the points
-   stop, and of two walls on target the one that caps no cut ranks first.
+   stop, and of two walls on target the one that caps no cut ranks first. So
+   :func:`thickwall.api.build` walls such a cloud on the remesh path first, and the capped
+   spline last, only where no wall of the remesh path is valid and on target (:func:`cap_reason`).
 2. **Finer quads.** A remeshed wall, when no spacing was given, is built again on quads half
    as wide (organs with edges far sharper than the quads).
 
@@ -48,7 +50,7 @@ import logging
 from ..errors import FitError, GeometryError
 from .stages import on_remesh_path
 
-__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason",
+__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason", "cap_reason",
            "method_reason", "rank", "better_wall", "retried_wall"]
 
 log = logging.getLogger(__name__)
@@ -66,11 +68,10 @@ REMESH_ERROR = (0.3, 1.5)
 def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
     """Why a wall is worth building again, on the remesh path or (``finer``) on finer quads ("" if it is not)."""
     reasons = wall_problems(report)
-    cap = stage_report.get("unsupported", {})
-    if cap.get("regions"):
+    cap = cap_reason(stage_report)
+    if cap:
         # A closed spline over a cloud's cut end: the wall under the cap is where the organ is not.
-        reasons.append(f"an outer surface that caps {cap['regions']} region{'' if cap['regions'] == 1 else 's'} "
-                       f"where no point lies ({100 * cap['share']:.1f} % of it: a cut end)")
+        reasons.append(cap)
     # The remesh path's distances to the input surface; a B-spline fit's residuals hold
     # the cloud's noise, so they are no reason to build again.
     error = stage_report.get("data_to_surface_inliers", {})
@@ -85,6 +86,16 @@ def refine_reason(report: dict, stage_report: dict, finer: bool = False) -> str:
         reasons.append(f"a cell with a scaled Jacobian of {report['scaled_jacobian']['min']:.2f} "
                        f"(under {MIN_SCALED_JACOBIAN})")
     return "; ".join(reasons)
+
+
+def cap_reason(stage_report: dict) -> str:
+    """What a closed spline fitted to a cloud covers where no point lies (its ``"unsupported"``
+    regions, :func:`thickwall.pipeline.stages.spline_cap`), as a reason phrase; "" where it caps none."""
+    cap = stage_report.get("unsupported", {})
+    if not cap.get("regions"):
+        return ""
+    return (f"an outer surface that caps {cap['regions']} region{'' if cap['regions'] == 1 else 's'} "
+            f"where no point lies ({100 * cap['share']:.1f} % of it: a cut end)")
 
 
 def rank(stage, wall) -> tuple:
