@@ -1059,7 +1059,9 @@ def main(argv=None) -> int:
 
 
 def warmup(work: Path, method: str, timeout: float) -> dict:
-    """Untimed builds of a sphere (surface and cloud) so numba's kernels are compiled and cached first."""
+    """Untimed builds of a sphere (surface and cloud) so numba's kernels are compiled and cached first;
+    with another ``method``, the cloud by the mass-spring offset too, as build falls back to it where a
+    wall misses (its kernels' first compile took 25 s of the warped rectum's build in set 15's first run)."""
     from scipy.spatial import ConvexHull
 
     folder = work / "inputs" / "warmup"
@@ -1077,12 +1079,15 @@ def warmup(work: Path, method: str, timeout: float) -> dict:
     if not cloud.exists():
         np.savetxt(cloud, points, fmt="%.6f")
     seconds = {}
-    for path in (surface, cloud):
-        out = work / "out" / method / f"_warmup_{path.suffix[1:]}"
-        command = [sys.executable, "-m", "thickwall", "build", str(path), "-t", "2", "-l", "2", "--method", method,
+    builds = [(surface, method), (cloud, method)] + ([(cloud, "mss")] if method != "mss" else [])
+    for path, by in builds:
+        name = f"_warmup_{path.suffix[1:]}" + ("" if by == method else f"_{by}")
+        out = work / "out" / method / name
+        command = [sys.executable, "-m", "thickwall", "build", str(path), "-t", "2", "-l", "2", "--method", by,
                    "--no-report", "-o", str(out), "--overwrite"]
-        done = run_child(command, work / "logs" / method / f"_warmup_{path.suffix[1:]}.log", timeout)
-        seconds[path.name] = {"exit": done["exit"], "seconds": round(done["seconds"], 1)}
+        done = run_child(command, work / "logs" / method / f"{name}.log", timeout)
+        seconds[path.name if by == method else f"{path.name} ({by})"] = {"exit": done["exit"],
+                                                                         "seconds": round(done["seconds"], 1)}
     return seconds
 
 
