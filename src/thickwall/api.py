@@ -586,8 +586,10 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
             tried["method"] = {**tried["method"], "used": method,
                                "tried": tried["method"].get("tried", []) + ["mss"]}
     if capped is not None and wall_problems(best[1].report):
-        # Last, where no wall on the remesh path is valid and on target: the wall under the cap,
-        # kept if it ranks higher (fewer invalid cells, say), as it was when it came first.
+        # Last, where no wall on the remesh path is valid and on target: the wall under the cap by
+        # the method asked (not its retries), kept if it ranks higher (fewer invalid cells, say).
+        # Such a build is refused either way: the shared real rectum's cloud, built first on the
+        # spline, kept its mass-spring wall there (202 inverted cells); now its remeshed one (205).
         log.warning("the wall on the remesh path has %s; building it on the closed spline over the cut as well",
                     "; ".join(wall_problems(best[1].report)))
         try:
