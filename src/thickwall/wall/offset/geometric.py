@@ -94,7 +94,17 @@ class GeometricOptions:
         Rounds of relaxation at most.
     optimise_goal : float
         Then the inner nodes of cells below this are moved on their level set to raise
-        their worst cell (:func:`_optimise`).
+        their worst cell (:func:`_optimise`), the layer nodes of cells still below it
+        (:func:`_optimise_layers`), and the patches still below it together
+        (:func:`~thickwall.wall.untangle.untangle_patches`). 0.5, the relaxation's goal (the
+        start of Verdict's acceptable range): at 0.3, the optimisers left the cells between
+        0.3 and 0.5 to the relaxation alone, and on ten development walls (held-out set 14's,
+        seen) aiming at 0.5 raised the share of cells >= 0.5 on every one that had cells under
+        it (the closed S-rectum 98.3 -> 99.3 %, the warped real rectum 97.1 -> 98.9 % and its
+        worst cell 0.170 -> 0.224), lowered no geometric wall's worst cell (the optimisers are
+        monotone in each node's worst cell), and took about as long. (The cut S-rectum's cloud
+        then keeps its geometric wall, 0.205, where the mass-spring wall, 0.250, had replaced one
+        of 0.117 after retries: 35 s against 120 s.)
     optimise_rounds : int
         Rounds of that at most.
     open_voxels : float
@@ -119,7 +129,7 @@ class GeometricOptions:
     snap_rounds: int = 4
     relax_goal: float = 0.5
     relax_rounds: int = 10
-    optimise_goal: float = 0.3
+    optimise_goal: float = 0.5
     optimise_rounds: int = 8
     open_voxels: float = 0.0
     thin_rounds: int = 3
