@@ -401,6 +401,33 @@ def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     assert _optimise_layers(outer, columns[[0, 2]], 0.3, 8)[1] == 0
 
 
+def test_the_default_optimiser_goal_reaches_the_cells_between_03_and_05():
+    """The geometric offset's optimisers aim at 0.5 (GeometricOptions.optimise_goal, the
+    relaxation's goal): an inner node whose worst cell is 0.3-0.5 is moved (at a goal of 0.3 it
+    was left), on its level set, and no cell ends worse than the worst was."""
+    from thickwall.wall.offset.geometric import GeometricOptions, _cell_jacobians, _optimise
+    v, idx, q, outer = _plate(6)
+    columns = np.stack([v, v - [0, 0, 1.0], v - [0, 0, 2.0]])
+    columns[1:, idx[2, 3]] += np.array([[0.25, 0.125, 0.0], [0.5, 0.25, 0.0]])  # a leaning column
+    before = _cell_jacobians(columns, q)
+    assert 0.3 < before.min() < 0.5
+    levels = np.array([0.0, 0.5, 1.0])
+
+    def snap(points):
+        out = np.array(points, float)
+        out[:, 2] = -2.0
+        return out
+
+    assert _optimise(outer, columns, levels, snap, 0.3, 8)[1] == 0
+    goal = GeometricOptions().optimise_goal
+    assert goal == GeometricOptions().relax_goal == 0.5
+    done, moved = _optimise(outer, columns, levels, snap, goal, 8)
+    after = _cell_jacobians(done, q)
+    assert moved >= 1 and after.min() > before.min() + 0.1
+    np.testing.assert_allclose(done[-1, :, 2], -2.0)                         # on the inner surface
+    np.testing.assert_array_equal(done[0], columns[0])                       # the outer side stays
+
+
 # Shakes under which keeping a move by the worst cell alone inverted more cells (60 -> 73, ...).
 @pytest.mark.parametrize("scale, seed", [(0.45, 12), (0.45, 22), (0.45, 39), (0.6, 10), (0.6, 21), (0.3, 0)])
 def test_the_layer_optimiser_never_inverts_more_cells_nor_lowers_the_worst(scale, seed):
