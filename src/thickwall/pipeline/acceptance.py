@@ -50,8 +50,8 @@ import logging
 from ..errors import FitError, GeometryError
 from .stages import on_remesh_path
 
-__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason", "cap_reason",
-           "method_reason", "rank", "better_wall", "retried_wall"]
+__all__ = ["MIN_SHARE_ON_TARGET", "MIN_SCALED_JACOBIAN", "REMESH_ERROR", "wall_problems", "refine_reason",
+           "cap_reason", "method_reason", "rank", "better_wall", "retried_wall"]
 
 log = logging.getLogger(__name__)
 

@@ -95,21 +95,24 @@ class GeometricOptions:
     optimise_goal : float
         Then the inner nodes of cells below this are moved on their level set to raise
         their worst cell (:func:`_optimise`), and the layer nodes of cells still below it
-        (:func:`_optimise_layers`). 0.5, the relaxation's goal (the
-        start of Verdict's acceptable range): at 0.3, the optimisers left the cells between
-        0.3 and 0.5 to the relaxation alone, and on ten development walls (held-out set 14's,
-        seen) aiming at 0.5 raised the share of cells >= 0.5 on every one that had cells under
-        it (the closed S-rectum 98.3 -> 99.3 %, the warped real rectum 97.1 -> 98.9 % and its
-        worst cell 0.170 -> 0.224), lowered no geometric wall's worst cell (the optimisers are
-        monotone in each node's worst cell), and took about as long. (The cut S-rectum's cloud
-        then keeps its geometric wall, 0.205, where the mass-spring wall, 0.250, had replaced one
-        of 0.117 after retries: 35 s against 120 s.)
+        (:func:`_optimise_layers`). 0.5, the relaxation's goal (the start of Verdict's
+        acceptable range): at 0.3 the optimisers left the cells between 0.3 and 0.5 to the
+        relaxation alone (on a warped S-rectum, 304 of its 371 cells under 0.5 were in the
+        innermost layer, worst at inner quads with 27-degree corners). Development on held-out
+        set 14's walls (seen): the share of cells >= 0.5 up on every one with cells under it
+        (its closed S-rectum 98.3 -> 99.3 %, worst cell 0.301 -> 0.318; its segment 0.362 ->
+        0.501). Judged on held-out set 17 (BENCHMARKS.md): 11 of 13 walls meet every target
+        against 10 of 13 at 0.3, the share up on 11, the worst cell up on 8 and down on one
+        (a cut S-rectum's cloud, 0.300 -> 0.227): monotone in each node's worst cell, the
+        optimisers are followed by steps that are not (rims put back into their planes,
+        thinning rounds).
     untangle_goal : float
         Last, the free nodes of each patch of cells still below this move together
         (:func:`~thickwall.wall.untangle.untangle_patches`: folds that no single node's move
         undoes). 0.3: with the patches grown to every cell under 0.5 (held-out set 16's run at
         e174aad), the bent tube's wall to its lumen ended at 0.181 where the smaller patches
-        under 0.3 reach 0.212 (a larger patch's joint optimum raises its worst cell less).
+        under 0.3 reach 0.232 (0.212 with every goal at 0.3): a larger patch's joint optimum
+        raises its worst cell less.
     optimise_rounds : int
         Rounds of that at most.
     open_voxels : float
