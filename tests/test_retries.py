@@ -332,15 +332,20 @@ def test_the_lip_past_a_trimmed_cut_is_eroded_back_to_the_points():
     assert np.all(kept < 1e-9)
 
 
+def _cut_cup_points():
+    from thickwall.phantoms import corpus, sample_cloud
+
+    return np.asarray(sample_cloud(corpus.cup(), 20_000, noise=0.2, outliers=0.0, seed=3).points)
+
+
 @pytest.mark.slow
 def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     """A cup (one round end, cut at the other) as 20K noisy points: the closed B-spline squeezes
     the cut, the wall on the reconstructed surface is trimmed open there, valid, with an END
     set on its rim, on quads of the spacing asked."""
     import thickwall
-    from thickwall.phantoms import corpus, sample_cloud
 
-    points = np.asarray(sample_cloud(corpus.cup(), 20_000, noise=0.2, outliers=0.0, seed=3).points)
+    points = _cut_cup_points()
     with caplog.at_level("INFO"):
         built = thickwall.build(points, 3.0, 2, allow_invalid=True)
     assert built.report["path"]["surface"] == "screened Poisson, trimmed open where the points stop"
@@ -354,12 +359,6 @@ def test_a_cloud_of_a_cut_organ_is_walled_open_where_its_points_stop(caplog):
     assert built.fit.stage.spacing == 2.0
 
 
-def _cut_cup_points():
-    from thickwall.phantoms import corpus, sample_cloud
-
-    return np.asarray(sample_cloud(corpus.cup(), 20_000, noise=0.2, outliers=0.0, seed=3).points)
-
-
 def test_a_spline_that_caps_a_cut_is_not_walled_first(caplog, monkeypatch):
     """Where the closed spline fitted to a cut cloud caps the cut, no wall is built on it: the
     remesh path comes first (rank puts a capped wall below any valid wall on target that caps
@@ -370,7 +369,7 @@ def test_a_spline_that_caps_a_cut_is_not_walled_first(caplog, monkeypatch):
     from thickwall.mesh import reconstruct
     from thickwall.pipeline import stages
 
-    real, reconstructions, paths = api.build_wall, [], []
+    real, real_poisson, reconstructions, paths = api.build_wall, reconstruct.poisson_surface, [], []
 
     def counted(points, normals, *args, **kwargs):
         reconstructions.append(len(points))
@@ -380,7 +379,6 @@ def test_a_spline_that_caps_a_cut_is_not_walled_first(caplog, monkeypatch):
         paths.append(stage.path)
         return real(stage, *args, **kwargs)
 
-    real_poisson = reconstruct.poisson_surface
     monkeypatch.setattr(stages, "poisson_surface", counted)
     monkeypatch.setattr(api, "build_wall", recorded)
     with caplog.at_level("INFO"):
@@ -423,7 +421,10 @@ def test_no_reconstruction_falls_back_to_the_capped_spline(caplog, monkeypatch):
     from thickwall import api
     from thickwall.errors import GeometryError
 
+    tries = []
+
     def no_surface(stage):
+        tries.append(stage)
         raise GeometryError("no surface through these points")
 
     monkeypatch.setattr(api, "on_remesh_path", no_surface)
@@ -432,6 +433,7 @@ def test_no_reconstruction_falls_back_to_the_capped_spline(caplog, monkeypatch):
     assert "no wall on the remesh path (no surface through these points); building it on the closed spline" \
         in caplog.text
     assert built.fit.stage.path == "bspline"
+    assert len(tries) == 1          # the retries do not try the reconstruction again
 
 
 def test_a_spline_that_takes_no_wall_gives_way_to_the_remesh_path(caplog, monkeypatch):

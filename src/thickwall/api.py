@@ -450,10 +450,17 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
 
     def remesh(stage):
         # A B-spline stage's input made ready for the remesh path once per build (a cloud's
-        # reconstruction takes 8 s or more, twice where it is trimmed at a cut).
+        # reconstruction takes 8 s or more, twice where it is trimmed at a cut); one that cannot
+        # be made is not tried again by the retries either.
         if id(stage) not in remeshed:
-            remeshed[id(stage)] = (stage, on_remesh_path(stage))
-        return remeshed[id(stage)][1]
+            try:
+                remeshed[id(stage)] = (stage, on_remesh_path(stage), None)
+            except (GeometryError, FitError) as error:
+                remeshed[id(stage)] = (stage, None, error)
+        _, prepared, error = remeshed[id(stage)]
+        if error is not None:
+            raise error
+        return prepared
 
     # Only the mass-spring and geometric walls are worth a retry: the normal and B-spline offsets
     # fold where the organ is sharper than the wall on any outer surface, remeshed or finer. The
