@@ -58,8 +58,9 @@ judge the change since 647bcfc at its review: seeds 161-165 and 171-174), ``--se
 its first run, to judge a cut cloud walled on the remesh path first and its closed spline's cap last: seeds 181-185 and
 191-194), ``--set heldout16`` (13 cases, added before its first run, to judge the geometric offset's optimisers aimed
 at a scaled Jacobian of 0.5 rather than 0.3: seeds 201-205 and 211-214), ``--set heldout17`` (13 cases, added before
-its first run, to judge the one-node optimisers at 0.5 with the patch untangler kept at 0.3: seeds 221-225 and 231-234)
-and ``--set dev`` (6 cases: the README's commands). Run
+its first run, to judge the one-node optimisers at 0.5 with the patch untangler kept at 0.3: seeds 221-225 and 231-234),
+``--set heldout18`` (13 cases, added before its first run, to judge the change since 0fb29d2 at its review: seeds 241-245
+and 251-254) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -764,6 +765,10 @@ def cases() -> dict:
         # optimisers aimed at 0.5 with the patch untangler kept at 0.3): seeds 221-225 and 231-234
         *cut_cloud_set("heldout17", 221),
         *warped_set("heldout17", 231),
+        # held out, eighteenth set (2026-12-25, written before any build of it, to judge the change
+        # since 0fb29d2 as it stands, at the review): seeds 241-245 and 251-254
+        *cut_cloud_set("heldout18", 241),
+        *warped_set("heldout18", 251),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -948,7 +953,8 @@ def parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
-                                          "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "dev"),
+                                          "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
+                                          "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
