@@ -428,6 +428,43 @@ def test_the_default_optimiser_goal_reaches_the_cells_between_03_and_05():
     np.testing.assert_array_equal(done[0], columns[0])                       # the outer side stays
 
 
+@pytest.mark.parametrize("reported", [1, 0])
+def test_the_optimisers_run_again_after_the_patch_untangler_moved_nodes(sphere, monkeypatch, reported):
+    """The patch untangler's smooth penalty can leave cells it did not aim at under 0.5 (on a
+    real rectum's wall the columns under 0.5 rose 952 -> 1003 through it); the monotone
+    optimisers run again after it wherever it moved nodes, so no wall ends on that. Here a
+    stand-in untangler shears one column (its cells 0.3-0.5): raised again when it says it moved
+    nodes, left when it says none."""
+    from thickwall.wall.offset import geometric
+
+    stage = fit_stage(prepare(sphere), 2.0)
+    outer = stage.outer
+    levels = np.linspace(0, 1, 3)
+    node = int(np.argmax(outer.points[:, 2]))
+    real = geometric.untangle_patches
+    seen = {}
+
+    def shearing(columns, quads, snap, goal, **kwargs):
+        columns, moved = real(columns, quads, snap, goal, **kwargs)
+        columns = columns.copy()
+        inner = columns[-1, node]
+        sheared = inner + [0.7, 0.35, 0.0]
+        sheared *= np.linalg.norm(inner) / np.linalg.norm(sheared)          # on the inner sphere
+        columns[:, node] += levels[:, None] * (sheared - inner)
+        seen["worst"] = scaled_jacobians(*_column_cells(columns, quads)).min()
+        return columns, moved + reported
+
+    monkeypatch.setattr(geometric, "untangle_patches", shearing)
+    result = offset_geometric(outer, stage.outer_reference, np.full(len(outer.points), 2.0), levels)
+    worst = scaled_jacobians(*_column_cells(result.columns, outer.quads)).min()
+    assert 0.3 < seen["worst"] < 0.5
+    if reported:
+        assert worst > 0.5
+        np.testing.assert_allclose(np.linalg.norm(result.columns[-1], axis=1), R - 2.0, atol=0.2)   # within 10 % of d
+    else:
+        assert worst == pytest.approx(seen["worst"])
+
+
 # Shakes under which keeping a move by the worst cell alone inverted more cells (60 -> 73, ...).
 @pytest.mark.parametrize("scale, seed", [(0.45, 12), (0.45, 22), (0.45, 39), (0.6, 10), (0.6, 21), (0.3, 0)])
 def test_the_layer_optimiser_never_inverts_more_cells_nor_lowers_the_worst(scale, seed):

@@ -112,7 +112,9 @@ class GeometricOptions:
         undoes). 0.3: with the patches grown to every cell under 0.5 (held-out set 16's run at
         e174aad), the bent tube's wall to its lumen ended at 0.181 where the smaller patches
         under 0.3 reach 0.232 (0.212 with every goal at 0.3): a larger patch's joint optimum
-        raises its worst cell less.
+        raises its worst cell less. Its smooth penalty can leave cells it did not aim at under
+        0.5 (on the shared real rectum's 2 mm wall the columns under 0.5 rose 952 -> 1003
+        through it), so where it moved nodes the two optimisers run once more after it.
     optimise_rounds : int
         Rounds of that at most.
     open_voxels : float
@@ -770,6 +772,11 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
     columns, untangled_patches = untangle_patches(columns, outer.quads, snap, options.untangle_goal,
                                                    fixed=_rim_mask(outer.quads, len(outer.points)),
                                                    overlaps=lambda c: _overlapping(outer, c[-1], h))
+    if untangled_patches:
+        # its penalty is smooth, not monotone in any node's worst cell: the monotone ones again
+        columns, more = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
+        columns, more_layered = _optimise_layers(outer, columns, options.optimise_goal, options.optimise_rounds)
+        optimised, layered = optimised + more, layered + more_layered
     columns = _planar_rims(outer, columns, planes)
     # The optimisers' snaps do not keep a rim's ends in its plane; put back into it, they are
     # off their level set by as much: onto it again, within the plane.
