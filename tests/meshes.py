@@ -79,6 +79,41 @@ def bumpy_sphere(level=3):
     return v * r[:, None], f
 
 
+def torus(n_around=32, n_tube=12, major=10.0, minor=4.0):
+    """Closed torus around z, outward: one handle."""
+    u, w = np.meshgrid(np.linspace(0, 2 * np.pi, n_around, endpoint=False),
+                       np.linspace(0, 2 * np.pi, n_tube, endpoint=False), indexing="ij")
+    r = major + minor * np.cos(w)
+    v = np.c_[(r * np.cos(u)).ravel(), (r * np.sin(u)).ravel(), (minor * np.sin(w)).ravel()]
+    i, j = np.meshgrid(np.arange(n_around), np.arange(n_tube), indexing="ij")
+    p, q = (i * n_tube + j).ravel(), (i * n_tube + (j + 1) % n_tube).ravel()
+    p2, q2 = (((i + 1) % n_around) * n_tube + j).ravel(), (((i + 1) % n_around) * n_tube + (j + 1) % n_tube).ravel()
+    f = np.concatenate([np.c_[p, p2, q2], np.c_[p, q2, q]])
+    centre = np.c_[major * np.cos(u.ravel()), major * np.sin(u.ravel()), np.zeros(u.size)]
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    if np.einsum("ij,ij->i", n, v[f].mean(axis=1) - centre[f[:, 0]]).mean() < 0:
+        f = f[:, ::-1]
+    return v, f
+
+
+def with_tiny_handle(level=5, radius=20.0):
+    """An icosphere with a handle a triangle wide: two of its triangles a ring apart taken out and
+    their holes joined by a band of six triangles (a reconstruction's tunnel, sub-millimetre)."""
+    v, f = icosphere(level, radius)
+    f = np.asarray(f)
+    centres = v[f].mean(axis=1)
+    dist = np.linalg.norm(centres - centres[0], axis=1)
+    ring = {int(w) for t in f if set(t) & set(f[0]) for w in t}       # triangle 0's vertices and neighbours
+    apart = np.array([not (set(t) & ring) for t in f])
+    b = int(np.flatnonzero(apart)[np.argmin(dist[apart])])
+    keep = np.ones(len(f), bool)
+    keep[[0, b]] = False
+    A, B = f[0], f[b][::-1]
+    band = [[A[i], A[(i + 1) % 3], B[(i + 1) % 3]] for i in range(3)] + \
+           [[A[i], B[(i + 1) % 3], B[i]] for i in range(3)]
+    return v, np.concatenate([f[keep], np.array(band)])
+
+
 def merge(*meshes):
     vs, fs, n = [], [], 0
     for v, f in meshes:

@@ -269,6 +269,46 @@ def test_a_trimmed_reconstruction_is_decimated_rim_and_all():
     assert decimated(coarse, 0.5) is coarse                      # already coarser than asked
 
 
+def test_a_reconstructions_tiny_handle_is_closed_by_decimating_it_again(caplog):
+    """A handle a triangle wide (a reconstruction's tunnel through a fold, which the remesh
+    turned into a knot of folded quads and every wall on it into the same inverted cells) is
+    closed by the decimation's second pass, free to change the topology: no handle, a closed
+    manifold, the sphere's volume; a surface with none is decimated once, as before."""
+    from meshes import icosphere, with_tiny_handle
+    from thickwall.mesh.geometry import enclosed_volume
+    from thickwall.mesh.reconstruct import decimated
+    from thickwall.mesh.topology import boundary_edges, handles
+    from thickwall.mesh.validate import surface_defects
+
+    v, f = with_tiny_handle(5, 20.0)
+    assert handles(f) == 1
+    with caplog.at_level("INFO", logger="thickwall.mesh.reconstruct"):
+        coarse = decimated(TriangleSurface(v, f), 2.0)
+    assert "had 1 handle" in caplog.text and "0 left" in caplog.text
+    assert handles(coarse.triangles) == 0 and surface_defects(coarse.triangles, len(coarse.points)).ok
+    assert len(boundary_edges(np.asarray(coarse.triangles))) == 0
+    assert enclosed_volume(coarse.points, coarse.triangles) == pytest.approx(4 / 3 * np.pi * 20.0 ** 3, rel=0.02)
+    caplog.clear()
+    with caplog.at_level("INFO", logger="thickwall.mesh.reconstruct"):
+        plain = decimated(TriangleSurface(*icosphere(5, 20.0)), 2.0)
+    assert "handle" not in caplog.text and handles(plain.triangles) == 0
+
+
+def test_a_handle_the_second_decimation_cannot_close_is_kept_with_a_warning(caplog):
+    """A handle as wide as the organ (a torus: no reconstruction's noise) survives the second
+    pass; the first decimation is kept, with a warning that the wall may fold there."""
+    from meshes import torus
+    from thickwall.mesh.reconstruct import decimated
+    from thickwall.mesh.topology import handles
+
+    v, f = torus(96, 36, 10.0, 4.0)
+    with caplog.at_level("INFO", logger="thickwall.mesh.reconstruct"):
+        coarse = decimated(TriangleSurface(v, f), 1.5)
+    assert len(coarse.triangles) < len(f) / 2
+    assert handles(coarse.triangles) == 1
+    assert "could not be closed" in caplog.text
+
+
 def test_the_closed_splines_cap_over_a_cut_is_found_and_a_closed_cloud_has_none():
     """fit_stage records where a closed spline fitted to a cloud lies over no point: one region
     on the cut cup (the cut's cap, about the area of the missing cap over the sphere), none on

@@ -6,7 +6,7 @@ import pytest
 from thickwall.mesh import topology
 from thickwall.errors import GeometryError
 
-from meshes import icosphere, grid, box, cylinder, merge
+from meshes import icosphere, grid, box, cylinder, merge, torus, with_tiny_handle
 
 
 # ------------------------------------------------------------------- topology
@@ -135,3 +135,15 @@ def test_masked_regions_join_masked_corners_of_a_face_diagonals_included():
     label = masked_regions(triangles, far)[0]
     assert label[0] == label[1] and label[3] == label[4] and label[0] != label[3]
     assert len(masked_regions(quads, np.zeros(8, bool))[1]) == 0
+
+
+def test_handles_count_the_genus():
+    """0 for a sphere, a disc and an open tube (an organ's surfaces), 1 for a torus and for a
+    sphere with a tunnel a triangle wide, summed over pieces."""
+    assert topology.handles(icosphere(3)[1]) == 0
+    assert topology.handles(grid(4)[1]) == 0
+    assert topology.handles(cylinder()[1]) == 0
+    assert topology.handles(torus()[1]) == 1
+    assert topology.handles(with_tiny_handle(3)[1]) == 1
+    assert topology.handles(merge(torus(), with_tiny_handle(3), icosphere(2))[1]) == 2
+    assert topology.handles(np.empty((0, 3), int)) == 0

@@ -31,7 +31,12 @@ truth); the lip is eroded back to ``RIM_FACTOR`` median distances from the point
 level line of the distance averaged over a few rings (:func:`_eroded`), so the rim follows
 the points smoothly (that tube's outer side 0.12 mm RMS from the truth). A trimmed surface
 is then decimated (:func:`decimated`): its triangles, rims included, are the octree's cells,
-and the remesh path would keep a rim's vertices that fine; and its rims are smoothed
+and the remesh path would keep a rim's vertices that fine. An organ's surface has no handle
+(:func:`~thickwall.mesh.topology.handles`), but the screened Poisson can bridge a fold with a
+tunnel under a millimetre wide, which the topology-keeping decimation keeps and the remesh makes
+a knot of folded quads (a warped colon segment's cloud: the same 18 inverted cells in every wall
+on it); such a surface is decimated once more free to change its topology, which closes them.
+Its rims are then smoothed
 (:func:`smoothed_rims`), whose zigzag the remesh would keep too. The same rule,
 :func:`unsupported_regions`, finds the cap a closed B-spline puts over a cloud's cut
 (:func:`thickwall.pipeline.stages.spline_cap`).
@@ -46,7 +51,8 @@ import numpy as np
 from ..errors import GeometryError
 from .geometry import enclosed_volume, triangle_areas
 from .nesting import surface_pieces
-from .topology import masked_regions
+from .topology import boundary_components, handles, masked_regions
+from .validate import surface_defects
 from .types import TriangleSurface
 
 log = logging.getLogger(__name__)
@@ -67,6 +73,9 @@ RIM_FACTOR = 2.0
 RIM_SMOOTHING = 5
 #: Edge (mm) a trimmed reconstruction is decimated to before it is remeshed (:func:`decimated`).
 RECONSTRUCTION_EDGE = 1.0
+#: Holes of at most this many edges that closing a reconstruction's handles leaves are closed (its cut
+#: rims are longer: on a 2 mm-wide cut they have some 20 edges of 1 mm at the least, on an organ 100 and more).
+HANDLE_HOLE = 12
 #: Rounds of half-way moves of each rim vertex towards its two rim neighbours (:func:`smoothed_rims`).
 RIM_ROUNDS = 3
 
@@ -141,24 +150,68 @@ def decimated(surface: TriangleSurface, edge: float = RECONSTRUCTION_EDGE) -> Tr
     -------
     TriangleSurface
     """
-    import pymeshlab
-
     vertices, triangles = np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)
     wanted = int(float(triangle_areas(vertices, triangles).sum()) / (np.sqrt(3) / 4 * edge ** 2))
     if wanted >= len(triangles) or wanted < 4:
         return surface
+    meshes = _quadric_collapse(vertices, triangles, wanted, keep_topology=True)
+    log.info("decimated the reconstruction to edges of about %g mm: %d -> %d triangles", edge, len(triangles),
+             meshes.current_mesh().face_number())
+    result = _current(meshes)
+    tunnels = handles(result.triangles)
+    if tunnels:
+        result = _without_handles(vertices, triangles, wanted, result, tunnels)
+    return result
+
+
+def _quadric_collapse(vertices: np.ndarray, triangles: np.ndarray, wanted: int, keep_topology: bool):
+    """A pymeshlab MeshSet holding ``triangles`` collapsed to about ``wanted`` triangles by the quadric."""
+    import pymeshlab
+
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(vertices, triangles))
     # Every parameter is given (pymeshlab keeps a filter's last values as its next defaults).
     meshes.meshing_decimation_quadric_edge_collapse(targetfacenum=wanted, targetperc=0.0, qualitythr=0.3,
                                                     preserveboundary=False, boundaryweight=1.0, preservenormal=True,
-                                                    preservetopology=True, optimalplacement=True, planarquadric=True,
-                                                    planarweight=0.001, qualityweight=False, autoclean=True,
-                                                    selected=False)
+                                                    preservetopology=keep_topology, optimalplacement=True,
+                                                    planarquadric=True, planarweight=0.001, qualityweight=False,
+                                                    autoclean=True, selected=False)
+    return meshes
+
+
+def _current(meshes) -> TriangleSurface:
     mesh = meshes.current_mesh()
-    log.info("decimated the reconstruction to edges of about %g mm: %d -> %d triangles", edge, len(triangles),
-             mesh.face_number())
     return TriangleSurface(np.asarray(mesh.vertex_matrix(), float), np.asarray(mesh.face_matrix(), np.int64))
+
+
+def _without_handles(vertices: np.ndarray, triangles: np.ndarray, wanted: int, kept: TriangleSurface,
+                     tunnels: int) -> TriangleSurface:
+    """The decimation again, free to change the topology, so that its edge collapses close the
+    handles (an organ's surface has none: a handle is the reconstruction's noise, a tunnel
+    through a fold under a millimetre wide, which the remesh would turn into a knot of folded
+    quads and every wall on it into inverted cells); the edges and vertices that leaves
+    non-manifold lose their triangles and the holes of up to ``HANDLE_HOLE`` edges that makes
+    are closed. Kept only if it has fewer handles, is a manifold and has as many open
+    boundaries; ``kept`` otherwise."""
+    import pymeshlab
+
+    meshes = _quadric_collapse(vertices, triangles, wanted, keep_topology=False)
+    meshes.meshing_repair_non_manifold_edges(method="Remove Faces")
+    meshes.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
+    meshes.meshing_close_holes(maxholesize=HANDLE_HOLE, selected=False, newfaceselected=False, selfintersection=True,
+                               refinehole=False, refineholeedgelen=pymeshlab.PercentageValue(3))
+    meshes.meshing_remove_unreferenced_vertices()
+    trial = _current(meshes)
+    left = handles(trial.triangles)
+    rims = len(boundary_components(kept.triangles, len(kept.points)))
+    if (left < tunnels and surface_defects(trial.triangles, len(trial.points)).ok
+            and len(boundary_components(trial.triangles, len(trial.points))) == rims):
+        log.info("the reconstruction had %d handle%s (tunnels that no organ has): decimated "
+                 "again free to change its topology, %d left", tunnels, "" if tunnels == 1 else "s", left)
+        return trial
+    log.warning("the reconstruction has %d handle%s (tunnels that no organ has), which could not be closed; the "
+                "wall may fold there", tunnels, "" if tunnels == 1 else "s")
+    return kept
 
 
 def smoothed_rims(surface: TriangleSurface, rounds: int = RIM_ROUNDS, step: float = 0.5) -> TriangleSurface:

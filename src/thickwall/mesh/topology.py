@@ -10,7 +10,7 @@ from scipy.sparse.csgraph import connected_components as _components
 from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
-__all__ = ["boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
+__all__ = ["handles", "boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
            "connected_components", "masked_regions", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
            "row_ids", "row_keys", "unique_edges", "edge_adjacency"]
 
@@ -99,6 +99,25 @@ def is_closed_manifold(triangles) -> bool:
     reverse = e[:, 1] * (int(t.max()) + 1) + e[:, 0]
     found = keys[np.minimum(np.searchsorted(keys, reverse), len(keys) - 1)] == reverse
     return bool(np.all(keys[1:] != keys[:-1]) and np.all(found))
+
+
+def handles(triangles) -> int:
+    """Handles (the genus) of a manifold triangle mesh, each connected piece's summed:
+    ``(2 c - b - chi) / 2`` for ``c`` pieces, ``b`` boundary loops and Euler characteristic
+    ``chi = V - E + F`` (the used vertices). 0 for a sphere, a disc or a tube cut open at
+    both ends, which an organ's surface is; a handle on one is topological noise (a
+    reconstruction's tunnel a fraction of a millimetre wide)."""
+    t = _triangles(triangles)
+    if len(t) == 0:
+        return 0
+    used = np.unique(t)
+    edges = unique_edges(np.sort(t[:, _LOCAL_EDGES].reshape(-1, 2), axis=1))
+    chi = len(used) - len(edges) + len(t)
+    n = int(t.max()) + 1
+    labels = connected_components(t, n)
+    pieces = len(np.unique(labels[used]))
+    loops = len(boundary_components(t, n, min_vertices=1))
+    return max(0, (2 * pieces - loops - chi) // 2)
 
 
 def connected_components(triangles, n_vertices) -> np.ndarray:
