@@ -61,7 +61,8 @@ at a scaled Jacobian of 0.5 rather than 0.3: seeds 201-205 and 211-214), ``--set
 its first run, to judge the one-node optimisers at 0.5 with the patch untangler kept at 0.3: seeds 221-225 and 231-234),
 ``--set heldout18`` (13 cases, added before its first run, to judge the change since 0fb29d2 at its review: seeds 241-245
 and 251-254), ``--set heldout19`` (13 cases, added before its first run, to judge the optimisers run again after the
-patch untangler: seeds 261-265 and 271-274) and ``--set dev`` (6 cases: the README's commands). Run
+patch untangler: seeds 261-265 and 271-274), ``--set heldout20`` (13 cases, added before its first run, to judge a
+reconstruction's handles closed: seeds 281-285 and 291-294) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -774,6 +775,10 @@ def cases() -> dict:
         # optimisers run again after the patch untangler): seeds 261-265 and 271-274
         *cut_cloud_set("heldout19", 261),
         *warped_set("heldout19", 271),
+        # held out, twentieth set (2026-12-25, written before any build of it, to judge a
+        # reconstruction's handles closed by a second decimation): seeds 281-285 and 291-294
+        *cut_cloud_set("heldout20", 281),
+        *warped_set("heldout20", 291),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -959,7 +964,7 @@ def parse(argv):
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
                                           "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
-                                          "heldout19", "dev"),
+                                          "heldout19", "heldout20", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
