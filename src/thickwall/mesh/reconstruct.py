@@ -73,8 +73,9 @@ RIM_FACTOR = 2.0
 RIM_SMOOTHING = 5
 #: Edge (mm) a trimmed reconstruction is decimated to before it is remeshed (:func:`decimated`).
 RECONSTRUCTION_EDGE = 1.0
-#: Holes of at most this many edges that closing a reconstruction's handles leaves are closed (its cut
-#: rims are longer: on a 2 mm-wide cut they have some 20 edges of 1 mm at the least, on an organ 100 and more).
+#: Holes of at most this many edges that closing a reconstruction's handles leaves are closed (a cut rim
+#: of an organ has 100 and more edges of 1 mm; one as short would be closed too, and the result then
+#: refused for having fewer rims).
 HANDLE_HOLE = 12
 #: Rounds of half-way moves of each rim vertex towards its two rim neighbours (:func:`smoothed_rims`).
 RIM_ROUNDS = 3
@@ -139,6 +140,8 @@ def decimated(surface: TriangleSurface, edge: float = RECONSTRUCTION_EDGE) -> Tr
     quads a fraction of the asked spacing (on a warped real colon segment's cloud, 1 836
     rim nodes of 5 470 at 2 mm quads). Collapsed to ``edge``, the surface comes as the
     segmentations' surfaces the remesh path is made for (0.7 to 1.2 mm on the shared files).
+    The collapse keeps the topology; where the result has handles it is collapsed again free to
+    change it (:func:`_without_handles`).
 
     Parameters
     ----------

@@ -10,8 +10,8 @@ from scipy.sparse.csgraph import connected_components as _components
 from ..errors import GeometryError
 from .geometry import _LOCAL_EDGES, _edge_ids, _triangles
 
-__all__ = ["handles", "boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops", "is_closed_manifold",
-           "connected_components", "masked_regions", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
+__all__ = ["handles", "boundary_edges", "quad_boundary_edges", "boundary_components", "boundary_loops",
+           "is_closed_manifold", "connected_components", "masked_regions", "HEX_FACES", "HEX_EDGES", "HEX_FACE_EDGES", "hex_face_nodes", "hex_boundary_faces",
            "row_ids", "row_keys", "unique_edges", "edge_adjacency"]
 
 
@@ -111,8 +111,7 @@ def handles(triangles) -> int:
     if len(t) == 0:
         return 0
     used = np.unique(t)
-    edges = unique_edges(np.sort(t[:, _LOCAL_EDGES].reshape(-1, 2), axis=1))
-    chi = len(used) - len(edges) + len(t)
+    chi = len(used) - (int(_edge_ids(t).max()) + 1) + len(t)
     n = int(t.max()) + 1
     labels = connected_components(t, n)
     pieces = len(np.unique(labels[used]))
