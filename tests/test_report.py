@@ -265,6 +265,9 @@ def test_the_views_data_are_base64_typed_arrays(wall, tmp_path):
             assert spec["dtype"] in kind, (trace["name"], key, spec["dtype"])
             decoded = np.frombuffer(base64.b64decode(spec["bdata"]), dtype=np.dtype(spec["dtype"]))
             np.testing.assert_array_equal(decoded, np.asarray(getattr(made, key)))
+        if made.colorscale is not None:   # the page's scales are the ones plotly's validation expands names to
+            assert [c for _, c in trace["colorscale"]] == [c for _, c in made.colorscale]
+            np.testing.assert_allclose([f for f, _ in trace["colorscale"]], [f for f, _ in made.colorscale])
     assert not re.search(r"\[(\s*-?\d+\.\d*(e-?\d+)?\s*,){20}", text.split("Plotly.newPlot(", 1)[1])
 
 

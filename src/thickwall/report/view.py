@@ -18,14 +18,19 @@ is k - 2 triangles). Surfaces with more than :data:`MAX_FACES` quads are subsamp
 (seeded; the subsample shows as scattered holes, never as a different shape).
 
 The wall's data are typed arrays: coordinates and colour values float32 (:data:`FLOAT`),
-triangle indices integers, which plotly (>= 6) writes into the figure's JSON as base64
-``{"dtype": "f4", "bdata": "..."}`` and plotly.js decodes into ``Float32Array`` and kin:
-5.3 characters a value (float64 takes 10.7, a list of decimals 8 or more). The view of a
-40K-point rectum is then about 0.7 MB, beside plotly.js's 4.8 MB.
+triangle indices in the smallest unsigned integer type that holds them, written into the
+figure's JSON as base64 ``{"dtype": "f4", "bdata": "..."}`` that plotly.js decodes into
+``Float32Array`` and kin: 5.3 characters a value (float64 takes 10.7, a list of decimals 8 or
+more). The view of a 40K-point rectum is then about 0.7 MB, beside plotly.js's 4.8 MB. The page
+is written from the figure's spec (:func:`view_spec`: plain dicts, the colour scales expanded,
+plotly's default template) without building plotly's figure objects, whose validation was the
+view's largest cost; :func:`view_figure` gives those objects to the API.
 """
 
 from __future__ import annotations
 
+import base64
+import functools
 import html
 import json
 
@@ -34,7 +39,7 @@ import numpy as np
 from ..mesh import HexMesh, QuadSurface
 from .figures import colour_limits, hex_plane_sections
 
-__all__ = ["view_html", "view_figure", "cut_plane", "MAX_FACES", "FLOAT", "VIEWS"]
+__all__ = ["view_html", "view_figure", "view_spec", "cut_plane", "MAX_FACES", "FLOAT", "VIEWS"]
 
 #: Most quads drawn per surface; more are subsampled at random (seeded).
 MAX_FACES = 15_000
@@ -65,28 +70,24 @@ def _subsample(count: int, limit: int, rng) -> np.ndarray:
 
 def _mesh(points, quads, name, *, node_values=None, face_values=None, colorscale="Viridis", limits=None,
           colour=None, label="", opacity=1.0, bar_x=1.0):
-    """One plotly Mesh3d of quads (two triangles each), coloured per node, per quad or plainly."""
-    import plotly.graph_objects as go
-
+    """One plotly mesh3d trace (a plain dict) of quads (two triangles each), coloured per node, per quad or plainly."""
     used, local = np.unique(quads, return_inverse=True)
     triangles = _quad_triangles(local.reshape(quads.shape))
     xyz = points[used].astype(FLOAT)
-    trace = dict(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
-                 name=name, opacity=opacity, showlegend=False, hoverinfo="name", lighting=_LIGHTING, visible=False)
+    trace = dict(type="mesh3d", x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1],
+                 k=triangles[:, 2], name=name, opacity=opacity, showlegend=False, hoverinfo="name", lighting=_LIGHTING, visible=False)
     if node_values is not None or face_values is not None:
         values = node_values[used] if node_values is not None else np.repeat(face_values, 2)
         trace.update(intensity=values.astype(FLOAT), intensitymode="vertex" if node_values is not None else "cell",
-                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], showscale=bool(label),
+                     colorscale=_colorscale(colorscale), cmin=limits[0], cmax=limits[1], showscale=bool(label),
                      colorbar=dict(title=dict(text=label), x=bar_x, len=0.75))
     else:
         trace.update(color=colour or "#c8c8cc")
-    return go.Mesh3d(**trace)
+    return trace
 
 
 def _cut_polygons(wall: HexMesh, origin, normal, values, name, colorscale, limits, label):
-    """Mesh3d of the cells' sections by the plane, fanned into triangles, one value per section."""
-    import plotly.graph_objects as go
-
+    """A mesh3d trace (a plain dict) of the cells' sections by the plane, fanned into triangles, one value per section."""
     first = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
     first /= np.linalg.norm(first)
     axes = np.stack([first, np.cross(normal, first)])
@@ -95,11 +96,11 @@ def _cut_polygons(wall: HexMesh, origin, normal, values, name, colorscale, limit
         return None
     kept, triangles, owner = _fans(polygons)
     xyz = (origin + polygons[kept] @ axes).astype(FLOAT)
-    return go.Mesh3d(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1], k=triangles[:, 2],
-                     intensity=np.asarray(values, dtype=FLOAT)[cells][owner], intensitymode="cell",
-                     colorscale=colorscale, cmin=limits[0], cmax=limits[1], name=name, lighting=_LIGHTING,
-                     showlegend=False, hoverinfo="name", visible=False,
-                     colorbar=dict(title=dict(text=label), x=1.0, len=0.75), showscale=True)
+    return dict(type="mesh3d", x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=triangles[:, 0], j=triangles[:, 1],
+                k=triangles[:, 2], intensity=np.asarray(values, dtype=FLOAT)[cells][owner], intensitymode="cell",
+                colorscale=_colorscale(colorscale), cmin=limits[0], cmax=limits[1], name=name, lighting=_LIGHTING,
+                showlegend=False, hoverinfo="name", visible=False,
+                colorbar=dict(title=dict(text=label), x=1.0, len=0.75), showscale=True)
 
 
 def _fans(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -131,11 +132,34 @@ def _layer_scale(n_layers: int) -> list:
     return scale
 
 
+def _colorscale(scale):
+    """A named plotly colour scale (``"Turbo_r"``) as its list of ``[fraction, colour]``; a list as it is.
+
+    plotly.js knows a few names and no reversed ones: plotly's figure objects expand them when
+    they validate a trace, and the page's spec is written without that validation."""
+    if isinstance(scale, str):
+        from plotly.colors import get_colorscale
+
+        return [[float(f), c] for f, c in get_colorscale(scale)]
+    return scale
+
+
 def view_figure(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: np.ndarray,
                 fit_error: np.ndarray | None, scaled_jacobian: np.ndarray, nominal: float):
-    """The plotly figure of the four :data:`VIEWS` (the first one shown), with its switch buttons."""
+    """The plotly figure (a ``plotly.graph_objects.Figure``) of the four :data:`VIEWS` (the first one
+    shown), with its switch buttons: :func:`view_spec` validated by plotly."""
     import plotly.graph_objects as go
 
+    return go.Figure(view_spec(outer, inner, wall, thickness, fit_error, scaled_jacobian, nominal))
+
+
+def view_spec(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: np.ndarray,
+              fit_error: np.ndarray | None, scaled_jacobian: np.ndarray, nominal: float) -> dict:
+    """The view as plotly's figure spec: ``{"data": [traces], "layout": {...}}``, plain dicts and arrays.
+
+    :func:`view_html` writes it as it is (plotly's validation of 8-16 mesh traces' figure objects
+    took 0.34 s of a rectum's 2.7 s report); :func:`view_figure` makes it a figure object.
+    """
     rng = np.random.default_rng(0)
     quads = outer.quads
     shown = _subsample(len(quads), MAX_FACES, rng)
@@ -180,17 +204,40 @@ def view_figure(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness
         traces += members
         owner += [name] * len(members)
     for trace, name in zip(traces, owner):
-        trace.visible = name == VIEWS[0]
+        trace["visible"] = name == VIEWS[0]
     buttons = [dict(label=name, method="update", args=[{"visible": [o == name for o in owner]},
                                                       {"title.text": f"3D view: {name}"}]) for name in VIEWS]
-    figure = go.Figure(traces)
-    figure.update_layout(
+    layout = dict(
         title=dict(text=f"3D view: {VIEWS[0]}"), height=680, margin=dict(l=0, r=0, t=40, b=0),
-        scene=dict(aspectmode="data", xaxis_title="x (mm)", yaxis_title="y (mm)", zaxis_title="z (mm)",
-                   camera=dict(eye=dict(zip("xyz", (2.6 * normal).tolist())))),
+        scene=dict(aspectmode="data", xaxis=dict(title=dict(text="x (mm)")), yaxis=dict(title=dict(text="y (mm)")),
+                   zaxis=dict(title=dict(text="z (mm)")), camera=dict(eye=dict(zip("xyz", (2.6 * normal).tolist())))),
         updatemenus=[dict(type="buttons", direction="right", buttons=buttons, x=0.0, y=1.0, xanchor="left",
                           yanchor="top", showactive=True)])
-    return figure
+    return dict(data=traces, layout=layout)
+
+
+def _typed(value):
+    """An array as plotly.js's typed-array spec ``{"dtype", "bdata"}`` (base64 of its bytes): float32 as
+    :data:`FLOAT`, integers in the smallest unsigned type that holds them; other values as they are."""
+    if not isinstance(value, np.ndarray):
+        return value
+    if value.dtype.kind in "iu":
+        top = int(value.max(initial=0))
+        value = value.astype(np.uint8 if top < 2 ** 8 else np.uint16 if top < 2 ** 16 else np.uint32)
+    else:
+        value = value.astype(FLOAT)
+    value = np.ascontiguousarray(value)
+    return {"dtype": value.dtype.str[1:], "bdata": base64.b64encode(value.tobytes()).decode("ascii")}
+
+
+@functools.lru_cache(maxsize=1)
+def _template() -> dict:
+    """plotly's default template as JSON (what a figure object's page carries: the same look)."""
+    import plotly.io
+
+    from plotly.io.json import to_json_plotly
+
+    return json.loads(to_json_plotly(plotly.io.templates[plotly.io.templates.default].to_plotly_json()))
 
 
 def view_html(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: np.ndarray,
@@ -212,9 +259,13 @@ def view_html(outer: QuadSurface, inner: QuadSurface, wall: HexMesh, thickness: 
     -------
     str
     """
-    figure = view_figure(outer, inner, wall, thickness, fit_error, scaled_jacobian, nominal)
-    div = figure.to_html(full_html=False, include_plotlyjs=plotly_js is None, div_id="thickwall-view",
-                         config={"displaylogo": False, "responsive": True})
+    import plotly.io
+
+    spec = view_spec(outer, inner, wall, thickness, fit_error, scaled_jacobian, nominal)
+    spec["data"] = [{key: _typed(value) for key, value in trace.items()} for trace in spec["data"]]
+    spec["layout"]["template"] = _template()
+    div = plotly.io.to_html(spec, validate=False, full_html=False, include_plotlyjs=plotly_js is None,
+                            div_id="thickwall-view", config={"displaylogo": False, "responsive": True})
     if plotly_js is None:
         return div
     source = html.escape(plotly_js)
