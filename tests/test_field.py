@@ -523,6 +523,74 @@ def test_crowded_ends_that_lost_their_order_are_re_placed_without_a_fold(seed):
     assert _untangle(outer, straight, levels, snap)[1] == 0
 
 
+def _slit_end(seed: int):
+    """The end of a flattened section: a U of radius 3 mm (flanks 6 mm long) around the tip of a
+    slit lumen 0.6 mm wide, 8 mm along z; the columns straight to their closest points, then a
+    block of ends at the tip shuffled (streamlines crowding into the slit's tip lose their order)."""
+    rng = np.random.default_rng(seed)
+    flank = np.arange(-6.0, 0.0, 1.0)
+    angles = np.radians(np.arange(-90.0, 91.0, 15.0))
+    section = np.concatenate([np.column_stack([flank, np.full(len(flank), -3.0)]),
+                              3.0 * np.column_stack([np.cos(angles), np.sin(angles)]),
+                              np.column_stack([flank[::-1], np.full(len(flank), 3.0)])])
+    k, m = len(section), 9
+    v = np.array([[x, y, float(z)] for x, y in section for z in range(m)])
+    idx = np.arange(k * m).reshape(k, m)
+    q = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    half = 0.3
+
+    def level_at(x):
+        # the lumen: within ``half`` of the half-plane y = 0, x <= 0 (negative in the wall)
+        foot = np.column_stack([np.minimum(x[:, 0], 0.0), np.zeros(len(x)), x[:, 2]])
+        gap = x - foot
+        d = np.linalg.norm(gap, axis=1)
+        return half - d, -gap / np.maximum(d, 1e-12)[:, None]
+
+    ends = v.copy()
+    value, gradient = level_at(v)
+    ends -= value[:, None] * gradient / np.einsum("nd,nd->n", gradient, gradient)[:, None]
+    tip = idx[7:12, 3:6].ravel()                      # the U's middle: five angles, three rings along z
+    order = rng.permutation(len(tip))
+    ends[tip] = ends[tip][order]
+    ends[tip, 2] = v[tip, 2]                          # shuffled across the tip only, each at its own z
+    outer_normals = np.zeros_like(v)
+    outer_normals[:, :2] = np.where(v[:, :1] >= 0, section.repeat(m, axis=0) / 3.0,
+                                    np.column_stack([np.zeros(k * m), np.sign(v[:, 1])]))
+    return v, idx, q, QuadSurface(v, q, outer_normals), ends, level_at
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_fan_into_the_tip_of_a_slit_is_re_placed_by_its_rings_affine_map(seed):
+    from thickwall.wall.offset.geometric import _cell_jacobians, _project, _untangle
+    v, idx, q, outer, ends, level_at = _slit_end(seed)
+    levels = np.linspace(0, 1, 4)
+    columns = v[None] + levels[:, None, None] * (ends - v)[None]
+    before = _cell_jacobians(columns, q)
+    assert (before <= 0).sum() > 0
+
+    def snap(points):                    # along the inward direction of the section, as a streamline would
+        inward = -np.column_stack([points[:, 0], points[:, 1], np.zeros(len(points))])
+        inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-12)
+        x = points.copy()
+        for _ in range(20):
+            value, gradient = level_at(x)
+            x += np.clip(-value / np.maximum(np.einsum("nd,nd->n", gradient, inward), 0.3), -0.5, 0.5)[:, None] * inward
+        return x
+
+    def project(points):
+        return _project(points, level_at, 0.5, 20)
+
+    done, moved = _untangle(outer, columns, levels, snap, project)
+    after = _cell_jacobians(done, q)
+    # Tutte's embedding alone unfolds it too, but leaves a cell of 0.16 at the tip: the fan's
+    # contraction is the ring's affine map, whose cells are all over 0.5.
+    assert moved > 0 and after.min() > 0.5
+    np.testing.assert_allclose(level_at(done[-1])[0], 0.0, atol=1e-6)      # on the level set
+    np.testing.assert_array_equal(done[0], columns[0])                       # the outer side stays
+    rim = np.concatenate([idx[0], idx[-1], idx[:, 0], idx[:, -1]])
+    np.testing.assert_array_equal(done[:, rim], columns[:, rim])
+
+
 def _box_band(phi: np.ndarray, h: float = 0.5) -> DistanceBand:
     """A band holding every node of a box grid, with the given ``phi`` (shape of the box)."""
     shape = np.array(phi.shape)

@@ -477,19 +477,53 @@ def _rank(worst: np.ndarray, inverted: np.ndarray, worst_now: np.ndarray, invert
     return np.where(allowed, worst - 2.0 * inverted, -np.inf)
 
 
-def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
+def _project(points: np.ndarray, level_at, h: float, rounds: int) -> np.ndarray:
+    """Points moved onto the inner surface along the gradient of its own level function.
+
+    ``level_at`` as :func:`_snap` takes it. Newton steps ``x -= G grad G / |grad G|^2`` of at
+    most ``h``: the closest point of the level set where ``G`` is a distance. Unlike
+    :func:`_snap`'s steps along the harmonic field's direction, these do not overshoot where
+    that direction runs along the inner surface (at the tip of a slit), and they keep the order
+    of points that face a convex part of it.
+    """
+    x = np.array(points, dtype=np.float64)
+    for _ in range(rounds):
+        value, gradient = level_at(x)
+        go = np.abs(value) > SNAPPED
+        if not go.any():
+            break
+        step = -value[go, None] * gradient[go] / np.maximum(np.einsum("nd,nd->n", gradient[go], gradient[go]),
+                                                           1e-6)[:, None]
+        length = np.linalg.norm(step, axis=1, keepdims=True)
+        x[go] += step * np.minimum(1.0, h / np.maximum(length, 1e-300))
+    return x
+
+
+def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap, project=None,
               rings: tuple[int, ...] = (1, 2, 4)) -> tuple[np.ndarray, int]:
-    """Re-place the inner nodes of each cluster of inverted columns by Tutte's embedding.
+    """Re-place the inner nodes of each cluster of inverted columns: Tutte's embedding or the ring's affine map.
 
     Where streamlines crowd into a crease of the inner surface (behind a tip or a ridge of the
     organ sharper than the wall), their ends come closer than the grid resolves and their
     order is lost: a cluster of inverted columns. Each cluster, grown by ``r`` rings of nodes,
-    has its inner nodes put at the uniform-weight harmonic positions from the ring around it
-    (each node the mean of its neighbours: Tutte's embedding, which has no fold where the ring
-    is convex in its plane), then snapped onto the level set; layer nodes move by their
-    levels' shares, rim nodes stay. A cluster's new nodes are kept only if its columns have
-    fewer inverted cells, or as many and a higher worst one, and all of them together neither
-    invert more cells nor lower the worst; ring counts ``rings`` are tried in turn.
+    is given two proposals from the ring of columns around it:
+
+    - Tutte's embedding: its inner nodes at the uniform-weight harmonic positions from the ring
+      (each node the mean of its neighbours, which has no fold where the ring is convex in its
+      plane), then snapped onto the level set by ``snap``; layer nodes move by their levels' shares;
+    - the ring's affine map: the displacement ``inner - outer`` of the ring's columns fitted by
+      least squares as ``A x + b`` and applied to the cluster's outer nodes, then moved onto the
+      level set by ``project`` (:func:`_project`; ``snap`` if None), the layer nodes on the
+      straight column by their levels. Where a flattened section's end (a U narrower than the
+      wall) fans its columns into the tip of the slit that is its lumen, the harmonic positions
+      of the inner nodes fall between the slit's two sides, and snapping them picks either side;
+      the fan itself is a contraction towards the tip, an affine map (a held-out flattened
+      S-rectum's 312 inverted columns: 151 after this at one ring where Tutte's embedding
+      left them all).
+
+    Rim nodes stay. A cluster takes the better proposal if its columns have fewer inverted cells
+    than now, or as many and a higher worst one; all of them together must invert fewer cells
+    than before, or as many and not lower the worst; ring counts ``rings`` are tried in turn.
 
     Returns
     -------
@@ -497,6 +531,7 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
     moved : int
         Nodes moved.
     """
+    project = project or snap
     quads = outer.quads
     n = len(outer.points)
     edges = outer.edges()
@@ -527,39 +562,63 @@ def _untangle(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
         rhs = coo_matrix((link.data[~inside], (link.row[~inside], link.col[~inside])), shape=(m, n)).tocsr() @ inner
         # A piece with no node of the ring (a whole closed surface) has no embedding to take.
         pieces = connected_components(laplacian, directed=False)[1]
-        held = np.bincount(pieces, weights=np.bincount(link.row[~inside], minlength=m) > 0) > 0
+        count = pieces.max() + 1
+        held = np.bincount(pieces, weights=np.bincount(link.row[~inside], minlength=m) > 0, minlength=count) > 0
         keep = held[pieces]
         if not keep.any():
             continue
         placed = np.array(inner[free])
         placed[keep] = splu(laplacian[keep][:, keep].tocsc()).solve(rhs[keep])
-        trial = columns.copy()
-        trial[:, free] += levels[:, None, None] * (snap(placed) - inner[free])[None]
+        tutte = columns.copy()
+        tutte[:, free] += levels[:, None, None] * (snap(placed) - inner[free])[None]
+        # The ring's affine map, piece by piece (4 ring columns at least to fit it).
+        base = columns[0]
+        shift = inner - base
+        ring_piece, ring_node = pieces[link.row[~inside]], link.col[~inside]
+        proposal = np.array(inner[free])
+        fitted = np.zeros(count, bool)
+        for p in np.flatnonzero(held):
+            ring = np.unique(ring_node[ring_piece == p])
+            if len(ring) < 4:
+                continue
+            affine = np.linalg.lstsq(np.column_stack([base[ring], np.ones(len(ring))]), shift[ring], rcond=None)[0]
+            mine = pieces == p
+            proposal[mine] = base[free[mine]] + np.column_stack([base[free[mine]], np.ones(mine.sum())]) @ affine
+            fitted[p] = True
+        mapped = columns.copy()
+        ends = project(proposal)
+        mapped[:, free] = base[free][None] + levels[:, None, None] * (ends - base[free])[None]
         # Each piece kept or not as a whole, by its columns' inverted cells, then their worst.
         touched = np.flatnonzero(region[quads].any(axis=1))
         owner = pieces[index[quads[touched]].max(axis=1)]
-        count = pieces.max() + 1
 
         def summary(values):
             least = np.full(count, np.inf)
             np.minimum.at(least, owner, values)
             return least, np.bincount(owner, values <= 0, minlength=count)
 
-        wb, ib = summary(worst[touched])
-        wa, ia = summary(_cell_jacobians(trial, quads[touched]))
-        better = held & ((ia < ib) | ((ia == ib) & (wa > wb + 1e-9)))
-        nodes = free[better[pieces]]
-        if len(nodes) == 0:
+        def better(a, b):
+            return (a[1] < b[1]) | ((a[1] == b[1]) & (a[0] > b[0] + 1e-9))
+
+        now_summary = summary(worst[touched])
+        tutte_summary = summary(_cell_jacobians(tutte, quads[touched]))
+        mapped_summary = summary(_cell_jacobians(mapped, quads[touched]))
+        by_map = held & fitted & better(mapped_summary, now_summary) & better(mapped_summary, tutte_summary)
+        by_tutte = held & ~by_map & better(tutte_summary, now_summary)
+        if not (by_map | by_tutte).any():
             continue
         kept = columns.copy()
-        kept[:, nodes] = trial[:, nodes]
-        # pieces that share a quad (by a diagonal) were judged apart: together they must not
-        # invert more cells nor lower the worst
+        for chosen, trial in ((by_map, mapped), (by_tutte, tutte)):
+            nodes = free[chosen[pieces]]
+            kept[:, nodes] = trial[:, nodes]
+        # pieces that share a quad (by a diagonal) were judged apart: together they must invert
+        # fewer cells, or as many and not lower the worst
         now = _cell_jacobians(kept, quads)
-        if (now <= 0).sum() > (worst <= 0).sum() or now.min() < worst.min() - 1e-12:
+        fewer, same = (now <= 0).sum() < (worst <= 0).sum(), (now <= 0).sum() == (worst <= 0).sum()
+        if not (fewer or (same and now.min() >= worst.min() - 1e-12)):
             continue
         columns, worst = kept, now
-        moved[nodes] = True
+        moved[free[(by_map | by_tutte)[pieces]]] = True
     return columns, int(moved.sum())
 
 
@@ -761,7 +820,10 @@ def _columns(outer: QuadSurface, field, levels: np.ndarray, level_at, depth: np.
     def snap(points):
         return _snap(points, field, level_at, h, options.snap_rounds)[0]
 
-    columns, untangled = _untangle(outer, columns, levels, snap)
+    def project(points):
+        return _project(points, level_at, h, 3 * options.snap_rounds)
+
+    columns, untangled = _untangle(outer, columns, levels, snap, project)
     columns, relaxed = _relax(outer, columns, levels, snap, options.relax_goal, options.relax_rounds)
     columns, optimised = _optimise(outer, columns, levels, snap, options.optimise_goal, options.optimise_rounds)
     columns, layered = _optimise_layers(outer, columns, options.optimise_goal, options.optimise_rounds)
