@@ -273,3 +273,23 @@ def test_isotropic_remesh_ignores_other_pymeshlab_calls_in_the_process():
                                                smoothflag=False, swapflag=False)
     after = isotropic_remesh(surface, 6.0)
     assert np.array_equal(before.triangles, after.triangles) and np.allclose(before.points, after.points)
+
+
+@pytest.mark.parametrize("corner, cut", [(169.5, True), (165.0, False)])
+def test_a_rim_quad_whose_corner_alone_holds_its_cell_under_0_2_is_cut_off(corner, cut):
+    """A hexahedron's scaled Jacobian at a corner is at most the sine of its outer face's angle
+    there: a rim quad with a corner of 169.5 degrees (sine 0.18) is cut off, one of 165 (0.26) kept."""
+    from thickwall.surface.remesh import _rim_quads_to_keep
+    # A 4 x 2 grid of 1 mm quads at z = 0; its corner node (0, 0) moved towards the diagonal of its
+    # quad so that the quad's corner there is ``corner`` degrees (the rim runs almost straight on).
+    i, j = np.meshgrid(np.arange(5.0), np.arange(3.0), indexing="ij")
+    points = np.column_stack([i.ravel(), j.ravel(), np.zeros(15)])
+    idx = np.arange(15).reshape(5, 3)
+    quads = np.column_stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()])
+    half = np.radians(corner) / 2           # the corner at (s, s), its edges to (1, 0) and (0, 1)
+    s = 0.5 - np.sqrt(0.5) / np.tan(half) / np.sqrt(2)
+    points[idx[0, 0]] = [s, s, 0.0]
+    u, v = points[idx[1, 0]] - points[idx[0, 0]], points[idx[0, 1]] - points[idx[0, 0]]
+    assert np.degrees(np.arccos(u @ v / np.linalg.norm(u) / np.linalg.norm(v))) == pytest.approx(corner)
+    kept = _rim_quads_to_keep(points, quads)
+    assert kept[0] == (not cut) and kept[1:].all()
