@@ -67,8 +67,9 @@ run, to judge the change since d76c6ef at its review: seeds 301-305 and 311-314)
 added before its first run, to judge a fan of inverted columns re-placed by its ring's affine map: seeds 321-325 and
 331-334), ``--set heldout23`` (13 cases, added before its first run, to judge rim quads trimmed where a corner
 alone bounds its cell under the least scaled Jacobian asked: seeds 341-345 and 351-354), ``--set heldout24`` (13 cases,
-added before its first run, to judge the geometric offset's optimisers aimed at 0.6: seeds 361-365 and 371-374) and
-``--set dev`` (6 cases: the README's commands). Run
+added before its first run, to judge the geometric offset's optimisers aimed at 0.6: seeds 361-365 and 371-374),
+``--set heldout25`` (13 cases, added before its first run, to judge the isotropic remesh in passes that at most double
+their edge: seeds 381-385 and 391-394) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -801,6 +802,10 @@ def cases() -> dict:
         # geometric offset's optimisers aimed at 0.6): seeds 361-365 and 371-374
         *cut_cloud_set("heldout24", 361),
         *warped_set("heldout24", 371),
+        # held out, twenty-fifth set (2026-12-25, written before any build of it, to judge the
+        # isotropic remesh in passes that at most double their edge): seeds 381-385 and 391-394
+        *cut_cloud_set("heldout25", 381),
+        *warped_set("heldout25", 391),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -986,7 +991,8 @@ def parse(argv):
     parser.add_argument("--set", choices=("heldout", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7",
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
                                           "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
-                                          "heldout19", "heldout20", "heldout21", "heldout22", "heldout23", "heldout24", "dev"),
+                                          "heldout19", "heldout20", "heldout21", "heldout22", "heldout23", "heldout24",
+                                          "heldout25", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
