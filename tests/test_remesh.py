@@ -293,3 +293,54 @@ def test_a_rim_quad_whose_corner_alone_holds_its_cell_under_0_2_is_cut_off(corne
     assert np.degrees(np.arccos(u @ v / np.linalg.norm(u) / np.linalg.norm(v))) == pytest.approx(corner)
     kept = _rim_quads_to_keep(points, quads)
     assert kept[0] == (not cut) and kept[1:].all()
+
+
+def test_triangle_quality_is_one_for_equilateral_and_zero_for_flat_triangles():
+    from thickwall.surface.remesh import triangle_quality
+
+    points = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0], [2, 0, 0], [0, 0, 0]], float)
+    got = triangle_quality(points, np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4]]))
+    assert np.allclose(got, [1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("median, edge, passes", [(0.5, 4.0, [1.0, 2.0, 4.0]), (0.7, 4.0, [1.4, 2.8, 4.0]),
+                                                   (2.5, 4.0, [4.0]), (6.0, 4.0, [4.0])])
+def test_a_remesh_in_passes_at_most_doubles_its_edge_each_pass(median, edge, passes):
+    """From the input's median edge, each pass's edge at most twice the last's, the last the one asked."""
+    from thickwall.surface.remesh import REMESH_GROWTH, remesh_edges
+
+    # Right isosceles triangles of legs ``median``: two of three edges at the median.
+    points = np.array([[0, 0, 0], [median, 0, 0], [0, median, 0], [median, median, 0]], float)
+    got = remesh_edges(TriangleSurface(points, np.array([[0, 1, 2], [1, 3, 2], [0, 1, 3]])), edge)
+    assert np.allclose(got, passes)
+    assert all(b <= REMESH_GROWTH * a + 1e-12 for a, b in zip([median] + got[:-1], got))
+
+
+def test_a_finely_triangulated_tube_is_remeshed_again_in_passes_without_slivers():
+    """The corpus's haustral tube cut at both ends (edges of 0.35-1 mm) remeshed to 4 mm: one pass
+    leaves 1569 of 3638 triangles of quality under 0.5; the remesh is done again in passes that at most
+    double the edge, which leave none, and the cut ends stay two on the surface."""
+    from thickwall.phantoms import corpus
+    from thickwall.surface.remesh import SLIVER_QUALITY, _isotropic, isotropic_remesh, triangle_quality
+
+    surface = corpus.cut("haustral_tube", 2)
+    once = _isotropic(surface, [4.0], 8)
+    assert np.mean(triangle_quality(once.points, once.triangles) < SLIVER_QUALITY) > 0.3   # the premise
+    remeshed = isotropic_remesh(surface, 4.0)
+    quality = triangle_quality(remeshed.points, remeshed.triangles)
+    assert np.mean(quality < SLIVER_QUALITY) < 0.01 and np.median(quality) > 0.8
+    assert len(boundary_components(remeshed.triangles, len(remeshed.points))) == 2
+    assert closest_points(remeshed.points, surface.points, surface.triangles)[0].max() < 1.0
+
+
+def test_a_remesh_without_slivers_is_kept_from_its_one_pass():
+    """A cup the one pass meshes well (a few slivers at its rim) is not remeshed again in passes."""
+    from thickwall.surface.remesh import (SLIVER_QUALITY, SLIVER_SHARE, _isotropic, isotropic_remesh, remesh_edges,
+                                          triangle_quality)
+
+    surface = cup(5, 20.0)
+    assert len(remesh_edges(surface, 6.0)) > 1                                   # passes there would be
+    once = _isotropic(surface, [6.0], 8)
+    assert np.mean(triangle_quality(once.points, once.triangles) < SLIVER_QUALITY) <= SLIVER_SHARE
+    again = isotropic_remesh(surface, 6.0)
+    assert np.array_equal(once.triangles, again.triangles) and np.allclose(once.points, again.points)

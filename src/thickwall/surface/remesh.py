@@ -8,7 +8,8 @@ so on this path nothing is fitted; its triangles are remeshed into good quads in
 1. **isotropic remeshing** (Botsch and Kobbelt's split / collapse / flip / smooth
    iterations, as pymeshlab's ``meshing_isotropic_explicit_remeshing`` runs them) to
    triangles of an even edge ``h``; boundary edges are remeshed along the boundary, so
-   a cut end stays a cut end;
+   a cut end stays a cut end. A remesh that ends with slivers (``SLIVER_SHARE``) is done
+   again in passes whose edge at most doubles from the input's median edge;
 2. **all quads** (:mod:`thickwall.surface.quadsplit`): triangles paired into good quads,
    then every face split once (quads in four, triangles left unpaired in three): an
    all-quad mesh of the same topology, open where the input is open, quads of about
@@ -50,13 +51,30 @@ from .quadsplit import pair_triangles, split_faces
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "relax", "TRIANGLE_EDGE", "RELAX_ITERATIONS"]
+__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "remesh_edges", "triangle_quality", "relax",
+           "TRIANGLE_EDGE", "RELAX_ITERATIONS", "SLIVER_QUALITY", "SLIVER_SHARE", "REMESH_GROWTH"]
 
 #: Edge of the remeshed triangles over the wanted quad spacing: two triangles of edge h
 #: paired into a quad and split in four give quads of side h / 2.
 TRIANGLE_EDGE = 2.0
 #: Rounds of tangential relaxation after the split.
 RELAX_ITERATIONS = 6
+#: A triangle of quality (``4 sqrt(3) area / (a^2 + b^2 + c^2)``, 1 equilateral) under this is a sliver.
+SLIVER_QUALITY = 0.5
+#: A remesh with more than this share of slivers did not converge (one pass leaves 0-3 % on the surfaces of
+#: held-out sets 24-25 and the shared data at 2 and 4 mm, a cut ellipsoid 2.8 % at 6 mm, all at rims; set 24's
+#: cut haustral tube 9-15 %, the corpus's 43 %): it is done again in passes, each to
+#: an edge at most ``REMESH_GROWTH`` times the last (the first from the input's median edge). In one
+#: pass from edges far finer than the target, the remesh can stop with slivers: rim vertices at the
+#: input's spacing fanned to inner vertices a target edge away, or, on a finely triangulated tube,
+#: slivers over the whole surface (the corpus's haustral tube cut at both ends, 0.35-1 mm edges:
+#: 1569 of 3638 triangles at 4 mm, 1229 even after 20 iterations; none in passes of 1.7 and 4 mm);
+#: their quads hold their cells under 0.2 (held-out set 24's cut haustral tube: 0.149, all at its
+#: rims). Only then: on inputs the one pass meshes well, the passes' other quads move the walls'
+#: worst cells both ways (held-out set 25, BENCHMARKS.md).
+SLIVER_SHARE = 0.05
+#: The most a pass of a remesh in passes multiplies the edge by.
+REMESH_GROWTH = 2.0
 #: A node moves onto the surface only where the surface faces its way (cosine above this).
 SAME_SIDE = 0.3
 #: Rim quads with a corner whose sine is below this after smoothing are cut off (a corner under
@@ -94,31 +112,94 @@ class Remeshed:
 def isotropic_remesh(surface: TriangleSurface, edge: float, iterations: int = 8) -> TriangleSurface:
     """Triangles of about ``edge`` mm on ``surface`` (pymeshlab's isotropic explicit remeshing).
 
+    One pass; if it leaves more than ``SLIVER_SHARE`` of slivers, passes from the input again
+    (:func:`remesh_edges`), kept if they leave fewer.
+
     Parameters
     ----------
     surface : TriangleSurface
     edge : float
         Target edge length (mm).
     iterations : int
+        Iterations of each pass.
 
     Returns
     -------
     TriangleSurface
     """
+    result = _isotropic(surface, [float(edge)], iterations)
+    slivers = float(np.mean(triangle_quality(result.points, result.triangles) < SLIVER_QUALITY))
+    passes = remesh_edges(surface, edge)
+    if slivers > SLIVER_SHARE and len(passes) > 1:
+        again = _isotropic(surface, passes, iterations)
+        fewer = float(np.mean(triangle_quality(again.points, again.triangles) < SLIVER_QUALITY))
+        log.info("the remesh left %.1f %% of its triangles slivers; in passes of %s mm: %.1f %%", 100 * slivers,
+                 ", ".join(f"{e:.2g}" for e in passes), 100 * fewer)
+        if fewer < slivers:
+            result = again
+    return result
+
+
+def _isotropic(surface: TriangleSurface, edges: list[float], iterations: int) -> TriangleSurface:
+    """pymeshlab's isotropic remesh of ``surface``, one pass to each of ``edges`` (mm) in turn."""
     import pymeshlab
 
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(pymeshlab.Mesh(np.asarray(surface.points, np.float64), np.asarray(surface.triangles, np.int32)))
     value = getattr(pymeshlab, "PureValue", None) or pymeshlab.AbsoluteValue
-    # Every parameter is given: pymeshlab takes a filter's last values in the process as the
-    # defaults of its next call.
-    meshes.meshing_isotropic_explicit_remeshing(iterations=iterations, adaptive=False, selectedonly=False,
-                                                targetlen=value(float(edge)), featuredeg=180.0, checksurfdist=True,
-                                                maxsurfdist=value(0.25 * float(edge)), splitflag=True,
-                                                collapseflag=True, swapflag=True, smoothflag=True, reprojectflag=True)
+    for target in edges:
+        # Every parameter is given: pymeshlab takes a filter's last values in the process as the
+        # defaults of its next call.
+        meshes.meshing_isotropic_explicit_remeshing(iterations=iterations, adaptive=False, selectedonly=False,
+                                                    targetlen=value(target), featuredeg=180.0, checksurfdist=True,
+                                                    maxsurfdist=value(0.25 * target), splitflag=True,
+                                                    collapseflag=True, swapflag=True, smoothflag=True,
+                                                    reprojectflag=True)
     meshes.meshing_remove_unreferenced_vertices()
     mesh = meshes.current_mesh()
     return TriangleSurface(mesh.vertex_matrix(), mesh.face_matrix())
+
+
+def triangle_quality(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(m,) float: ``4 sqrt(3) area / (a^2 + b^2 + c^2)`` of each triangle (1 equilateral, 0 degenerate).
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    triangles : (m, 3) int array
+    """
+    p = np.asarray(points, np.float64)[np.asarray(triangles)]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    squares = (np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2) ** 2).sum(axis=1)
+    return 4 * np.sqrt(3) * area / np.maximum(squares, 1e-300)
+
+
+def remesh_edges(surface: TriangleSurface, edge: float) -> list[float]:
+    """The edge of each pass of a remesh in passes (mm): from the input's median edge, growing by
+    ``REMESH_GROWTH`` at most, the last ``edge``.
+
+    Parameters
+    ----------
+    surface : TriangleSurface
+    edge : float
+        Target edge length (mm).
+
+    Returns
+    -------
+    list of float
+        Increasing; one value, ``edge``, where the input's median edge is at least
+        ``edge / REMESH_GROWTH`` (or the surface has no triangle).
+    """
+    points, triangles = np.asarray(surface.points, np.float64), np.asarray(surface.triangles)
+    edge = float(edge)
+    if len(triangles) == 0:
+        return [edge]
+    start = float(np.median(np.linalg.norm(points[triangles[:, [1, 2, 0]]] - points[triangles], axis=2)))
+    edges = []
+    while start > 0 and start * REMESH_GROWTH < edge:
+        start *= REMESH_GROWTH
+        edges.append(start)
+    return edges + [edge]
 
 
 def _quad_edges(quads: np.ndarray) -> np.ndarray:
