@@ -296,7 +296,7 @@ def test_a_rim_quad_whose_corner_alone_holds_its_cell_under_0_2_is_cut_off(corne
 
 
 def test_triangle_quality_is_one_for_equilateral_and_zero_for_flat_triangles():
-    from thickwall.surface.remesh import triangle_quality
+    from thickwall.mesh.geometry import triangle_quality
 
     points = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0], [2, 0, 0], [0, 0, 0]], float)
     got = triangle_quality(points, np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4]]))
@@ -321,7 +321,8 @@ def test_a_finely_triangulated_tube_is_remeshed_again_in_passes_without_slivers(
     leaves 1569 of 3638 triangles of quality under 0.5; the remesh is done again in passes that at most
     double the edge, which leave none, and the cut ends stay two on the surface."""
     from thickwall.phantoms import corpus
-    from thickwall.surface.remesh import SLIVER_QUALITY, _isotropic, isotropic_remesh, triangle_quality
+    from thickwall.mesh.geometry import triangle_quality
+    from thickwall.surface.remesh import SLIVER_QUALITY, _isotropic, isotropic_remesh
 
     surface = corpus.cut("haustral_tube", 2)
     once = _isotropic(surface, [4.0], 8)
@@ -335,8 +336,8 @@ def test_a_finely_triangulated_tube_is_remeshed_again_in_passes_without_slivers(
 
 def test_a_remesh_without_slivers_is_kept_from_its_one_pass():
     """A cup the one pass meshes well (a few slivers at its rim) is not remeshed again in passes."""
-    from thickwall.surface.remesh import (SLIVER_QUALITY, SLIVER_SHARE, _isotropic, isotropic_remesh, remesh_edges,
-                                          triangle_quality)
+    from thickwall.mesh.geometry import triangle_quality
+    from thickwall.surface.remesh import SLIVER_QUALITY, SLIVER_SHARE, _isotropic, isotropic_remesh, remesh_edges
 
     surface = cup(5, 20.0)
     assert len(remesh_edges(surface, 6.0)) > 1                                   # passes there would be

@@ -28,7 +28,7 @@ from ..errors import GeometryError, InputError
 from .kernels import box_tree, build_bvh, bvh_closest, sphere_pairs, star_best
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
-           "signed_distance_finder", "triangle_normals", "triangle_areas", "vertex_normals",
+           "signed_distance_finder", "triangle_normals", "triangle_areas", "triangle_quality", "vertex_normals",
            "enclosed_volume", "triangle_hierarchy"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
@@ -328,6 +328,13 @@ def triangle_areas(vertices, triangles) -> np.ndarray:
     """Areas (m,) of the triangles."""
     v, t = _mesh(vertices, triangles)
     return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+
+
+def triangle_quality(vertices, triangles) -> np.ndarray:
+    """(m,) ``4 sqrt(3) area / (a^2 + b^2 + c^2)`` of each triangle: 1 equilateral, 0 degenerate."""
+    v, t = _mesh(vertices, triangles)
+    squares = (np.linalg.norm(v[t] - v[t[:, [1, 2, 0]]], axis=2) ** 2).sum(axis=1)
+    return 4 * np.sqrt(3) * triangle_areas(v, t) / np.maximum(squares, 1e-300)
 
 
 def _angle_weighted(v, t, fn):

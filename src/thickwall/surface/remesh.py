@@ -44,14 +44,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError
 from ..mesh import QuadSurface, TriangleSurface
-from ..mesh.geometry import closest_point_finder, enclosed_volume, triangle_normals, vertex_normals
+from ..mesh.geometry import closest_point_finder, enclosed_volume, triangle_normals, triangle_quality, vertex_normals
 from ..mesh.topology import boundary_edges, edge_adjacency, quad_boundary_edges, unique_edges
 from .quadsmooth import corner_sines, optimise_quads
 from .quadsplit import pair_triangles, split_faces
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "remesh_edges", "triangle_quality", "relax",
+__all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "remesh_edges", "relax",
            "TRIANGLE_EDGE", "RELAX_ITERATIONS", "SLIVER_QUALITY", "SLIVER_SHARE", "REMESH_GROWTH"]
 
 #: Edge of the remeshed triangles over the wanted quad spacing: two triangles of edge h
@@ -59,7 +59,7 @@ __all__ = ["Remeshed", "remesh_quads", "isotropic_remesh", "remesh_edges", "tria
 TRIANGLE_EDGE = 2.0
 #: Rounds of tangential relaxation after the split.
 RELAX_ITERATIONS = 6
-#: A triangle of quality (``4 sqrt(3) area / (a^2 + b^2 + c^2)``, 1 equilateral) under this is a sliver.
+#: A triangle of :func:`~thickwall.mesh.geometry.triangle_quality` under this is a sliver.
 SLIVER_QUALITY = 0.5
 #: A remesh with more than this share of slivers did not converge (one pass leaves 0-3 % on the surfaces of
 #: held-out sets 24-25 and the shared data at 2 and 4 mm, a cut ellipsoid 2.8 % at 6 mm, all at rims; set 24's
@@ -128,16 +128,20 @@ def isotropic_remesh(surface: TriangleSurface, edge: float, iterations: int = 8)
     TriangleSurface
     """
     result = _isotropic(surface, [float(edge)], iterations)
-    slivers = float(np.mean(triangle_quality(result.points, result.triangles) < SLIVER_QUALITY))
-    passes = remesh_edges(surface, edge)
-    if slivers > SLIVER_SHARE and len(passes) > 1:
+    slivers = _sliver_share(result)
+    passes = remesh_edges(surface, edge) if slivers > SLIVER_SHARE else []
+    if len(passes) > 1:
         again = _isotropic(surface, passes, iterations)
-        fewer = float(np.mean(triangle_quality(again.points, again.triangles) < SLIVER_QUALITY))
+        fewer = _sliver_share(again)
         log.info("the remesh left %.1f %% of its triangles slivers; in passes of %s mm: %.1f %%", 100 * slivers,
                  ", ".join(f"{e:.2g}" for e in passes), 100 * fewer)
         if fewer < slivers:
             result = again
     return result
+
+
+def _sliver_share(surface: TriangleSurface) -> float:
+    return float(np.mean(triangle_quality(surface.points, surface.triangles) < SLIVER_QUALITY))
 
 
 def _isotropic(surface: TriangleSurface, edges: list[float], iterations: int) -> TriangleSurface:
@@ -158,20 +162,6 @@ def _isotropic(surface: TriangleSurface, edges: list[float], iterations: int) ->
     meshes.meshing_remove_unreferenced_vertices()
     mesh = meshes.current_mesh()
     return TriangleSurface(mesh.vertex_matrix(), mesh.face_matrix())
-
-
-def triangle_quality(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(m,) float: ``4 sqrt(3) area / (a^2 + b^2 + c^2)`` of each triangle (1 equilateral, 0 degenerate).
-
-    Parameters
-    ----------
-    points : (n, 3) float array
-    triangles : (m, 3) int array
-    """
-    p = np.asarray(points, np.float64)[np.asarray(triangles)]
-    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    squares = (np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2) ** 2).sum(axis=1)
-    return 4 * np.sqrt(3) * area / np.maximum(squares, 1e-300)
 
 
 def remesh_edges(surface: TriangleSurface, edge: float) -> list[float]:
