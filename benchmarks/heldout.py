@@ -70,7 +70,8 @@ alone bounds its cell under the least scaled Jacobian asked: seeds 341-345 and 3
 added before its first run, to judge the geometric offset's optimisers aimed at 0.6: seeds 361-365 and 371-374),
 ``--set heldout25`` (13 cases, added before its first run, to judge the isotropic remesh in passes that at most double
 their edge: seeds 381-385 and 391-394), ``--set heldout26`` (13 cases, added before its first run, to judge a remesh
-left with slivers done again in such passes: seeds 401-405 and 411-414) and ``--set dev`` (6 cases: the README's commands). Run
+left with slivers done again in such passes: seeds 401-405 and 411-414), ``--set heldout27`` (13 cases, added before
+its first run, to judge the code at its review of the change since f35134f: seeds 421-425 and 431-434) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -811,6 +812,10 @@ def cases() -> dict:
         # left with slivers done again in passes that at most double their edge): seeds 401-405 and 411-414
         *cut_cloud_set("heldout26", 401),
         *warped_set("heldout26", 411),
+        # held out, twenty-seventh set (2026-12-25, written before any build of it, to judge the code
+        # at its review of the change since f35134f): seeds 421-425 and 431-434
+        *cut_cloud_set("heldout27", 421),
+        *warped_set("heldout27", 431),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -997,7 +1002,8 @@ def parse(argv):
                                           "heldout8", "heldout9", "heldout10", "heldout11", "heldout12",
                                           "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
                                           "heldout19", "heldout20", "heldout21", "heldout22", "heldout23", "heldout24",
-                                          "heldout25", "heldout26", "dev"),
+                                          "heldout25", "heldout26",
+                                          "heldout27", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
