@@ -43,7 +43,12 @@ def _frame_tables():
 
 
 _FRAME_EDGE, _FRAME_SIGN = _frame_tables()
-_EDGES_I64, _FRAME_EDGE_I64 = _EDGES.astype(np.int64), _FRAME_EDGE.astype(np.int64)
+# The kernel's tables as module constants: numba compiles them in as such (about a third off
+# the kernel's time against the same tables passed as arguments, for the same arithmetic).
+_EDGE_FROM = np.ascontiguousarray(_EDGES[:, 0], dtype=np.int64)
+_EDGE_TO = np.ascontiguousarray(_EDGES[:, 1], dtype=np.int64)
+_FRAME_EDGE_I64 = np.ascontiguousarray(_FRAME_EDGE, dtype=np.int64)
+_FRAME_SIGN_F64 = np.ascontiguousarray(_FRAME_SIGN, dtype=np.float64)
 
 
 def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
@@ -66,12 +71,11 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     hexahedra = np.ascontiguousarray(hexahedra, dtype=np.int64)
     if hexahedra.size == 0:
         return np.zeros(len(hexahedra))
-    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra, _EDGES_I64,
-                                    _FRAME_EDGE_I64, _FRAME_SIGN)
+    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra)
 
 
 @njit(cache=True)
-def _scaled_jacobians_kernel(points, hexahedra, edges, frame_edge, frame_sign):
+def _scaled_jacobians_kernel(points, hexahedra):
     # The 12 edges of a cell as unit vectors, once: each corner's frame is three of them,
     # signed (a negated difference is the exact negative, so this is bit for bit the
     # per-corner normalisation of the reference, at half the square roots and divisions).
@@ -79,19 +83,15 @@ def _scaled_jacobians_kernel(points, hexahedra, edges, frame_edge, frame_sign):
     u = np.empty((12, 3))
     for i in range(hexahedra.shape[0]):
         for k in range(12):
-            a, b = hexahedra[i, edges[k, 0]], hexahedra[i, edges[k, 1]]
-            length = 0.0
-            for d in range(3):
-                u[k, d] = points[b, d] - points[a, d]
-                length += u[k, d] ** 2
-            length = np.sqrt(length)
+            a, b = hexahedra[i, _EDGE_FROM[k]], hexahedra[i, _EDGE_TO[k]]
+            x, y, z = points[b, 0] - points[a, 0], points[b, 1] - points[a, 1], points[b, 2] - points[a, 2]
+            length = np.sqrt(x * x + y * y + z * z)
             length = length if length > 1e-300 else 1e-300
-            for d in range(3):
-                u[k, d] /= length
+            u[k, 0], u[k, 1], u[k, 2] = x / length, y / length, z / length
         worst = 1.0
         for c in range(8):
-            e0, e1, e2 = frame_edge[c, 0], frame_edge[c, 1], frame_edge[c, 2]
-            s0, s1, s2 = frame_sign[c, 0], frame_sign[c, 1], frame_sign[c, 2]
+            e0, e1, e2 = _FRAME_EDGE_I64[c, 0], _FRAME_EDGE_I64[c, 1], _FRAME_EDGE_I64[c, 2]
+            s0, s1, s2 = _FRAME_SIGN_F64[c, 0], _FRAME_SIGN_F64[c, 1], _FRAME_SIGN_F64[c, 2]
             x0, x1, x2 = s0 * u[e0, 0], s0 * u[e0, 1], s0 * u[e0, 2]
             y0, y1, y2 = s1 * u[e1, 0], s1 * u[e1, 1], s1 * u[e1, 2]
             z0, z1, z2 = s2 * u[e2, 0], s2 * u[e2, 1], s2 * u[e2, 2]

@@ -444,6 +444,13 @@ def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return order, np.searchsorted(flat[order], np.arange(n + 1))
 
 
+def _segment_starts(group: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Where each node's run of quads begins in the concatenation of ``group``'s quads (from
+    :func:`_quads_of`'s ``start``), for ``np.minimum.reduceat``: every node has at least one quad."""
+    counts = start[group + 1] - start[group]
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
 def _poor_nodes(columns: np.ndarray, quads: np.ndarray, goal: float) -> np.ndarray:
     """The nodes of the quads whose column of cells has a scaled Jacobian under ``goal``."""
     return np.unique(quads[_cell_jacobians(columns, quads) < goal])
@@ -671,14 +678,17 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             e2 = np.cross(normal, e1)
             at = np.full(n, -1)
             at[group] = np.arange(len(group))
+            cells = column_cells(quads[own], n, count)
+            first = _segment_starts(group, start)
+            here = columns[:, group].copy()
+            flat = columns.reshape(-1, 3)                 # a view: the trial moves are made in place
 
             def score(shift):
-                trial = columns.copy()
-                trial[:, group] += levels[:, None, None] * shift[None]
-                cells = scaled_jacobians(trial.reshape(-1, 3), column_cells(quads[own], n, count)).reshape(count, len(own))
-                out = np.full(len(group), np.inf)
-                np.minimum.at(out, at[holder], cells.min(axis=0))
-                return out, np.bincount(at[holder], (cells <= 0).sum(axis=0), minlength=len(group))
+                columns[:, group] = here + levels[:, None, None] * shift[None]
+                sj = scaled_jacobians(flat, cells).reshape(count, len(own))
+                columns[:, group] = here
+                return (np.minimum.reduceat(sj.min(axis=0), first),
+                        np.bincount(at[holder], (sj <= 0).sum(axis=0), minlength=len(group)))
 
             worst, inverted = score(np.zeros((len(group), 3)))
             base = _rank(worst, inverted, worst, inverted)
@@ -758,6 +768,7 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
                 cells = np.concatenate([np.concatenate([quads[own] + (l + 1) * n, quads[own] + l * n], axis=1)
                                         for l in (level - 1, level)])
                 hold = np.concatenate([holder, holder])
+                first = _segment_starts(group, start)
                 points = columns[level]
                 length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
                 mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
@@ -770,8 +781,9 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
                     columns[level, group] = here + shift
                     sj = scaled_jacobians(flat, cells)
                     columns[level, group] = here
-                    out = np.full(len(group), np.inf)
-                    np.minimum.at(out, at[hold], sj)
+                    # the cells of the two layers, each a run per node in the group's order
+                    half = len(own)
+                    out = np.minimum(np.minimum.reduceat(sj[:half], first), np.minimum.reduceat(sj[half:], first))
                     return out, np.bincount(at[hold], sj <= 0, minlength=len(group))
 
                 worst, inverted = score(np.zeros((len(group), 3)))
