@@ -383,6 +383,32 @@ def _plate(k: int):
     return v, idx, q, QuadSurface(v, q, np.tile([0, 0, 1.0], (k * k, 1)))
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), share=st.floats(0.05, 1.0))
+def test_the_optimisers_node_sets_are_greedy_and_share_no_quad(seed, share):
+    from thickwall.wall.offset.geometric import _independent_sets
+
+    # a 12 x 12 grid of quads, a random share of its nodes in a random order
+    side = 13
+    index = np.arange(side * side).reshape(side, side)
+    quads = np.stack([index[:-1, :-1], index[:-1, 1:], index[1:, 1:], index[1:, :-1]], axis=-1).reshape(-1, 4)
+    rng = np.random.default_rng(seed)
+    nodes = rng.permutation(side * side)[:max(1, int(share * side * side))]
+    sets = _independent_sets(quads, nodes, side * side)
+    assert sorted(np.concatenate(sets).tolist()) == sorted(nodes.tolist())
+    rank = {int(k): i for i, k in enumerate(nodes)}
+    neighbours = [set() for _ in range(side * side)]
+    for q in quads:
+        for a in q:
+            neighbours[a].update(int(b) for b in q if b != a)
+    for s, members in enumerate(sets):
+        assert [rank[int(k)] for k in members] == sorted(rank[int(k)] for k in members)   # in the given order
+        chosen = set(members.tolist())
+        assert all(not (neighbours[k] & chosen) for k in chosen)                            # no shared quad
+        for k in members:                                   # greedy: each earlier set blocked it
+            assert all(neighbours[k] & set(earlier.tolist()) for earlier in sets[:s])
+
+
 def test_layer_nodes_of_poor_cells_move_to_raise_them_and_nothing_else_moves():
     from thickwall.wall.offset.geometric import _cell_jacobians, _optimise_layers
     # A 6 x 6 grid of 1 mm quads, a wall 2 mm deep in two layers; one layer node pushed 0.8 mm aside.

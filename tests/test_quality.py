@@ -15,7 +15,7 @@ from thickwall.mesh import QuadSurface, TriangleSurface
 from hypothesis import given, settings, strategies as st
 
 from thickwall.wall.quality import (DEGENERATE, intersections, scaled_jacobians, scaled_jacobians_reference,
-                                    thickness_table, wall_quality)
+                                    thickness_table, trial_jacobians, wall_quality)
 from thickwall.surface.sample import sample_quads
 
 # Unit cube in VTK_HEXAHEDRON order (mesh.HEX_VTK_ORDER).
@@ -123,6 +123,29 @@ def test_compiled_kernel_matches_numpy_reference(seed, noise, collapse):
     hexes = rng.permutation(len(points)).reshape(-1, 8)
     np.testing.assert_allclose(scaled_jacobians(points, hexes), scaled_jacobians_reference(points, hexes),
                                rtol=1e-10, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), noise=st.floats(0.0, 1.0), movers=st.integers(0, 3), trials=st.integers(1, 4))
+def test_trial_jacobians_are_those_of_the_moved_points_bit_for_bit(seed, noise, movers, trials):
+    # cells sharing no point, each with 0-3 corners moved by its own owner's shift, some weights 1
+    rng = np.random.default_rng(seed)
+    cells = REFERENCE[None] + noise * rng.standard_normal((20, 8, 3))
+    points = cells.reshape(-1, 3)
+    hexes = rng.permutation(len(points)).reshape(-1, 8)
+    weights = np.zeros((20, 8))
+    for i in range(20):
+        corners = rng.choice(8, movers, replace=False)
+        weights[i, corners] = np.where(rng.random(movers) < 0.5, 1.0, rng.random(movers))
+    owner = rng.integers(0, 7, 20)
+    shifts = rng.standard_normal((trials, 7, 3))
+    got = trial_jacobians(points, hexes, weights, owner, shifts)
+    for t in range(trials):
+        moved = points.copy()
+        for i in range(20):
+            for j in np.flatnonzero(weights[i]):
+                moved[hexes[i, j]] = points[hexes[i, j]] + weights[i, j] * shifts[t, owner[i]]
+        assert np.array_equal(got[t], scaled_jacobians(moved, hexes))
 
 
 def test_no_cells_gives_no_values():

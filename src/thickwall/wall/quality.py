@@ -13,7 +13,7 @@ from numba import njit
 from ..mesh import geometry, intersect
 from ..mesh import HexMesh, QuadSurface, TriangleSurface
 
-__all__ = ["scaled_jacobians", "scaled_jacobians_reference", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE",
+__all__ = ["scaled_jacobians", "scaled_jacobians_reference", "trial_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE",
            "ACCEPTABLE"]
 
 #: A cell whose scaled Jacobian is below this (but not negative) is degenerate.
@@ -98,6 +98,107 @@ def _scaled_jacobians_kernel(points, hexahedra):
             det = x0 * (y1 * z2 - y2 * z1) + x1 * (y2 * z0 - y0 * z2) + x2 * (y0 * z1 - y1 * z0)
             worst = det if det < worst else worst
         out[i] = worst
+    return out
+
+
+def trial_jacobians(points: np.ndarray, hexahedra: np.ndarray, weights: np.ndarray, owner: np.ndarray,
+                    shifts: np.ndarray) -> np.ndarray:
+    """Scaled Jacobians of hexahedra under trial moves of some of their corners, every trial at once.
+
+    In trial ``t`` the corner ``j`` of cell ``i`` is at ``points[hexahedra[i, j]] + weights[i, j] *
+    shifts[t, owner[i]]`` (a corner of weight 0 stays). Bit for bit :func:`scaled_jacobians` of
+    the moved points, the moves of one trial made together (a point shared by two cells must
+    move alike in both), but each cell's unit edges and corners that no move touches are
+    worked out once for all trials: a local optimiser's trials (a node's column moved by its
+    levels' shares, a layer node moved alone) touch a third of a cell's edges and half its corners.
+
+    Parameters
+    ----------
+    points : (n, 3) float array
+    hexahedra : (m, 8) int array, VTK order
+    weights : (m, 8) float array
+    owner : (m,) int array
+        Each cell's mover: its row of ``shifts``.
+    shifts : (T, k, 3) float array
+
+    Returns
+    -------
+    (T, m) float array
+    """
+    hexahedra = np.ascontiguousarray(hexahedra, dtype=np.int64)
+    shifts = np.ascontiguousarray(shifts, dtype=np.float64)
+    if hexahedra.size == 0:
+        return np.zeros((len(shifts), 0))
+    return _trial_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra,
+                         np.ascontiguousarray(weights, dtype=np.float64), np.ascontiguousarray(owner, dtype=np.int64),
+                         shifts)
+
+
+@njit(cache=True, inline="always")
+def _unit(p, a, b, u, k):
+    """Edge ``k`` from corner ``a`` to corner ``b`` of ``p`` (8, 3) into row ``k`` of ``u`` as a unit vector
+    (the arithmetic of :func:`_scaled_jacobians_kernel`)."""
+    x, y, z = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
+    length = np.sqrt(x * x + y * y + z * z)
+    length = length if length > 1e-300 else 1e-300
+    u[k, 0], u[k, 1], u[k, 2] = x / length, y / length, z / length
+
+
+@njit(cache=True, inline="always")
+def _corner(u, c):
+    """The determinant of corner ``c``'s signed unit edges (rows of ``u``)."""
+    e0, e1, e2 = _FRAME_EDGE_I64[c, 0], _FRAME_EDGE_I64[c, 1], _FRAME_EDGE_I64[c, 2]
+    s0, s1, s2 = _FRAME_SIGN_F64[c, 0], _FRAME_SIGN_F64[c, 1], _FRAME_SIGN_F64[c, 2]
+    x0, x1, x2 = s0 * u[e0, 0], s0 * u[e0, 1], s0 * u[e0, 2]
+    y0, y1, y2 = s1 * u[e1, 0], s1 * u[e1, 1], s1 * u[e1, 2]
+    z0, z1, z2 = s2 * u[e2, 0], s2 * u[e2, 1], s2 * u[e2, 2]
+    return x0 * (y1 * z2 - y2 * z1) + x1 * (y2 * z0 - y0 * z2) + x2 * (y0 * z1 - y1 * z0)
+
+
+@njit(cache=True)
+def _trial_kernel(points, hexahedra, weights, owner, shifts):
+    trials = shifts.shape[0]
+    out = np.empty((trials, hexahedra.shape[0]))
+    base = np.empty((8, 3))
+    p = np.empty((8, 3))
+    u = np.empty((12, 3))
+    moving = np.zeros(8, np.bool_)
+    edge_moves = np.zeros(12, np.bool_)
+    corner_moves = np.zeros(8, np.bool_)
+    for i in range(hexahedra.shape[0]):
+        for j in range(8):
+            v = hexahedra[i, j]
+            base[j, 0], base[j, 1], base[j, 2] = points[v, 0], points[v, 1], points[v, 2]
+            moving[j] = weights[i, j] != 0.0
+        for k in range(12):
+            edge_moves[k] = moving[_EDGE_FROM[k]] or moving[_EDGE_TO[k]]
+            _unit(base, _EDGE_FROM[k], _EDGE_TO[k], u, k)
+        still = 1.0                                  # the worst of the corners no move touches
+        for c in range(8):
+            corner_moves[c] = (edge_moves[_FRAME_EDGE_I64[c, 0]] or edge_moves[_FRAME_EDGE_I64[c, 1]]
+                               or edge_moves[_FRAME_EDGE_I64[c, 2]])
+            if not corner_moves[c]:
+                det = _corner(u, c)
+                still = det if det < still else still
+        o = owner[i]
+        for t in range(trials):
+            for j in range(8):
+                if moving[j]:
+                    w = weights[i, j]
+                    p[j, 0] = base[j, 0] + w * shifts[t, o, 0]
+                    p[j, 1] = base[j, 1] + w * shifts[t, o, 1]
+                    p[j, 2] = base[j, 2] + w * shifts[t, o, 2]
+                else:
+                    p[j, 0], p[j, 1], p[j, 2] = base[j, 0], base[j, 1], base[j, 2]
+            for k in range(12):
+                if edge_moves[k]:
+                    _unit(p, _EDGE_FROM[k], _EDGE_TO[k], u, k)
+            worst = still
+            for c in range(8):
+                if corner_moves[c]:
+                    det = _corner(u, c)
+                    worst = det if det < worst else worst
+            out[t, i] = worst
     return out
 
 

@@ -58,10 +58,11 @@ from ...mesh import QuadSurface, TriangleSurface
 from ...mesh.geometry import closest_point_finder, star_closest_finder, vertex_normals
 from ..field import ascent_values, distance_band, harmonic_field, slope_limited, trace
 from ..thickness import DEFAULT_SLOPE, gradient_limited
-from ..quality import DEGENERATE, intersections, scaled_jacobians
+from ..quality import DEGENERATE, intersections, scaled_jacobians, trial_jacobians
 from ..untangle import column_cells, untangle_patches
 from ...mesh.topology import edge_adjacency, masked_regions, quad_boundary_edges
 from .common import inner_normals
+from .kernels import greedy_sets
 from .rims import MIN_JACOBIAN
 
 log = logging.getLogger(__name__)
@@ -457,23 +458,20 @@ def _poor_nodes(columns: np.ndarray, quads: np.ndarray, goal: float) -> np.ndarr
 
 
 def _independent_sets(quads: np.ndarray, nodes: np.ndarray, n: int) -> list[np.ndarray]:
-    """``nodes`` split greedily into sets of which no two share a quad."""
-    sets = []
-    left = np.array(nodes)
-    # Quads of each node, via a node -> quads incidence (CSR).
+    """``nodes`` split greedily into sets of which no two share a quad: in their order, each node
+    joins the first set that none of its quads' nodes is in yet (:func:`.kernels.greedy_sets`)."""
+    nodes = np.asarray(nodes, dtype=np.int64)
     order, start = _quads_of(quads, n)
-    while len(left):
-        taken = np.zeros(n, bool)                  # nodes blocked for this set
-        chosen = []
-        for k in left:
-            if taken[k]:
-                continue
-            chosen.append(k)
-            taken[quads[order[start[k]:start[k + 1]] // 4].ravel()] = True
-        chosen = np.array(chosen)
-        sets.append(chosen)
-        left = left[~np.isin(left, chosen)]
-    return sets
+    label = greedy_sets(np.ascontiguousarray(quads, dtype=np.int64), nodes, n, order, start)
+    return [nodes[label == s] for s in range(int(label.max(initial=-1)) + 1)]
+
+
+def _own_quads(group: np.ndarray, order: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The quads of each node of ``group`` one after another (:func:`_quads_of`'s incidence), and the node
+    each of them is listed for."""
+    counts = start[group + 1] - start[group]
+    offsets = np.repeat(start[group] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return order[offsets + np.arange(int(counts.sum()))] // 4, np.repeat(group, counts)
 
 
 def _rank(worst: np.ndarray, inverted: np.ndarray, worst_now: np.ndarray, inverted_now: np.ndarray) -> np.ndarray:
@@ -668,8 +666,7 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
                 / np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
             # The group's own quads (each holds one of the group's nodes) and the node it holds.
-            own = np.concatenate([order[start[k]:start[k + 1]] // 4 for k in group])
-            holder = np.repeat(group, [start[k + 1] - start[k] for k in group])
+            own, holder = _own_quads(group, order, start)
             normal = columns[-1][group] - columns[-2][group]
             normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
             helper = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
@@ -680,33 +677,38 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             at[group] = np.arange(len(group))
             cells = column_cells(quads[own], n, count)
             first = _segment_starts(group, start)
-            here = columns[:, group].copy()
-            flat = columns.reshape(-1, 3)                 # a view: the trial moves are made in place
+            # the group's node of each cell moves at every level by that level's share
+            corner = np.argmax(quads[own] == holder[:, None], axis=1)
+            weights = np.zeros((count, len(own), 8))
+            for level in range(count):
+                weights[level, np.arange(len(own)), corner] = levels[level + 1]
+                weights[level, np.arange(len(own)), corner + 4] = levels[level]
+            owner = np.tile(at[holder], count)
 
-            def score(shift):
-                columns[:, group] = here + levels[:, None, None] * shift[None]
-                sj = scaled_jacobians(flat, cells).reshape(count, len(own))
-                columns[:, group] = here
-                return (np.minimum.reduceat(sj.min(axis=0), first),
-                        np.bincount(at[holder], (sj <= 0).sum(axis=0), minlength=len(group)))
+            def score(shifts):
+                # (T, k, 3) trial moves -> each node's worst cell and its inverted cells, (T, k) each
+                sj = trial_jacobians(columns.reshape(-1, 3), cells, weights.reshape(-1, 8), owner,
+                                     shifts).reshape(len(shifts), count, len(own))
+                return (np.minimum.reduceat(sj.min(axis=1), first, axis=1),
+                        np.add.reduceat((sj <= 0).sum(axis=1), first, axis=1))
 
-            worst, inverted = score(np.zeros((len(group), 3)))
+            worst, inverted = (a[0] for a in score(np.zeros((1, len(group), 3))))
             base = _rank(worst, inverted, worst, inverted)
             best = base.copy()
             choice = np.zeros((len(group), 3))
-            for step in steps:
-                for angle in angles:
-                    shift = (step * mean_edge[group])[:, None] * (np.cos(angle) * e1 + np.sin(angle) * e2)
-                    value = _rank(*score(shift), worst, inverted)
-                    better = value > best + 1e-9
-                    best[better], choice[better] = value[better], shift[better]
+            shifts = np.array([(step * mean_edge[group])[:, None] * (np.cos(angle) * e1 + np.sin(angle) * e2)
+                               for step in steps for angle in angles])
+            for shift, trial_worst, trial_inverted in zip(shifts, *score(shifts)):
+                value = _rank(trial_worst, trial_inverted, worst, inverted)
+                better = value > best + 1e-9
+                best[better], choice[better] = value[better], shift[better]
             go = np.flatnonzero(best > base + 1e-9)
             if len(go) == 0:
                 continue
             landed = snap(columns[-1][group[go]] + choice[go])
             shift = np.zeros((len(group), 3))
             shift[go] = landed - columns[-1][group[go]]
-            after = _rank(*score(shift), worst, inverted)
+            after = _rank(*(a[0] for a in score(shift[None])), worst, inverted)
             keep = after > base + 1e-9
             shift[~keep] = 0.0
             columns[:, group] += levels[:, None, None] * shift[None]
@@ -761,40 +763,44 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
         improved = False
         for level in range(1, count):
             for group in _independent_sets(quads, candidates, n):
-                own = np.concatenate([order[start[k]:start[k + 1]] // 4 for k in group])
-                holder = np.repeat(group, [start[k + 1] - start[k] for k in group])
+                own, holder = _own_quads(group, order, start)
                 at = np.full(n, -1)
                 at[group] = np.arange(len(group))
                 cells = np.concatenate([np.concatenate([quads[own] + (l + 1) * n, quads[own] + l * n], axis=1)
                                         for l in (level - 1, level)])
-                hold = np.concatenate([holder, holder])
                 first = _segment_starts(group, start)
                 points = columns[level]
                 length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
                 mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
                     / np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
+                # the group's node is corner 0-3 (level l + 1) of its cells in the layer outside it,
+                # corner 4-7 (level l) of those in the layer inside it
+                corner = np.argmax(quads[own] == holder[:, None], axis=1)
+                half = len(own)
+                weights = np.zeros((2, half, 8))
+                weights[0, np.arange(half), corner] = 1.0
+                weights[1, np.arange(half), corner + 4] = 1.0
+                owner = np.tile(at[holder], 2)
+
+                def score(shifts):
+                    # (T, k, 3) trial moves -> each node's worst cell and its inverted cells, (T, k) each
+                    sj = trial_jacobians(columns.reshape(-1, 3), cells, weights.reshape(-1, 8), owner, shifts)
+                    # the cells of the two layers, each a run per node in the group's order
+                    out = np.minimum(np.minimum.reduceat(sj[:, :half], first, axis=1),
+                                     np.minimum.reduceat(sj[:, half:], first, axis=1))
+                    return out, (np.add.reduceat(sj[:, :half] <= 0, first, axis=1, dtype=np.int64)
+                                 + np.add.reduceat(sj[:, half:] <= 0, first, axis=1, dtype=np.int64))
 
                 here = columns[level, group].copy()
-                flat = columns.reshape(-1, 3)                 # a view: the trial moves are made in place
-
-                def score(shift):
-                    columns[level, group] = here + shift
-                    sj = scaled_jacobians(flat, cells)
-                    columns[level, group] = here
-                    # the cells of the two layers, each a run per node in the group's order
-                    half = len(own)
-                    out = np.minimum(np.minimum.reduceat(sj[:half], first), np.minimum.reduceat(sj[half:], first))
-                    return out, np.bincount(at[hold], sj <= 0, minlength=len(group))
-
-                worst, inverted = score(np.zeros((len(group), 3)))
+                worst, inverted = (a[0] for a in score(np.zeros((1, len(group), 3))))
                 base = _rank(worst, inverted, worst, inverted)
                 best, choice = base.copy(), np.zeros((len(group), 3))
-                for step in steps:
-                    for direction in _MOVES:
-                        shift = (step * mean_edge[group])[:, None] * direction[None]
-                        value = _rank(*score(shift), worst, inverted)
-                        better = value > best + 1e-9
-                        best[better], choice[better] = value[better], shift[better]
+                shifts = np.array([(step * mean_edge[group])[:, None] * direction[None]
+                                   for step in steps for direction in _MOVES])
+                for shift, trial_worst, trial_inverted in zip(shifts, *score(shifts)):
+                    value = _rank(trial_worst, trial_inverted, worst, inverted)
+                    better = value > best + 1e-9
+                    best[better], choice[better] = value[better], shift[better]
                 go = best > base + 1e-9
                 if go.any():
                     columns[level, group[go]] = here[go] + choice[go]

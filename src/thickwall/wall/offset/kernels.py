@@ -5,7 +5,8 @@ written as numpy array expressions, one step is some eighty small array operatio
 and the guard's hexahedron Jacobians, ten milliseconds on 3.5K particles. Here one step
 is one pass over the nodes, the springs and the cells, which is what the profile asked
 for. The physics is described in :mod:`thickwall.wall.offset.mss`; these functions only
-evaluate it. They are compiled on first use and cached on disk by numba (a compile
+evaluate it (with :func:`greedy_sets`, the geometric offset's split of the nodes it
+optimises into sets that move together). They are compiled on first use and cached on disk by numba (a compile
 cache, not a data cache: results never depend on it).
 """
 
@@ -21,7 +22,7 @@ from numba import njit
 FAST = {"contract", "arcp", "afn"}
 
 __all__ = ["close_pairs", "Lattice", "Cells", "Constants", "mss_steps", "mss_step", "track_nearest",
-           "follow_nearest", "cell_ok", "cells_ok"]
+           "follow_nearest", "cell_ok", "cells_ok", "greedy_sets"]
 
 
 @njit(cache=True, inline="always")
@@ -404,3 +405,31 @@ def mss_step(x, v, outer, normals, samples, sample_normals, nearest, thickness, 
         round_ += 1
     x[:] = trial
     return depth
+
+
+@njit(cache=True)
+def greedy_sets(quads, nodes, n, order, start):
+    """Each of ``nodes`` (k,) labelled with a set, greedily: no two nodes of a set share a quad.
+
+    Set after set, the nodes not yet labelled are taken in their order, each unless a node of
+    one of its quads (``quads[order[start[k]:start[k + 1]] // 4]``, a node -> quads incidence)
+    is already in the set. Returns (k,) int array, the sets numbered from 0.
+    """
+    label = np.full(len(nodes), -1, np.int64)
+    taken = np.zeros(n, np.bool_)
+    left = len(nodes)
+    s = 0
+    while left > 0:
+        taken[:] = False
+        for i in range(len(nodes)):
+            k = nodes[i]
+            if label[i] >= 0 or taken[k]:
+                continue
+            label[i] = s
+            left -= 1
+            for r in range(start[k], start[k + 1]):
+                q = order[r] // 4
+                for c in range(4):
+                    taken[quads[q, c]] = True
+        s += 1
+    return label
