@@ -137,6 +137,22 @@ def test_harmonic_field_between_concentric_spheres(band):
     assert field.residual < 1e-6 and field.iterations < 200
 
 
+def test_the_harmonic_field_is_the_same_whatever_the_blas_threads(band):
+    # OpenBLAS splits a dot product longer than 10 000 between its threads: without the solve on
+    # one thread, the field's last bits (and later the wall's decisions) follow the thread count
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    t = 2.0
+    with threadpool_limits(2, user_api="blas"):
+        if max((i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"), default=1) < 2:
+            pytest.skip("BLAS runs one thread here")
+        two = harmonic_field(band, np.full(band.grid.size, t))
+    with threadpool_limits(1, user_api="blas"):
+        one = harmonic_field(band, np.full(band.grid.size, t))
+    assert one.domain.sum() > 10_000
+    assert np.array_equal(one.u, two.u) and one.iterations == two.iterations
+
+
 def test_streamlines_are_radial_and_end_on_their_levels(sphere, band):
     t = 2.0
     field = harmonic_field(band, np.full(band.grid.size, t))

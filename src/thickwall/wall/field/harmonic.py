@@ -16,6 +16,11 @@ fractional distance along the edge, found by linear interpolation of ``phi`` and
 the domain with no flux through it (the cut face is a Neumann boundary). The system is
 an M-matrix; across a shell a few voxels thick its condition number grows only as
 ``(T / h)^2``, so BiCGSTAB with a Jacobi preconditioner converges in tens of iterations.
+Its inner products run on one BLAS thread: OpenBLAS splits a long dot product between its
+threads, the rounding of the partial sums then depends on how many there are, and every
+later step of the wall on the field's last bits (the shared real rectum's first geometric
+wall had a worst cell of 0.177 on two threads, 0.017 on one). So the wall is the same
+whatever the threads, in a batch (one per case, :mod:`thickwall.batch.runner`) and alone.
 
 Streamlines are integrated in ``u`` itself (``dx/du = grad u / |grad u|^2``, midpoint
 steps of at most ``max_step`` mm, the gradient interpolated trilinearly from central
@@ -31,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, bicgstab
+from threadpoolctl import threadpool_limits
 
 from ...errors import GeometryError
 from .distance import DistanceBand
@@ -177,9 +183,10 @@ def harmonic_field(band: DistanceBand, target: np.ndarray, rtol: float = 1e-8, m
     def counted(_):
         count[0] += 1
 
-    solution, info = bicgstab(matrix, rhs, x0=start, rtol=rtol, maxiter=maxiter, M=preconditioner,
-                              callback=counted)
-    residual = float(np.linalg.norm(matrix @ solution - rhs) / max(np.linalg.norm(rhs), 1e-300))
+    with threadpool_limits(1, user_api="blas"):        # the same sums whatever the threads (above)
+        solution, info = bicgstab(matrix, rhs, x0=start, rtol=rtol, maxiter=maxiter, M=preconditioner,
+                                  callback=counted)
+        residual = float(np.linalg.norm(matrix @ solution - rhs) / max(np.linalg.norm(rhs), 1e-300))
     if info < 0 or not np.all(np.isfinite(solution)) or residual > 1e-4:
         raise GeometryError(f"the wall's harmonic field did not converge (residual {residual:.2g})")
     u = np.where(phi <= 0, phi / target, 1.0 + level / target)
