@@ -10,7 +10,9 @@ surfaces.  Closest points descend a bounding volume hierarchy of the triangles
 (:func:`thickwall.mesh.kernels.bvh_closest`); pairs of nearby triangles, those whose
 bounding spheres meet, descend one of their spheres
 (:func:`thickwall.mesh.kernels.sphere_pairs`). Every candidate left is tested exactly,
-so pruning never changes a result.  Work is done in chunks to bound memory.
+so pruning never changes a result.  Work is done in chunks to bound memory, and a search
+of many queries is cut into slices run at once on the cores (:mod:`thickwall.mesh.threads`):
+each query is worked out on its own, so the slices give the bits of one call.
 
 A mesh's hierarchy is built once for read-only arrays that own their data (those of
 :class:`~thickwall.mesh.TriangleSurface`): a build asks for the reference surface's
@@ -26,12 +28,18 @@ from scipy.spatial import cKDTree
 
 from ..errors import GeometryError, InputError
 from .kernels import box_tree, build_bvh, bvh_closest, sphere_pairs, star_best
+from .threads import run_sliced
 
 __all__ = ["closest_points", "closest_point_finder", "star_closest_finder", "signed_distances",
            "signed_distance_finder", "triangle_normals", "triangle_areas", "triangle_quality", "vertex_normals",
            "enclosed_volume", "triangle_hierarchy"]
 
 _BUDGET = 1 << 17        # query-triangle pairs evaluated at once
+#: Fewest queries of a closest-point search given to one thread (:mod:`thickwall.mesh.threads`): a
+#: query a wall deep costs about 8 us, handing a slice to a thread some tens.
+CLOSEST_SLICE = 64
+#: Fewest spheres of a nearby-pair search given to one thread.
+PAIRS_SLICE = 2048
 _BARY_EPS = 1e-10        # barycentric weight below which a closest point is on an edge / a vertex
 _LOCAL_EDGES = np.array([[1, 2], [2, 0], [0, 1]])  # local edge k is opposite corner k, oriented
 
@@ -103,7 +111,8 @@ def _overlap_pairs(ca, ra, cb=None, rb=None):
     ca, cb = np.ascontiguousarray(ca, dtype=np.float64), np.ascontiguousarray(cb, dtype=np.float64)
     ra, rb = np.ascontiguousarray(ra, dtype=np.float64), np.ascontiguousarray(rb, dtype=np.float64)
     tree = box_tree(cb - rb[:, None], cb + rb[:, None], cb)
-    return sphere_pairs(ca, ra, cb, rb, *tree, same)
+    parts = run_sliced(lambda s: sphere_pairs(ca[s], ra[s], cb, rb, *tree, same, s.start), len(ca), PAIRS_SLICE)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def query_workers(count: int) -> int:
@@ -171,7 +180,9 @@ def _closest(q, v, t, prepared=None):
     v, t = np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(t, dtype=np.int64)
     cent, rad, normals, bvh = prepared if prepared is not None else _prepare_closest(v, t)
     dist, tri, weights = np.empty(n), np.empty(n, dtype=np.int64), np.empty((n, 3))
-    bvh_closest(np.ascontiguousarray(q, dtype=np.float64), v, t, *bvh, cent, rad, normals, dist, tri, weights)
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    run_sliced(lambda s: bvh_closest(q[s], v, t, *bvh, cent, rad, normals, dist[s], tri[s], weights[s]), n,
+               CLOSEST_SLICE)
     points = np.einsum("nk,nkd->nd", weights, v[t[tri]])
     return np.linalg.norm(points - q, axis=1), points, tri, weights
 

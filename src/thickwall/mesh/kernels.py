@@ -11,7 +11,8 @@ rays down the same hierarchy, nearer boxes first, and stops entering boxes beyon
 nearest hit so far. A box or a triangle's
 bounding disk is skipped only when it is farther than the best so far, so pruning never
 changes a result. Compiled on first use and cached on disk by numba (a compile cache:
-results never depend on it).
+results never depend on it). The descents let go of Python's lock (``nogil``), so that
+:mod:`thickwall.mesh.threads` runs slices of their queries at once.
 
 The test is Ericson's (*Real-Time Collision Detection*, 5.1.5): the Voronoi regions of
 the triangle's corners, then its edges, then its face, the first that holds wins. A
@@ -275,7 +276,7 @@ def _box_distance2(p, lo, hi, node):
     return d2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, tri, weights):
     """The nearest triangle of each query by a best-first descent of the hierarchy.
 
@@ -321,11 +322,14 @@ def bvh_closest(q, v, t, lo, hi, first, count, order, cent, rad, normals, dist, 
         weights[r, 0], weights[r, 1], weights[r, 2] = wu_best, wv_best, ww_best
 
 
-@njit(cache=True)
-def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
+@njit(cache=True, nogil=True)
+def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same, offset=0):
     """All (i, j) with ``|ca[i] - cb[j]| <= ra[i] + rb[j]``, by a descent of :func:`box_tree`
     of the spheres ``cb``, ``rb`` (their boxes ``cb -+ rb``) for each sphere of ``ca``; with
-    ``same`` (``cb`` is ``ca``), only ``j > i``. (k, 2) int array, in no particular order.
+    ``same`` (``cb`` is ``ca``), only ``j > i``. (k, 2) int array, by ``i`` and otherwise in no
+    particular order. ``ca``, ``ra`` may be the rows from ``offset`` on of the first set: ``i``
+    is then counted from ``offset`` (so a call on consecutive slices, put together, is the call
+    on the whole).
 
     A box farther from ``ca[i]`` than ``ra[i]`` (with a margin for rounding) holds no sphere
     that meets it, so none is missed.
@@ -333,9 +337,10 @@ def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
     out = np.empty((max(16, len(ca)), 2), np.int64)
     found = 0
     stack = np.empty(_STACK, np.int64)
-    for i in range(len(ca)):
-        p = ca[i]
-        reach = ra[i] * ra[i] * (1.0 + 1e-9) + 1e-300
+    for r in range(len(ca)):
+        p = ca[r]
+        i = r + offset
+        reach = ra[r] * ra[r] * (1.0 + 1e-9) + 1e-300
         stack[0] = 0
         depth = 1
         while depth:
@@ -349,7 +354,7 @@ def sphere_pairs(ca, ra, cb, rb, lo, hi, first, count, order, same):
                     if same and j <= i:
                         continue
                     dx, dy, dz = p[0] - cb[j, 0], p[1] - cb[j, 1], p[2] - cb[j, 2]
-                    if np.sqrt(dx * dx + dy * dy + dz * dz) <= ra[i] + rb[j]:
+                    if np.sqrt(dx * dx + dy * dy + dz * dz) <= ra[r] + rb[j]:
                         if found == len(out):
                             grown = np.empty((2 * len(out), 2), np.int64)
                             grown[:found] = out[:found]

@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from ..mesh import geometry, intersect
+from ..mesh.threads import run_sliced
 from ..mesh import HexMesh, QuadSurface, TriangleSurface
 
 __all__ = ["scaled_jacobians", "scaled_jacobians_reference", "trial_jacobians", "hex_volumes", "thickness_table", "intersections", "wall_quality", "DEGENERATE",
@@ -49,6 +50,10 @@ _EDGE_FROM = np.ascontiguousarray(_EDGES[:, 0], dtype=np.int64)
 _EDGE_TO = np.ascontiguousarray(_EDGES[:, 1], dtype=np.int64)
 _FRAME_EDGE_I64 = np.ascontiguousarray(_FRAME_EDGE, dtype=np.int64)
 _FRAME_SIGN_F64 = np.ascontiguousarray(_FRAME_SIGN, dtype=np.float64)
+#: Fewest cells (cell-trials for :func:`trial_jacobians`) of a kernel call given to one thread
+#: (:mod:`thickwall.mesh.threads`: each cell is worked out on its own, so a call cut into slices
+#: gives the same bits): a cell costs about 0.1 us.
+SJ_SLICE = 4096
 
 
 def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
@@ -71,10 +76,12 @@ def scaled_jacobians(points: np.ndarray, hexahedra: np.ndarray) -> np.ndarray:
     hexahedra = np.ascontiguousarray(hexahedra, dtype=np.int64)
     if hexahedra.size == 0:
         return np.zeros(len(hexahedra))
-    return _scaled_jacobians_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra)
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    return np.concatenate(run_sliced(lambda s: _scaled_jacobians_kernel(points, hexahedra[s]), len(hexahedra),
+                                     SJ_SLICE))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scaled_jacobians_kernel(points, hexahedra):
     # The 12 edges of a cell as unit vectors, once: each corner's frame is three of them,
     # signed (a negated difference is the exact negative, so this is bit for bit the
@@ -129,9 +136,12 @@ def trial_jacobians(points: np.ndarray, hexahedra: np.ndarray, weights: np.ndarr
     shifts = np.ascontiguousarray(shifts, dtype=np.float64)
     if hexahedra.size == 0:
         return np.zeros((len(shifts), 0))
-    return _trial_kernel(np.ascontiguousarray(points, dtype=np.float64), hexahedra,
-                         np.ascontiguousarray(weights, dtype=np.float64), np.ascontiguousarray(owner, dtype=np.int64),
-                         shifts)
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    owner = np.ascontiguousarray(owner, dtype=np.int64)
+    parts = run_sliced(lambda s: _trial_kernel(points, hexahedra[s], weights[s], owner[s], shifts), len(hexahedra),
+                       max(1, SJ_SLICE // max(len(shifts), 1)))
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
 @njit(cache=True, inline="always")
@@ -155,7 +165,7 @@ def _corner(u, c):
     return x0 * (y1 * z2 - y2 * z1) + x1 * (y2 * z0 - y0 * z2) + x2 * (y0 * z1 - y1 * z0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _trial_kernel(points, hexahedra, weights, owner, shifts):
     trials = shifts.shape[0]
     out = np.empty((trials, hexahedra.shape[0]))
