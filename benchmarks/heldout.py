@@ -73,7 +73,8 @@ their edge: seeds 381-385 and 391-394), ``--set heldout26`` (13 cases, added bef
 left with slivers done again in such passes: seeds 401-405 and 411-414), ``--set heldout27`` (13 cases, added before
 its first run, to judge the code at its review of the change since f35134f: seeds 421-425 and 431-434), ``--set heldout28``
 (13 cases, added before its first run, to judge the code with the harmonic field solved on one BLAS thread: seeds 441-445
-and 451-454) and ``--set dev`` (6 cases: the README's commands). Run
+and 451-454), ``--set heldout29`` (13 cases, added before its first run, to judge the code with its compiled kernels on
+every core: seeds 461-465 and 471-474) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -823,6 +824,10 @@ def cases() -> dict:
         # seeds 441-445 and 451-454
         *cut_cloud_set("heldout28", 441),
         *warped_set("heldout28", 451),
+        # held out, twenty-ninth set (2026-12-25, written before any build of it, to judge the code with its
+        # compiled kernels on every core, the walls the same as on one): seeds 461-465 and 471-474
+        *cut_cloud_set("heldout29", 461),
+        *warped_set("heldout29", 471),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -1010,7 +1015,7 @@ def parse(argv):
                                           "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
                                           "heldout19", "heldout20", "heldout21", "heldout22", "heldout23", "heldout24",
                                           "heldout25", "heldout26",
-                                          "heldout27", "heldout28", "dev"),
+                                          "heldout27", "heldout28", "heldout29", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
