@@ -239,7 +239,7 @@ def stopped_before_the_fit(monkeypatch):
     seen = {}
 
     def fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None,
-                     stages=None):
+                     stages=None, built=None):
         seen.update(thickness=thickness, layers=layers, options=options)
         raise _Reached
     monkeypatch.setattr(api, "_fit_and_wall", fit_and_wall)

@@ -44,6 +44,14 @@ def test_a_collapsed_section_is_built_again_on_finer_quads(caplog):
     assert auto.report["spacing"]["mm"] == 1.0 and auto.report["spacing"]["refined_from_mm"] == 2.0
     assert auto.report["valid"] and auto.report["wall"]["scaled_jacobian"]["min"] >= 0.2
     assert set(np.unique(auto.wall.mesh.point_data["end"])) == {0, 1, 2}
+    # report.json lists every wall built, in order, and which one was kept
+    built = auto.report["walls_built"]
+    assert built[0]["spacing_mm"] == 2.0 and (built[0]["problems"] or built[0]["min_scaled_jacobian"] < 0.2)
+    kept = [w for w in built if w["kept"]]
+    assert len(kept) == 1 and kept[0]["spacing_mm"] == 1.0 and kept[0]["method"] == "geometric"
+    assert kept[0]["min_scaled_jacobian"] == auto.report["wall"]["scaled_jacobian"]["min"]
+    assert kept[0]["cells"] == len(auto.wall.mesh.hexahedra) and not kept[0]["problems"]
+    assert all(w["seconds"] > 0 for w in built) and len(built) >= 2
 
 
 def flattened_capsule_volume(voxel=0.8):

@@ -40,6 +40,7 @@ import inspect
 import logging
 import numbers
 import os
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -447,6 +448,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
     # below build other walls on the same surfaces (the same every time: both paths are
     # deterministic), and remeshing a real organ again takes 5-10 s.
     stages, remeshed = {}, {}
+    built = []              # (summary, wall) of every wall built, in order: report.json "walls_built"
 
     def remesh(stage):
         # A B-spline stage's input made ready for the remesh path once per build (a cloud's
@@ -478,7 +480,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
 
     try:
         first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                              check=caps_no_cut if switch else None, stages=stages)
+                              check=caps_no_cut if switch else None, stages=stages, built=built)
     except _CapsCut as cap:
         # The closed spline caps a cloud's cut end: a wall under the cap is walled where the organ
         # is not, and rank() puts it below any wall that caps nothing and has no problem, so the
@@ -495,14 +497,14 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         try:
             prepared = remesh(fitted[1].stage)
             first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                                  again=(prepared, described), stages=stages)
+                                  again=(prepared, described), stages=stages, built=built)
             early = {"used": "remesh", "switched_from": "bspline", "because": str(cap),
                      "surface": remesh_source(fitted[1].stage, prepared)}
         except (GeometryError, FitError) as error:
             log.warning("no wall on the remesh path (%s); building it on the closed spline", error)
             capped = None
             first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                                  again=(fitted[0], described), stages=stages)
+                                  again=(fitted[0], described), stages=stages, built=built)
     except FieldSizeError as error:
         # No wall at all on the B-spline surface: a closed spline squeezed flat over a cloud's
         # cut ends caps nearly every node, and its field's grid would be finer than any
@@ -520,7 +522,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         log.warning("the B-spline surface takes no wall: %s; building it on the remesh path", error)
         try:
             first = _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
-                                  again=(prepared, described), stages=stages)
+                                  again=(prepared, described), stages=stages, built=built)
         except FieldSizeError as again:
             # Both surfaces squeezed flat (a reconstruction through the points of a collapsed
             # section can be too): say so for both, not only for the second.
@@ -535,7 +537,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
         """Builds the wall by ``wall_method`` with ``wall_options`` from a Prepared at a spacing."""
         def again(prepared, at):
             return _fit_and_wall(source, thickness, layers, wall_method, at, progress, wall_options,
-                                 again=(prepared, described), check=check, stages=stages)
+                                 again=(prepared, described), check=check, stages=stages, built=built)
         return again
 
     attempt = attempt_with(method, options)
@@ -601,7 +603,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
                     "; ".join(wall_problems(best[1].report)))
         try:
             over = _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=capped,
-                                 stages=stages)
+                                 stages=stages, built=built)
         except (GeometryError, FitError) as error:
             log.warning("no wall on the closed spline (%s); the remeshed wall is kept", error)
         else:
@@ -623,7 +625,7 @@ def build(source, thickness: float | None = None, layers=3, *, method: str = "ge
               "fit": fitted.report, "wall": wall.report, "thickness": wall.report["thickness"],
               "thickness_vs_target": wall.report["thickness_vs_target"], "valid": not problems,
               "problems": problems, "spacing": used, "path": tried["path"],
-              "method": tried["method"]}
+              "method": tried["method"], "walls_built": [{**summary, "kept": other is wall} for summary, other in built]}
     return Build(fitted, wall, report)
 
 
@@ -674,10 +676,10 @@ class _CapsCut(GeometryError):
 
 
 def _fit_and_wall(source, thickness, layers, method, spacing, progress, options, again=None, check=None,
-                  stages=None):
+                  stages=None, built=None):
     """The fit and the wall at one spacing: (FitStage, Wall, input description, Fit); ``again``, ``stages`` as
     :func:`_fit`'s; ``check(stage)``, if given, may refuse the fitted stage (GeometryError) before the wall
-    is built."""
+    is built; ``built``, a list, gets ``(summary, wall)`` of the wall (:func:`_wall_summary`)."""
     fitted, described, (wall_options,) = _fit(source, spacing, progress, dict(options), (build_wall,), again,
                                               own=_own_keywords(build), stages=stages)
     if check is not None:
@@ -688,11 +690,27 @@ def _fit_and_wall(source, thickness, layers, method, spacing, progress, options,
         compile_notice()
     elif method == "geometric":
         compile_notice("closest")
+    start = time.perf_counter()
     wall = build_wall(fitted.stage, thickness, layers, method, progress=progress, **wall_options)
+    if built is not None:
+        built.append((_wall_summary(fitted.stage, wall, method, wall_options, time.perf_counter() - start), wall))
     done = getattr(progress, "done", None)
     if done:
         done()
     return fitted.stage, wall, described, fitted
+
+
+def _wall_summary(stage: FitStage, wall, method: str, wall_options: dict, seconds: float) -> dict:
+    """One wall a build made, as report.json ``walls_built`` lists it."""
+    summary = {"method": method, "path": stage.path, "spacing_mm": stage.spacing}
+    voxels = getattr(wall_options.get("options"), "open_voxels", None)
+    if voxels:
+        summary["gap_kept_open_voxels"] = voxels
+    summary.update({"cells": int(len(wall.mesh.hexahedra)),
+                    "min_scaled_jacobian": wall.report["scaled_jacobian"]["min"],
+                    "share_within_10pct_of_target": wall.report["thickness_vs_target"]["share_within_10pct"],
+                    "problems": wall_problems(wall.report), "seconds": round(seconds, 2)})
+    return summary
 
 
 def _thickness_words(thickness, thickness_map) -> str:
