@@ -445,13 +445,6 @@ def _quads_of(quads: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return order, np.searchsorted(flat[order], np.arange(n + 1))
 
 
-def _segment_starts(group: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """Where each node's run of quads begins in the concatenation of ``group``'s quads (from
-    :func:`_quads_of`'s ``start``), for ``np.minimum.reduceat``: every node has at least one quad."""
-    counts = start[group + 1] - start[group]
-    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-
-
 def _poor_nodes(columns: np.ndarray, quads: np.ndarray, goal: float) -> np.ndarray:
     """The nodes of the quads whose column of cells has a scaled Jacobian under ``goal``."""
     return np.unique(quads[_cell_jacobians(columns, quads) < goal])
@@ -466,12 +459,14 @@ def _independent_sets(quads: np.ndarray, nodes: np.ndarray, n: int) -> list[np.n
     return [nodes[label == s] for s in range(int(label.max(initial=-1)) + 1)]
 
 
-def _own_quads(group: np.ndarray, order: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The quads of each node of ``group`` one after another (:func:`_quads_of`'s incidence), and the node
-    each of them is listed for."""
+def _own_quads(group: np.ndarray, order: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quads of each node of ``group`` one after another (:func:`_quads_of`'s incidence), the node
+    each of them is listed for, and where each node's run begins (for ``np.minimum.reduceat``: every
+    node has at least one quad)."""
     counts = start[group + 1] - start[group]
-    offsets = np.repeat(start[group] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-    return order[offsets + np.arange(int(counts.sum()))] // 4, np.repeat(group, counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    offsets = np.repeat(start[group] - first, counts)
+    return order[offsets + np.arange(int(counts.sum()))] // 4, np.repeat(group, counts), first
 
 
 def _rank(worst: np.ndarray, inverted: np.ndarray, worst_now: np.ndarray, inverted_now: np.ndarray) -> np.ndarray:
@@ -666,7 +661,7 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
                 / np.maximum(np.bincount(edges.ravel(), minlength=n), 1)
             # The group's own quads (each holds one of the group's nodes) and the node it holds.
-            own, holder = _own_quads(group, order, start)
+            own, holder, first = _own_quads(group, order, start)
             normal = columns[-1][group] - columns[-2][group]
             normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
             helper = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
@@ -676,7 +671,6 @@ def _optimise(outer: QuadSurface, columns: np.ndarray, levels: np.ndarray, snap,
             at = np.full(n, -1)
             at[group] = np.arange(len(group))
             cells = column_cells(quads[own], n, count)
-            first = _segment_starts(group, start)
             # the group's node of each cell moves at every level by that level's share
             corner = np.argmax(quads[own] == holder[:, None], axis=1)
             weights = np.zeros((count, len(own), 8))
@@ -763,12 +757,11 @@ def _optimise_layers(outer: QuadSurface, columns: np.ndarray, goal: float, round
         improved = False
         for level in range(1, count):
             for group in _independent_sets(quads, candidates, n):
-                own, holder = _own_quads(group, order, start)
+                own, holder, first = _own_quads(group, order, start)
                 at = np.full(n, -1)
                 at[group] = np.arange(len(group))
                 cells = np.concatenate([np.concatenate([quads[own] + (l + 1) * n, quads[own] + l * n], axis=1)
                                         for l in (level - 1, level)])
-                first = _segment_starts(group, start)
                 points = columns[level]
                 length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
                 mean_edge = np.bincount(edges.ravel(), np.repeat(length, 2), minlength=n) \
