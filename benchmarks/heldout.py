@@ -74,7 +74,8 @@ left with slivers done again in such passes: seeds 401-405 and 411-414), ``--set
 its first run, to judge the code at its review of the change since f35134f: seeds 421-425 and 431-434), ``--set heldout28``
 (13 cases, added before its first run, to judge the code with the harmonic field solved on one BLAS thread: seeds 441-445
 and 451-454), ``--set heldout29`` (13 cases, added before its first run, to judge the code with its compiled kernels on
-every core: seeds 461-465 and 471-474) and ``--set dev`` (6 cases: the README's commands). Run
+every core: seeds 461-465 and 471-474), ``--set heldout30`` (13 cases, added before its first run, to judge the code at
+its review of the change since ea9e48e: seeds 481-485 and 491-494) and ``--set dev`` (6 cases: the README's commands). Run
 ``python benchmarks/heldout.py --list`` for the cases and their inputs.
 
 Rerun::
@@ -828,6 +829,10 @@ def cases() -> dict:
         # compiled kernels on every core, the walls the same as on one): seeds 461-465 and 471-474
         *cut_cloud_set("heldout29", 461),
         *warped_set("heldout29", 471),
+        # held out, thirtieth set (2026-12-25, written before any build of it, to judge the code at its review
+        # of the change since ea9e48e): seeds 481-485 and 491-494
+        *cut_cloud_set("heldout30", 481),
+        *warped_set("heldout30", 491),
         # development: the README's commands
         Case("bladder", "dev", "volume", "real CT bladder mask (3 mm), README", str(DATA / "bladder_ct_mask.nii.gz"),
              ["--label", "1"], 3.5, 2, mask_reference(DATA / "bladder_ct_mask.nii.gz")),
@@ -1015,7 +1020,7 @@ def parse(argv):
                                           "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18",
                                           "heldout19", "heldout20", "heldout21", "heldout22", "heldout23", "heldout24",
                                           "heldout25", "heldout26",
-                                          "heldout27", "heldout28", "heldout29", "dev"),
+                                          "heldout27", "heldout28", "heldout29", "heldout30", "dev"),
                         default="heldout")
     parser.add_argument("--method", default="geometric",
                         help="offset method passed to build's --method (default geometric, build's default)")
